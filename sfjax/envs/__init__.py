@@ -1,0 +1,1 @@
+from sfjax.envs import reacher

@@ -1,0 +1,128 @@
+"""Tasks as data: a reward is a small array, so tasks vmap and a family is a stacked Task.
+
+A Task is a weighted sum of goal-reaching terms plus one speed term:
+
+    r(s, a, s') = sum_k c_k * (1 - ||g_k - tip(s')||_2) + sum_j m_j * dtheta_j(s') / 10
+
+Goal coordinates (the paper shows its goals only in its Figure 3): the library goals sit on a
+ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace
+(reach 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a
+ring of radius 0.1 m, rotated by 22.5 degrees so that none coincides with a library
+direction. Both rings lie well inside the reachable annulus [REACH_MIN, REACH].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from sfjax.envs import reacher
+
+_L1, _L2 = reacher.LINK_LENGTHS
+REACH_MIN = math.sqrt(_L1**2 + _L2**2 + 2 * _L1 * _L2 * math.cos(reacher.ELBOW_LIMIT))
+LIBRARY_RADIUS, GOAL_RADIUS = 0.15, 0.10
+
+
+@struct.dataclass
+class Task:
+    goal_weight: jax.Array  # (..., G)
+    goal: jax.Array  # (..., G, 2)
+    speed: jax.Array  # (..., 2)
+
+    @property
+    def num_goal_terms(self) -> int:
+        return self.goal_weight.shape[-1]
+
+
+def _finite(name: str, values) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def goal_task(x: float, y: float) -> Task:
+    g = _finite("goal", [x, y])
+    if g.shape != (2,):
+        raise ValueError(f"a goal has 2 coordinates, got {g.shape}")
+    radius = float(np.linalg.norm(g))
+    if not REACH_MIN <= radius <= reacher.REACH:
+        raise ValueError(
+            f"goal ({x}, {y}) is out of reach: its distance {radius:.3f} m from the shoulder "
+            f"lies outside [{REACH_MIN:.3f}, {reacher.REACH:.3f}] m"
+        )
+    return Task(jnp.ones(1), jnp.asarray(g[None], jnp.float32), jnp.zeros(2))
+
+
+def speed_task(m1: float, m2: float) -> Task:
+    m = _finite("speed vector", [m1, m2])
+    return Task(jnp.zeros(0), jnp.zeros((0, 2)), jnp.asarray(m, jnp.float32))
+
+
+def speed_task_from(values: Sequence[float]) -> Task:
+    if len(values) != 2:
+        raise ValueError(f"a speed vector has 2 entries (one per joint), got {len(values)}")
+    return speed_task(*values)
+
+
+def weighted_sum(terms: Sequence[tuple[float, Task]]) -> Task:
+    """sum_i c_i * r_i as one Task."""
+    if not terms:
+        raise ValueError("a weighted sum needs at least one task")
+    coef = _finite("weights", [c for c, _ in terms])
+    return Task(
+        goal_weight=jnp.concatenate([c * t.goal_weight for c, (_, t) in zip(coef, terms)]),
+        goal=jnp.concatenate([t.goal for _, t in terms]),
+        speed=sum(c * t.speed for c, (_, t) in zip(coef, terms)),
+    )
+
+
+def stack(tasks: Sequence[Task]) -> Task:
+    """A family: tasks stacked on a leading axis, goal terms padded with zero weight."""
+    g = max(t.num_goal_terms for t in tasks)
+
+    def pad(t: Task) -> Task:
+        extra = g - t.num_goal_terms
+        return Task(jnp.pad(t.goal_weight, (0, extra)), jnp.pad(t.goal, ((0, extra), (0, 0))), t.speed)
+
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *[pad(t) for t in tasks])
+
+
+def _ring(radius: float, n: int, offset_deg: float) -> list[Task]:
+    angles = np.deg2rad(offset_deg + 360.0 * np.arange(n) / n)
+    return [goal_task(radius * math.cos(a), radius * math.sin(a)) for a in angles]
+
+
+SPEED_VECTORS = [(m1, m2) for m1 in (-1, 0, 1) for m2 in (-1, 0, 1) if (m1, m2) != (0, 0)]
+FAMILIES = ("library", "goal", "speed")
+
+
+def family(name: str) -> Task:
+    if name == "library":
+        return stack(_ring(LIBRARY_RADIUS, 5, 90.0))
+    if name == "goal":
+        return stack(_ring(GOAL_RADIUS, 8, 22.5))
+    if name == "speed":
+        return stack([speed_task(*m) for m in SPEED_VECTORS])
+    raise ValueError(f"unknown task family {name!r}; choose one of {', '.join(FAMILIES)}")
+
+
+def num_tasks(tasks: Task) -> int:
+    return tasks.speed.shape[0]
+
+
+def reward(task: Task, next_obs: jax.Array) -> jax.Array:
+    """r(s, a, s') of one task; every term depends on s' alone."""
+    tip = reacher.fingertip_from_obs(next_obs)
+    dist = jnp.linalg.norm(task.goal - tip, axis=-1)
+    return jnp.sum(task.goal_weight * (1.0 - dist)) + jnp.dot(task.speed, next_obs[2:4])
+
+
+def rewards(tasks: Task, next_obs: jax.Array) -> jax.Array:
+    """Rewards of every task of a family: shape (num_tasks,)."""
+    return jax.vmap(reward, (0, None))(tasks, next_obs)

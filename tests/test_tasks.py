@@ -1,0 +1,97 @@
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sfjax import tasks
+from sfjax.envs import reacher
+
+
+def obs_at(theta1, theta2, v1=0.0, v2=0.0):
+    return jnp.array([theta1, theta2, v1 / 10, v2 / 10])
+
+
+def test_goal_reward_by_hand():
+    # straight arm along +x puts the fingertip at (0.21, 0)
+    task = tasks.goal_task(0.1, 0.1)
+    expected = 1 - math.hypot(0.21 - 0.1, 0.0 - 0.1)
+    assert float(tasks.reward(task, obs_at(0.0, 0.0))) == pytest.approx(expected, abs=1e-6)
+    # elbow at 90 degrees: tip at (0.1, 0.11)
+    assert float(tasks.reward(task, obs_at(0.0, math.pi / 2))) == pytest.approx(1 - 0.01, abs=1e-6)
+
+
+def test_speed_reward_by_hand():
+    task = tasks.speed_task(1, -1)
+    assert float(tasks.reward(task, obs_at(0.3, 0.1, v1=12.0, v2=4.0))) == pytest.approx(1.2 - 0.4, abs=1e-6)
+
+
+def test_weighted_sum():
+    a, b = tasks.goal_task(0.1, 0.0), tasks.speed_task(0, 1)
+    mix = tasks.weighted_sum([(0.5, a), (2.0, b)])
+    obs = obs_at(0.4, -0.7, v1=3.0, v2=-5.0)
+    expected = 0.5 * tasks.reward(a, obs) + 2.0 * tasks.reward(b, obs)
+    assert float(tasks.reward(mix, obs)) == pytest.approx(float(expected), abs=1e-6)
+
+
+def test_family_sizes_and_reach():
+    sizes = {"library": 5, "goal": 8, "speed": 8}
+    for name, n in sizes.items():
+        fam = tasks.family(name)
+        assert tasks.num_tasks(fam) == n
+    for name in ("library", "goal"):
+        goals = np.asarray(tasks.family(name).goal[:, 0])
+        radii = np.linalg.norm(goals, axis=-1)
+        assert np.all(radii <= reacher.REACH) and np.all(radii >= tasks.REACH_MIN)
+    lib_r = np.linalg.norm(np.asarray(tasks.family("library").goal[:, 0]), axis=-1)
+    goal_r = np.linalg.norm(np.asarray(tasks.family("goal").goal[:, 0]), axis=-1)
+    assert goal_r.max() < lib_r.min()  # transfer goals are closer to the centre
+    speeds = {tuple(m) for m in np.asarray(tasks.family("speed").speed).tolist()}
+    assert len(speeds) == 8 and (0.0, 0.0) not in speeds
+
+
+def test_every_goal_is_reached_by_some_arm_pose():
+    grid = np.linspace(-np.pi, np.pi, 241)
+    t1, t2 = np.meshgrid(grid, np.clip(grid, -3, 3))
+    obs = np.stack([t1.ravel(), t2.ravel(), 0 * t1.ravel(), 0 * t1.ravel()], -1)
+    tips = np.asarray(reacher.fingertip_from_obs(obs))
+    for name in ("library", "goal"):
+        for g in np.asarray(tasks.family(name).goal[:, 0]):
+            assert np.min(np.linalg.norm(tips - g, axis=-1)) < 5e-3
+
+
+def test_family_rewards_vmap():
+    fam = tasks.family("library")
+    obs = obs_at(0.2, 0.4)
+    r = jax.jit(tasks.rewards)(fam, obs)
+    assert r.shape == (5,)
+    for j in range(5):
+        single = tasks.reward(jax.tree.map(lambda x: x[j], fam), obs)
+        assert float(r[j]) == pytest.approx(float(single), abs=1e-6)
+
+
+def test_stack_pads_goal_terms():
+    fam = tasks.stack([tasks.goal_task(0.1, 0.0), tasks.speed_task(1, 0),
+                       tasks.weighted_sum([(1.0, tasks.goal_task(0, 0.1)), (1.0, tasks.goal_task(0, -0.1))])])
+    assert fam.goal_weight.shape == (3, 2) and fam.goal.shape == (3, 2, 2)
+    obs = obs_at(1.0, 0.5, v1=7.0)
+    assert float(tasks.rewards(fam, obs)[1]) == pytest.approx(0.7, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: tasks.family("speeds"), "unknown task family"),
+        (lambda: tasks.goal_task(0.3, 0.0), "out of reach"),
+        (lambda: tasks.goal_task(0.0, 0.0), "out of reach"),
+        (lambda: tasks.speed_task_from([1.0]), "2 entries"),
+        (lambda: tasks.speed_task_from([1.0, 0.0, 1.0]), "2 entries"),
+        (lambda: tasks.goal_task(float("nan"), 0.1), "finite"),
+        (lambda: tasks.speed_task(1.0, float("inf")), "finite"),
+        (lambda: tasks.weighted_sum([]), "at least one"),
+    ],
+)
+def test_bad_input_names_the_problem(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()

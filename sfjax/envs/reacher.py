@@ -102,6 +102,6 @@ def step(state: State, action: jax.Array) -> State:
     """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS physics steps."""
     model = mjx_model()
     data = state.data.replace(ctrl=jnp.asarray(ACTIONS)[action])
-    for _ in range(SUBSTEPS):
-        data = mjx.step(model, data)
+    # a loop rather than an unrolled pair: half the code for XLA to compile
+    data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: mjx.step(model, d), data)
     return State(data=data, obs=observe(data.qpos, data.qvel))

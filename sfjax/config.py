@@ -1,0 +1,112 @@
+"""Configuration: frozen dataclasses, static fields apart from the numbers that vmap.
+
+Defaults are the paper's Appendix A where it gives one. What the paper leaves open, and why:
+- widths: two hidden layers of 64 for phi and Psi, one of 32 for each auxiliary head; the
+  paper's Figure 2 is not legible in our copy, and 64 is ample for a 4-dimensional state
+  (128 units and batch 64 cost 3x the CPU time, measured);
+- batch 32, one gradient step per environment step: the usual DQN cadence;
+- buffer of 100K transitions: the whole library phase fits, so nothing is forgotten;
+- L_r and L_SF are mean squared errors (the paper writes norms without naming them);
+  L_aux uses Euclidean norms as written in Section 5.2;
+- greedy evaluation every 5K steps, 4 episodes per task.
+
+Which transitions train what (off-policy):
+- L_r trains w_j only on transitions of episodes whose task was j: the agent observes one
+  reward per step, that of the current episode's task;
+- L_SF trains every skill Psi_j on every sampled transition, with its own greedy action
+  a*_j = argmax_a Psi_j^-(s', a)^T w_j in the target;
+- the auxiliary heads train on every sampled transition.
+
+Reward-based agents use phi(s, a) = [r_1, ..., r_D](s, a) and learn w_j through the same L_r as
+representation-based ones; with exact features it converges to the one-hot vector e_j within
+the first few thousand updates, and the code keeps a single path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from flax import struct
+
+# Agent name -> (features, detach, lambda_aux). Agents with the same features and d share one
+# compiled program: detach and lambda_aux are numbers on the vmapped variant axis.
+AGENTS = {
+    "representation": ("learnt", 1.0, 0.005),
+    "reward": ("reward", 1.0, 0.0),
+    "attached": ("learnt", 0.0, 0.005),
+    "no-aux": ("learnt", 1.0, 0.0),
+}
+
+
+@struct.dataclass
+class LossWeights:
+    """The numbers that tell the learnt-feature variants apart (vmapped)."""
+
+    detach: float = 1.0  # 1: Psi's input from phi is detached; 0: Psi's gradient flows into phi
+    lambda_aux: float = 0.005
+    lambda_fw: float = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    features: str = "learnt"  # "learnt" (representation-based) or "reward" (reward-based)
+    d: int = 32  # feature dimension of learnt features (reward features have one per task)
+    hidden: int = 64
+    aux_hidden: int = 32
+    gamma: float = 0.9
+    learning_rate: float = 5e-4
+    epsilon: float = 0.1
+    target_period: int = 1_000
+    learning_starts: int = 2_000
+    steps: int = 100_000
+    batch_size: int = 32
+    buffer_size: int = 100_000
+    eval_every: int = 5_000
+    eval_episodes: int = 4
+    # which parts learn: "all" (library phase, or a learner from scratch) or "w" (transfer)
+    train: str = "all"
+
+    def __post_init__(self):
+        checks = {
+            "features": self.features in ("learnt", "reward"),
+            "train": self.train in ("all", "w"),
+            "d": self.d > 0,
+            "steps": self.steps > 0,
+            "batch_size": self.batch_size > 0,
+            "buffer_size": self.buffer_size > 0,
+            "eval_every": self.eval_every > 0 and self.eval_every % 100 == 0,
+            "target_period": self.target_period > 0 and self.target_period % 100 == 0,
+            "learning_starts": self.learning_starts >= 0,
+            "gamma": 0.0 <= self.gamma < 1.0,
+            "epsilon": 0.0 <= self.epsilon <= 1.0,
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"invalid config value for {', '.join(bad)}: {self}")
+        if self.steps % self.eval_every:
+            raise ValueError(f"steps ({self.steps}) must be a multiple of eval_every ({self.eval_every})")
+
+
+PRESETS = {
+    # finishes within minutes on a 2-core CPU: a smoke run of the whole pipeline
+    "quick": dict(steps=20_000, eval_every=2_000, buffer_size=20_000),
+    # the paper's protocol (Section 5.2, Appendix A)
+    "paper": dict(),
+}
+PRESET_SEEDS = {"quick": 3, "paper": 10}
+TRANSFER_STEPS = {"quick": 5_000, "paper": 10_000}
+
+
+def agent_group(names: list[str], d: int) -> dict[str, list[str]]:
+    """Agents grouped by compiled program: one group per feature kind."""
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        if name not in AGENTS:
+            raise ValueError(f"unknown agent {name!r}; choose from {', '.join(AGENTS)} or all")
+        groups.setdefault(AGENTS[name][0], []).append(name)
+    return groups
+
+
+def loss_weights(name: str) -> LossWeights:
+    _, detach, lambda_aux = AGENTS[name]
+    return LossWeights(detach=detach, lambda_aux=lambda_aux)

@@ -1,0 +1,52 @@
+"""Summaries of runs: means with 95% confidence intervals over seeds, CSV and JSON files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+
+import numpy as np
+from scipy import stats
+
+
+def mean_ci(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and half-width of the 95% Student-t confidence interval along ``axis``."""
+    x = np.asarray(x, np.float64)
+    n = x.shape[axis]
+    mean = x.mean(axis)
+    if n < 2:
+        return mean, np.zeros_like(mean)
+    half = stats.t.ppf(0.975, n - 1) * x.std(axis, ddof=1) / np.sqrt(n)
+    return mean, half
+
+
+def smooth_episodes(returns: np.ndarray, window: int) -> np.ndarray:
+    """Average consecutive episodes in windows of ``window`` along the last axis."""
+    n = returns.shape[-1] // window * window
+    return returns[..., :n].reshape(*returns.shape[:-1], -1, window).mean(-1)
+
+
+def to_jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return np.asarray(obj).tolist()
+    return obj
+
+
+def write_json(path: pathlib.Path, data: dict) -> None:
+    path.write_text(json.dumps(to_jsonable(data), indent=1))
+
+
+def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: list[str]) -> None:
+    """One row per agent, seed, evaluation step and task: greedy and random-agent returns."""
+    with path.open("w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["agent", "seed", "step", "task", "greedy_return", "random_return"])
+        for agent, m in by_agent.items():
+            greedy, rand = np.asarray(m["eval_return"]), np.asarray(m["random_return"])
+            for seed in range(greedy.shape[0]):
+                for e, step in enumerate(m["eval_steps"]):
+                    for t, name in enumerate(task_names):
+                        out.writerow([agent, seed, int(step), name, f"{greedy[seed, e, t]:.4f}", f"{rand[seed, e, t]:.4f}"])

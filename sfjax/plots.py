@@ -1,0 +1,47 @@
+"""Figures like the paper's Figure 4: return against steps, mean and 95% CI over seeds."""
+
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sfjax.envs import reacher  # noqa: E402
+from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
+
+EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
+
+
+def _band(ax, x, per_seed, label, **style):
+    mean, half = mean_ci(per_seed, axis=0)
+    (line,) = ax.plot(x, mean, label=label, **style)
+    ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+
+
+def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> None:
+    """Left: returns of training episodes; right: greedy evaluation. Both averaged over tasks."""
+    fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    random_ref = []
+    for agent, m in by_agent.items():
+        episodes = smooth_episodes(np.asarray(m["episode_return"]), EPISODES_PER_POINT)
+        steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * reacher.EPISODE_LENGTH
+        _band(ax_train, steps, episodes, agent)
+        _band(ax_eval, np.asarray(m["eval_steps"]), np.asarray(m["eval_return"]).mean(-1), agent, marker="o", ms=3)
+        random_ref.append(np.asarray(m["random_return"]).mean())
+    for ax in (ax_train, ax_eval):
+        ax.axhline(np.mean(random_ref), color="grey", linestyle="--", label="random agent")
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    ax_train.set_ylabel(f"return per episode (T = {reacher.EPISODE_LENGTH})")
+    ax_train.set_title("training episodes (epsilon-greedy)")
+    ax_eval.set_title("greedy evaluation")
+    ax_eval.legend(loc="lower right", fontsize=8)
+    n_seeds = next(iter(by_agent.values()))["eval_return"].shape[0] if by_agent else 0
+    fig.suptitle(f"{title}: mean and 95% CI over {n_seeds} seeds, averaged over tasks")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

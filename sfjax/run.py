@@ -1,0 +1,229 @@
+"""Command line: ``python -m sfjax.run library|transfer ...``; ``--help`` on each lists its flags.
+
+Every input is checked before anything compiles; a bad one ends the run with one line that
+names it and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import pathlib
+import sys
+import time
+
+from sfjax import config, tasks
+
+DEFAULT_OUT = pathlib.Path("runs")
+
+
+class UsageError(Exception):
+    pass
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def _pair(kind: str):
+    def parse(text: str) -> tuple[float, float]:
+        parts = text.split(",")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} {text!r} is not two numbers like 0.1,-0.05")
+        if len(values) != 2:
+            raise argparse.ArgumentTypeError(f"{kind} {text!r} needs exactly 2 comma-separated numbers")
+        return values[0], values[1]
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sfjax.run", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, what):
+        p.add_argument("--preset", choices=sorted(config.PRESETS), default="quick",
+                       help="quick: minutes on a laptop CPU; paper: the paper's protocol (default: quick)")
+        p.add_argument("--steps", type=_positive, help=f"environment steps of the {what} phase (default: the preset's)")
+        p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
+        p.add_argument("--force", action="store_true", help="overwrite an existing run folder")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    lib = sub.add_parser("library", help="train the skill library of each agent and seed")
+    lib.add_argument("--agents", default="all",
+                     help=f"comma-separated agents from {', '.join(config.AGENTS)}, or all (default: all)")
+    lib.add_argument("--seeds", type=_positive, help="number of seeds (default: the preset's: quick 3, paper 10)")
+    lib.add_argument("--d", type=_positive, default=32, help="feature dimension of learnt features (default: 32)")
+    common(lib, "library")
+
+    tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
+    tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")
+    tr.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
+                    help="a goal-reaching task of your own (metres; repeatable)")
+    tr.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
+                    help="a speed task of your own: reward m1*dtheta1/10 + m2*dtheta2/10 (repeatable)")
+    tr.add_argument("--tasks", type=pathlib.Path, metavar="FILE",
+                    help='a JSON list of tasks: {"goal": [x, y]}, {"speed": [m1, m2]} or '
+                         '{"sum": [[weight, task], ...]}')
+    tr.add_argument("--library", type=pathlib.Path,
+                    help="library run folder (default: the newest library-* folder under --out)")
+    common(tr, "transfer")
+    return parser
+
+
+def _task_from_spec(spec) -> tasks.Task:
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise ValueError(f"a task is an object with one key (goal, speed or sum), got {spec!r}")
+    (kind, value), = spec.items()
+    if kind == "goal":
+        if not isinstance(value, list) or len(value) != 2:
+            raise ValueError(f"a goal has 2 coordinates, got {value!r}")
+        return tasks.goal_task(*value)
+    if kind == "speed":
+        if not isinstance(value, list):
+            raise ValueError(f"a speed vector is a list of 2 numbers, got {value!r}")
+        return tasks.speed_task_from(value)
+    if kind == "sum":
+        if not isinstance(value, list) or not all(isinstance(t, list) and len(t) == 2 for t in value):
+            raise ValueError(f"a sum is a list of [weight, task] pairs, got {value!r}")
+        return tasks.weighted_sum([(w, _task_from_spec(t)) for w, t in value])
+    raise ValueError(f"unknown task kind {kind!r}; use goal, speed or sum")
+
+
+def transfer_tasks(args) -> tuple[str, tasks.Task, list[str]]:
+    try:
+        return _transfer_tasks(args)
+    except ValueError as err:
+        raise UsageError(str(err))
+
+
+def _transfer_tasks(args) -> tuple[str, tasks.Task, list[str]]:
+    custom, names = [], []
+    for x, y in args.goal:
+        custom.append(tasks.goal_task(x, y))
+        names.append(f"goal({x:g},{y:g})")
+    for m in args.speed:
+        custom.append(tasks.speed_task_from(m))
+        names.append(f"speed({m[0]:g},{m[1]:g})")
+    if args.tasks is not None:
+        try:
+            specs = json.loads(args.tasks.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise UsageError(f"cannot read task file {args.tasks}: {err}")
+        if not isinstance(specs, list) or not specs:
+            raise UsageError(f"task file {args.tasks} must hold a non-empty JSON list of tasks")
+        for i, spec in enumerate(specs):
+            try:
+                custom.append(_task_from_spec(spec))
+            except (ValueError, TypeError) as err:
+                raise UsageError(f"task {i} of {args.tasks}: {err}")
+            names.append(f"{args.tasks.stem}[{i}]")
+    if custom and args.family:
+        raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
+    if custom:
+        return "custom", tasks.stack(custom), names
+    if not args.family:
+        raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
+    fam = tasks.family(args.family)
+    return args.family, fam, [f"{args.family}{i}" for i in range(tasks.num_tasks(fam))]
+
+
+def _run_dir(args, name: str) -> pathlib.Path:
+    run_dir = args.out / name
+    if run_dir.exists() and any(run_dir.iterdir()) and not args.force:
+        raise UsageError(f"run folder {run_dir} exists; pass --force to overwrite it")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create output folder {args.out}: {err.strerror}")
+    if not os.access(args.out, os.W_OK):
+        raise UsageError(f"output folder {args.out} is not writable")
+    return run_dir
+
+
+def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
+    steps = args.steps or default
+    if steps % 100:
+        raise UsageError(f"--steps must be a multiple of the episode length 100, got {steps}")
+    while steps % eval_every:
+        eval_every -= 100
+    return steps, eval_every
+
+
+def library_command(args) -> None:
+    agents = list(config.AGENTS) if args.agents == "all" else [a.strip() for a in args.agents.split(",")]
+    unknown = [a for a in agents if a not in config.AGENTS]
+    if unknown or not agents:
+        raise UsageError(f"unknown agent {', '.join(unknown) or '(none)'}; choose from {', '.join(config.AGENTS)} or all")
+    preset = dict(config.PRESETS[args.preset])
+    steps, eval_every = _steps(args, preset.pop("steps", config.Config.steps),
+                               preset.pop("eval_every", config.Config.eval_every))
+    try:
+        cfg = config.Config(d=args.d, steps=steps, eval_every=eval_every, **preset)
+    except ValueError as err:
+        raise UsageError(str(err))
+    seeds = args.seeds or config.PRESET_SEEDS[args.preset]
+    run_dir = _run_dir(args, f"library-d{args.d}")
+
+    from sfjax.library import run_library  # imports JAX: after the checks
+
+    start = time.perf_counter()
+    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress)
+    final = ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+    random_ref = next(iter(by_agent.values()))["random_return"].mean()
+    print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
+          f"final greedy return {final}; random agent {random_ref:.1f}; written to {run_dir}")
+
+
+def _latest_library(out: pathlib.Path) -> pathlib.Path:
+    found = sorted(out.glob("library-*"), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
+    if not found:
+        raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
+    return found[-1]
+
+
+def transfer_command(args) -> None:
+    family_name, family, names = transfer_tasks(args)
+    library_dir = args.library or _latest_library(args.out)
+    steps, _ = _steps(args, config.TRANSFER_STEPS[args.preset], 1_000)
+    if steps <= 1_000 or steps % 1_000:
+        raise UsageError(f"transfer --steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
+
+    from sfjax import checkpoints
+    from sfjax.transfer import run_transfer
+
+    try:
+        _, meta = checkpoints.load_library(library_dir / "library")
+    except checkpoints.LibraryError as err:
+        raise UsageError(str(err))
+    run_dir = _run_dir(args, f"transfer-{family_name}-d{meta['config']['d']}")
+    start = time.perf_counter()
+    by_agent = run_transfer(library_dir / "library", family_name, family, names, steps, run_dir,
+                            progress=not args.no_progress)
+    final = ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+    print(f"transfer {family_name}: {len(by_agent)} agents x {meta['seeds']} seeds x {steps} steps in "
+          f"{time.perf_counter() - start:.0f} s; final greedy return {final}; written to {run_dir}")
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        {"library": library_command, "transfer": transfer_command}[args.command](args)
+    except UsageError as err:
+        print(f"sfjax: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

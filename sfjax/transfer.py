@@ -1,0 +1,112 @@
+"""Transfer by GPI: new task vectors w' on frozen phi and Psi, against a learner from scratch.
+
+Every agent of a library transfers, all seeds and tasks in one compiled program per feature
+kind. The agent gets only the task index and the reward: w' is fitted by L_r on its own
+transitions (Adam, the library's learning rate), and it acts by argmax_a max_j Psi_j(s, a)^T w'.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sfjax import checkpoints, config, losses, metrics, networks, plots
+from sfjax import tasks as tasks_lib
+from sfjax.buffer import Transition
+from sfjax.envs import reacher
+from sfjax.library import train_agents
+from sfjax.train import identity_mask
+
+SCRATCH = "from scratch"
+HELD_OUT_EPISODES = 10
+
+
+def transfer_config(lib_cfg: config.Config, steps: int, train: str) -> config.Config:
+    """The paper's transfer protocol: 1K random steps fill the buffer, then learning."""
+    return dataclasses.replace(lib_cfg, train=train, steps=steps, learning_starts=1_000,
+                               eval_every=1_000, buffer_size=steps)
+
+
+def random_transitions(key: jax.Array, episodes: int) -> Transition:
+    """Held-out transitions of a uniformly random policy: leaves of shape (episodes * T, ...)."""
+
+    def episode(key):
+        k_reset, k_act = jax.random.split(key)
+        actions = jax.random.randint(k_act, (reacher.EPISODE_LENGTH,), 0, reacher.NUM_ACTIONS)
+
+        def body(env, a):
+            nxt = reacher.step(env, a)
+            return nxt, (env.obs, nxt.obs)
+
+        _, (obs, next_obs) = jax.lax.scan(body, reacher.reset(k_reset), actions)
+        return obs, actions, next_obs
+
+    obs, actions, next_obs = jax.vmap(episode)(jax.random.split(key, episodes))
+    n = episodes * reacher.EPISODE_LENGTH
+    zeros = jnp.zeros(n, jnp.int32)
+    return Transition(obs.reshape(n, -1), actions.reshape(n), next_obs.reshape(n, -1), zeros, zeros * 0.0)
+
+
+def prediction_error(params: dict, cfg: config.Config, library: tasks_lib.Task, family: tasks_lib.Task,
+                     batch: Transition) -> jax.Array:
+    """Normalised squared error of phi^T w' against each task's reward, per task: (num_tasks,).
+
+    1 means no better than predicting the mean reward; 0 is a perfect fit.
+    """
+    phi = losses.transition_features(params, cfg, library, batch)
+    pred = phi @ params["w"].T  # (n, num_tasks)
+    true = jax.vmap(lambda o: tasks_lib.rewards(family, o))(batch.next_obs)
+    return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
+
+
+def run_transfer(library_dir: pathlib.Path, family_name: str, family: tasks_lib.Task, task_names: list[str],
+                 steps: int, run_dir: pathlib.Path, progress: bool = True) -> dict:
+    lib_params, meta = checkpoints.load_library(library_dir)
+    lib_cfg = checkpoints.config_from_meta(meta)
+    library = checkpoints.task_from_json(meta["tasks"])
+    seeds, n_tasks, n_skills = meta["seeds"], tasks_lib.num_tasks(family), tasks_lib.num_tasks(library)
+
+    cfg = transfer_config(lib_cfg, steps, train="w")
+    start = {}
+    for agent, p in lib_params.items():
+        d = networks.feature_dim(dataclasses.replace(cfg, features=config.AGENTS[agent][0]), n_skills)
+        start[agent] = {**p, "w": np.zeros((seeds, n_tasks, d), np.float32)}
+    gpi_mask = jnp.ones((n_tasks, n_skills), bool)
+    params, by_agent = train_agents(cfg, meta["agents"], seeds, library, family, gpi_mask, params=start,
+                                    desc=f"transfer {family_name}", progress=progress)
+
+    scratch_cfg = transfer_config(dataclasses.replace(lib_cfg, features="learnt"), steps, train="all")
+    _, scratch = train_agents(scratch_cfg, ["representation"], seeds, family, family, identity_mask(n_tasks),
+                              desc=f"{family_name} from scratch", progress=progress)
+    by_agent[SCRATCH] = scratch["representation"]
+
+    held_out = random_transitions(jax.random.PRNGKey(10_000), HELD_OUT_EPISODES)
+    for agent, p in params.items():
+        agent_cfg = dataclasses.replace(cfg, features=config.AGENTS[agent][0])
+        err = jax.jit(jax.vmap(lambda q: prediction_error(q, agent_cfg, library, family, held_out)))(p)
+        by_agent[agent]["reward_prediction_nmse"] = np.asarray(err)  # (seeds, num_tasks)
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    metrics.write_json(run_dir / "metrics.json", {"library": str(library_dir), "tasks": task_names, **by_agent})
+    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, task_names)
+    write_final_table(run_dir / "final_returns.csv", by_agent, task_names)
+    plots.plot_curves(by_agent, f"Transfer to the {family_name} tasks (library d = {lib_cfg.d})",
+                      run_dir / f"transfer_{family_name}.png")
+    return by_agent
+
+
+def write_final_table(path: pathlib.Path, by_agent: dict, task_names: list[str]) -> None:
+    """Final greedy return per agent and task (mean and 95% CI over seeds), and the NMSE."""
+    rows = ["agent,task,final_return_mean,final_return_ci95,reward_prediction_nmse_mean"]
+    for agent, m in by_agent.items():
+        final = np.asarray(m["eval_return"])[:, -1, :]  # (seeds, tasks)
+        mean, half = metrics.mean_ci(final, axis=0)
+        nmse = np.asarray(m.get("reward_prediction_nmse", np.full_like(final, np.nan))).mean(0)
+        for t, name in enumerate(task_names):
+            rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[t]:.4f}")
+        rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{metrics.mean_ci(final.mean(-1))[1]:.3f},{nmse.mean():.4f}")
+    path.write_text("\n".join(rows) + "\n")

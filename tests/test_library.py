@@ -1,0 +1,74 @@
+"""A short real library phase, shared by the tests below (it compiles once: about a minute)."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from sfjax import checkpoints, config, runner, tasks
+from sfjax.library import train_agents
+from sfjax.train import identity_mask, make_train
+
+LIB = tasks.family("library")
+MASK = identity_mask(5)
+# 8K steps, learning from 1K: enough for greedy returns to pull clear of the random agent
+CFG = config.Config(steps=8_000, eval_every=1_000, learning_starts=1_000, target_period=500, buffer_size=8_000)
+MARGIN = 3.0  # greedy return above the random agent's, per episode of T = 100 (measured: 5 to 8)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    return train_agents(CFG, ["representation"], 2, LIB, LIB, MASK, progress=False)
+
+
+def test_greedy_return_beats_random_agent(trained):
+    _, by_agent = trained
+    m = by_agent["representation"]
+    final = m["eval_return"][:, -2:].mean()  # last two evaluations, every seed and goal
+    assert final > m["random_return"].mean() + MARGIN
+    assert m["eval_return"].shape == (2, 8, 5) and m["episode_return"].shape == (2, 80)
+
+
+def test_seeds_differ(trained):
+    params, by_agent = trained
+    w = params["representation"]["w"]
+    assert not np.allclose(w[0], w[1])
+    assert not np.allclose(by_agent["representation"]["episode_return"][0], by_agent["representation"]["episode_return"][1])
+
+
+def test_every_task_is_trained(trained):
+    _, by_agent = trained
+    counts = np.bincount(by_agent["representation"]["episode_task"].ravel(), minlength=5)
+    assert np.all(counts > 0)
+
+
+def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
+    params, _ = trained
+    checkpoints.save_library(tmp_path / "library", params, CFG, "library", LIB, seeds=2)
+    restored, meta = checkpoints.load_library(tmp_path / "library")
+    assert meta["agents"] == ["representation"] and meta["seeds"] == 2
+    assert checkpoints.config_from_meta(meta) == CFG
+    jax.tree.map(np.testing.assert_array_equal, params, restored)
+    np.testing.assert_array_equal(checkpoints.task_from_json(meta["tasks"]).goal, LIB.goal)
+
+
+def test_missing_or_partial_library_is_named(tmp_path):
+    with pytest.raises(checkpoints.LibraryError, match="no skill library"):
+        checkpoints.load_library(tmp_path / "nothing")
+    (tmp_path / "broken").mkdir()
+    with pytest.raises(checkpoints.LibraryError, match="partial or corrupt"):
+        checkpoints.load_library(tmp_path / "broken")
+
+
+def test_seed_in_vmapped_batch_equals_seed_run_alone():
+    # the fixture's program again (a compilation-cache hit), then a batch of one seed
+    cfg = dataclasses.replace(CFG, steps=CFG.eval_every)
+    phase = make_train(cfg, LIB, LIB, MASK)
+    weights = runner.stack_weights([config.loss_weights("representation")])
+    keys = runner.seed_keys(2, 1)
+    _, batched = runner.run_phase(phase, cfg, weights, keys, progress=False)
+    _, alone = runner.run_phase(phase, cfg, weights, keys[:, 1:2], progress=False)
+    np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
+    np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
+    assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])

@@ -9,7 +9,11 @@ RUNS=${1:-runs}; shift || true
 FLAGS=("$@")
 mkdir -p "$RUNS"
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share one GPU
-sf() { local log=$1; shift; /usr/bin/time -f "$log wall %e s" python3 -m sfjax.run "$@" --out "$RUNS" --no-progress --force "${FLAGS[@]}" >"$RUNS/$log.log" 2>&1; }
+sf() {
+  local log=$1 t0; shift; t0=$(date +%s)
+  python3 -m sfjax.run "$@" --out "$RUNS" --no-progress --force "${FLAGS[@]}" >"$RUNS/$log.log" 2>&1
+  echo "$log: exit $?, wall $(( $(date +%s) - t0 )) s" | tee -a "$RUNS/$log.log"
+}
 start=$(date +%s)
 sf library-d32 library --agents all --d 32 &
 sf library-d8 library --agents representation,no-aux --d 8 &

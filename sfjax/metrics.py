@@ -30,7 +30,9 @@ def smooth_episodes(returns: np.ndarray, window: int) -> np.ndarray:
 def to_jsonable(obj):
     if isinstance(obj, dict):
         return {k: to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (np.ndarray, np.generic)):
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if hasattr(obj, "__array__"):  # numpy and jax arrays, numpy scalars
         return np.asarray(obj).tolist()
     return obj
 

@@ -78,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--library", type=pathlib.Path,
                     help="library run folder (default: the newest library-* folder under --out)")
     common(tr, "transfer")
+
+    fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
+    fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
+    fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
+    fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
     return parser
 
 
@@ -215,10 +220,35 @@ def transfer_command(args) -> None:
           f"{time.perf_counter() - start:.0f} s; final greedy return {final}; written to {run_dir}")
 
 
+FIGURES_LIBRARY = "python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper"
+
+
+def figures_command(args) -> None:
+    library_dir = args.library or args.out / "library-d8"
+    from sfjax import checkpoints
+
+    try:
+        params, meta = checkpoints.load_library(library_dir / "library")
+    except checkpoints.LibraryError as err:
+        raise UsageError(f"{err}; the figures need d = 8 libraries: {FIGURES_LIBRARY}")
+    missing = [a for a in ("representation", "no-aux") if a not in params]
+    if meta["config"]["d"] != 8 or missing:
+        raise UsageError(f"{library_dir} has d = {meta['config']['d']} and lacks {missing or 'nothing'}; "
+                         f"the figures need d = 8 libraries with and without auxiliary tasks: {FIGURES_LIBRARY}")
+    if not 0 <= args.seed < meta["seeds"]:
+        raise UsageError(f"--seed must lie in [0, {meta['seeds'] - 1}] for {library_dir}, got {args.seed}")
+    from sfjax.figures import make_figures
+
+    data = make_figures(params, meta, library_dir / "figures", seed=args.seed)
+    pairs = ", ".join(f"{a}: a{d['most_distant_pair'][0]}/a{d['most_distant_pair'][1]} "
+                      f"{d['action_distance'][d['most_distant_pair']]:.3f}" for a, d in data.items())
+    print(f"figures written to {library_dir / 'figures'}; largest action-feature distance {pairs}")
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        {"library": library_command, "transfer": transfer_command}[args.command](args)
+        {"library": library_command, "transfer": transfer_command, "figures": figures_command}[args.command](args)
     except UsageError as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2

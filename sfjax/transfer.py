@@ -8,6 +8,7 @@ transitions (Adam, the library's learning rate), and it acts by argmax_a max_j P
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 
 import jax
@@ -31,6 +32,7 @@ def transfer_config(lib_cfg: config.Config, steps: int, train: str) -> config.Co
                                eval_every=1_000, buffer_size=steps)
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def random_transitions(key: jax.Array, episodes: int) -> Transition:
     """Held-out transitions of a uniformly random policy: leaves of shape (episodes * T, ...)."""
 

@@ -1,0 +1,55 @@
+import jax
+import numpy as np
+import pytest
+
+from sfjax import checkpoints, figures, networks, run, tasks
+from sfjax.config import Config
+from sfjax.envs import reacher
+
+CFG = Config(d=8, hidden=16, aux_hidden=8)
+LIB = tasks.family("library")
+
+
+@pytest.fixture(scope="module")
+def untrained_library(tmp_path_factory):
+    """A d = 8 library of untrained networks, through the real save and load."""
+    path = tmp_path_factory.mktemp("lib") / "library-d8"
+    stacked = lambda key: jax.tree.map(lambda *x: np.stack(x), *[networks.init_params(k, CFG, 5, 5) for k in jax.random.split(key, 2)])
+    params = {"representation": stacked(jax.random.PRNGKey(0)), "no-aux": stacked(jax.random.PRNGKey(1))}
+    checkpoints.save_library(path / "library", params, CFG, "library", LIB, seeds=2)
+    return path
+
+
+def test_sweep_holds_other_variables_at_s0():
+    for var in range(4):
+        states = figures.sweep_states(var, 11)
+        others = np.delete(states, var, axis=1)
+        np.testing.assert_array_equal(others, 0.0)
+        assert states[0, var] == figures.SWEEP_RANGES[var][0] and states[-1, var] == figures.SWEEP_RANGES[var][1]
+
+
+def test_distance_matrix_is_symmetric_with_zero_diagonal():
+    params = networks.init_params(jax.random.PRNGKey(3), CFG, 5, 5)
+    states = jax.random.normal(jax.random.PRNGKey(4), (50, 4))
+    dist = figures.action_distance(params, CFG, states)
+    assert dist.shape == (reacher.NUM_ACTIONS, reacher.NUM_ACTIONS)
+    np.testing.assert_allclose(dist, dist.T, atol=1e-7)
+    np.testing.assert_array_equal(np.diag(dist), 0.0)
+    i, j = figures.most_distant_pair(dist)
+    assert i < j and dist[i, j] == dist.max()
+
+
+def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_library):
+    params, meta = checkpoints.load_library(untrained_library / "library")
+    out = untrained_library / "figures"
+    data = figures.make_figures(params, meta, out, seed=1, distance_episodes=4)
+    for name in ("figure5.png", "figure6.png", "figures.json"):
+        assert (out / name).stat().st_size > 1000
+    assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH
+    assert len(data["no-aux"]["trajectory_reward_true"]) == reacher.EPISODE_LENGTH
+    assert np.asarray(data["representation"]["task_vector"]).shape == (8,)
+
+
+def test_figures_command_names_the_missing_library(tmp_path, capsys):
+    assert run.main(["figures", "--out", str(tmp_path)]) == 2
+    assert "--d 8" in capsys.readouterr().err

@@ -22,6 +22,7 @@ echo "libraries done after $(( $(date +%s) - start )) s"
 sf transfer-goal-d32 transfer --family goal --library "$RUNS/library-d32" &
 sf transfer-speed-d32 transfer --family speed --library "$RUNS/library-d32" &
 sf transfer-speed-d8 transfer --family speed --library "$RUNS/library-d8" &
+python3 -m sfjax.run figures --library "$RUNS/library-d8" >"$RUNS/figures.log" 2>&1 &
 wait
 echo "protocol done after $(( $(date +%s) - start )) s"
 tail -n 3 "$RUNS"/*.log

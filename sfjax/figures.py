@@ -121,14 +121,15 @@ def plot_figure5(data: dict[str, dict], path: pathlib.Path) -> None:
         d = data[agent]
         for v, sweep in enumerate(d["sweep"]):
             ax = fig.add_subplot(grid[v // 2, 2 * c + v % 2])
-            ax.plot(sweep["values"], sweep["phi_mean_over_actions"], linewidth=1)
+            lines = ax.plot(sweep["values"], sweep["phi_mean_over_actions"], linewidth=1)
             ax.set_xlabel(f"{sweep['variable']} (others at s0 = 0)", fontsize=8)
             ax.set_ylim(-1.05, 1.05)
             if v == 0:
                 ax.set_title(f"{agent} ({AGENTS.get(agent, '')}): phi(s, .), mean over actions", fontsize=9, loc="left")
+                ax.legend(lines, [f"phi_{i}" for i in range(len(lines))], fontsize=6, ncol=2)
         w = np.asarray(d["task_vector"])
         ax_w = fig.add_subplot(grid[2, 2 * c:2 * c + 2])
-        ax_w.bar(np.arange(len(w)), w, color=["C3" if x < 0 else "C0" for x in w])
+        ax_w.bar(np.arange(len(w)), w, color=[f"C{i % 10}" for i in range(len(w))])  # colours of the lines above
         ax_w.set_xticks(np.arange(len(w)), [f"phi_{i}" for i in range(len(w))], fontsize=8)
         ax_w.set_ylabel("weight")
         ax_w.set_title(f"task vector w' of the speed task m = {tuple(d['speed_task'])} (least squares)", fontsize=9)

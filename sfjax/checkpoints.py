@@ -7,6 +7,7 @@ leading seed axis}) and ``meta`` (JSON: the config, the agents, the task family,
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 
 import jax
@@ -69,3 +70,61 @@ def load_library(path: pathlib.Path) -> tuple[dict, dict]:
 
 def config_from_meta(meta: dict) -> Config:
     return Config(**meta["config"])
+
+
+class RunCheckpoints:
+    """The whole training state of a phase (parameters, optimiser, target network, buffer, env
+    states, keys, step) and its metrics so far, saved atomically by orbax after each chunk.
+
+    ``meta`` (the config and what else must match) is stored beside; restoring under another
+    meta raises a LibraryError that names the differing fields.
+    """
+
+    def __init__(self, path: pathlib.Path, meta: dict):
+        self.path = pathlib.Path(path).absolute()
+        self.meta = json.loads(json.dumps(meta))  # as JSON will give it back
+        self.manager = ocp.CheckpointManager(
+            self.path, options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True),
+            item_names=("state", "history", "meta"),  # "metrics" is reserved by orbax
+        )
+
+    def latest_chunk(self) -> int | None:
+        return self.manager.latest_step()
+
+    @staticmethod
+    def _flat(tree) -> dict:
+        """Leaves by path, without the empty arrays orbax refuses (MJX data has some)."""
+        leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+        return {jax.tree_util.keystr(p): x for p, x in leaves if np.size(x) > 0}
+
+    @staticmethod
+    def _unflat(flat: dict, like):
+        paths, treedef = jax.tree_util.tree_flatten_with_path(like)
+        return jax.tree_util.tree_unflatten(treedef, [flat.get(jax.tree_util.keystr(p), x) for p, x in paths])
+
+    def save(self, chunk: int, state, metrics) -> None:
+        self.manager.save(chunk, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(self._flat(state)), history=ocp.args.StandardSave(self._flat(metrics)),
+            meta=ocp.args.JsonSave(self.meta)))
+        self.manager.wait_until_finished()
+
+    def restore(self, chunk: int, like_state, like_metrics):
+        try:
+            meta = self.manager.restore(chunk, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+        except Exception as err:
+            raise LibraryError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
+        diff = sorted(k for k in set(meta) | set(self.meta) if meta.get(k) != self.meta.get(k))
+        if diff:
+            detail = "; ".join(f"{k}: saved {meta.get(k)!r}, now {self.meta.get(k)!r}" for k in diff)
+            raise LibraryError(f"checkpoint {self.path} was written by an incompatible run ({detail})")
+        abstract = lambda tree: jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
+        try:
+            out = self.manager.restore(chunk, args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(abstract(self._flat(like_state))),
+                history=ocp.args.StandardRestore(abstract(self._flat(like_metrics)))))
+        except Exception as err:
+            raise LibraryError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
+        return self._unflat(out.state, like_state), self._unflat(out.history, like_metrics)
+
+    def close(self) -> None:
+        self.manager.close()

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import pathlib
 import sys
 import time
@@ -56,7 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="quick: minutes on a laptop CPU; paper: the paper's protocol (default: quick)")
         p.add_argument("--steps", type=_positive, help=f"environment steps of the {what} phase (default: the preset's)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
-        p.add_argument("--force", action="store_true", help="overwrite an existing run folder")
+        p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
+        p.add_argument("--resume", action="store_true",
+                       help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     lib = sub.add_parser("library", help="train the skill library of each agent and seed")
@@ -145,8 +148,13 @@ def _transfer_tasks(args) -> tuple[str, tasks.Task, list[str]]:
 
 def _run_dir(args, name: str) -> pathlib.Path:
     run_dir = args.out / name
-    if run_dir.exists() and any(run_dir.iterdir()) and not args.force:
-        raise UsageError(f"run folder {run_dir} exists; pass --force to overwrite it")
+    if args.force and args.resume:
+        raise UsageError("--force starts again and --resume continues: pass one of them")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if args.force:
+            shutil.rmtree(run_dir)
+        elif not args.resume:
+            raise UsageError(f"run folder {run_dir} exists; pass --resume to continue it or --force to start again")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -247,11 +255,20 @@ def figures_command(args) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from sfjax.checkpoints import LibraryError
+    from sfjax.runner import Interrupted, NumericalError
+
     try:
         {"library": library_command, "transfer": transfer_command, "figures": figures_command}[args.command](args)
-    except UsageError as err:
+    except (UsageError, LibraryError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2
+    except Interrupted as err:
+        print(f"sfjax: {err}; continue with --resume", file=sys.stderr)
+        return 130
+    except NumericalError as err:
+        print(f"sfjax: error: {err}", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -6,6 +6,9 @@ compiled program on the same batch axis; the driver only loops over chunks.
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
 from typing import Sequence
 
@@ -14,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from sfjax.checkpoints import RunCheckpoints
 from sfjax.config import Config, LossWeights
 from sfjax.train import ChunkMetrics, Phase, TrainState
 
@@ -28,6 +32,41 @@ def seed_keys(seeds: int, variants: int, base_seed: int = 0) -> jax.Array:
     return jnp.broadcast_to(keys, (variants, *keys.shape))
 
 
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived; the state was saved at the end of the chunk in flight."""
+
+
+class NumericalError(Exception):
+    """A NaN or Inf in the losses or parameters; the last good checkpoint is kept."""
+
+
+@contextlib.contextmanager
+def stop_requests():
+    """Turn SIGINT and SIGTERM into a flag read between chunks (the main thread only)."""
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    old = {sig: signal.signal(sig, lambda signum, _: received.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence[str]) -> None:
+    for what, tree in (("loss", metrics.losses), ("parameter", params)):
+        bad = np.zeros(metrics.losses.shape[:2], bool)
+        for leaf in jax.tree.leaves(tree):
+            leaf = np.asarray(leaf)
+            bad |= ~np.isfinite(leaf).reshape(*leaf.shape[:2], -1).all(-1)
+        if bad.any():
+            v, s = map(int, np.argwhere(bad)[0])
+            raise NumericalError(f"non-finite {what} by step {step} in seed {s} of {names[v]}; "
+                                 "the last good checkpoint is kept")
+
+
 def run_phase(
     phase: Phase,
     cfg: Config,
@@ -36,45 +75,68 @@ def run_phase(
     params: dict | None = None,
     desc: str = "train",
     progress: bool = True,
+    checkpoints: RunCheckpoints | None = None,
+    names: Sequence[str] = (),
 ) -> tuple[TrainState, dict]:
     """Run cfg.steps steps for keys of shape (variants, seeds, 2).
 
-    params, if given, has leading axes (variants, seeds). Returns the final state and the
-    metrics as numpy arrays with leading axes (variants, seeds).
+    params, if given, has leading axes (variants, seeds). With ``checkpoints`` the whole state
+    is saved after every chunk and a run resumes from the latest one. Returns the final state
+    and the metrics as numpy arrays with leading axes (variants, seeds).
     """
     variants, seeds = keys.shape[:2]
+    names = list(names) or [f"variant {v}" for v in range(variants)]
     init = jax.jit(jax.vmap(jax.vmap(phase.init)))
     state = init(keys) if params is None else init(keys, params)
     chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
+    n_chunks = cfg.steps // cfg.eval_every
+    shapes = jax.eval_shape(chunk, state, weights)[1]
+    history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
+    first = 0
+    if checkpoints is not None and checkpoints.latest_chunk() is not None:
+        first = checkpoints.latest_chunk()
+        state, history = checkpoints.restore(first, state, history)
+        history = jax.tree.map(np.asarray, history)
     agents = variants * seeds
-    chunks: list[ChunkMetrics] = []
-    bar = tqdm(total=cfg.steps, desc=desc, unit="step", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=cfg.steps, initial=first * cfg.eval_every, desc=desc, unit="step",
+               disable=not progress, dynamic_ncols=True)
     start = time.perf_counter()
     compile_s = 0.0
-    for i in range(cfg.steps // cfg.eval_every):
-        t0 = time.perf_counter()
-        state, metrics = chunk(state, weights)
-        metrics = jax.device_get(metrics)
-        if i == 0:
-            compile_s = time.perf_counter() - t0  # the first call compiles, then runs one chunk
-        chunks.append(metrics)
-        bar.update(cfg.eval_every)
-        done = (i + 1) * cfg.eval_every
-        bar.set_postfix(
-            agent_steps_s=f"{agents * done / (time.perf_counter() - start):,.0f}",
-            eval=f"{float(np.mean(metrics.eval_return[:, :, 0])):.1f}",
-        )
+    with stop_requests() as stop:
+        for i in range(first, n_chunks):
+            t0 = time.perf_counter()
+            state, metrics = chunk(state, weights)
+            metrics = jax.device_get(metrics)
+            if i == first:
+                compile_s = time.perf_counter() - t0  # the first call compiles, then runs one chunk
+            done = (i + 1) * cfg.eval_every
+            check_finite(metrics, state.params, done, names)
+            for store, new in zip(history, metrics):
+                store[i] = new
+            if checkpoints is not None:
+                checkpoints.save(i + 1, state, history)
+            bar.update(cfg.eval_every)
+            bar.set_postfix(
+                agent_steps_s=f"{agents * (done - first * cfg.eval_every) / (time.perf_counter() - start):,.0f}",
+                eval=f"{float(np.mean(metrics.eval_return[:, :, 0])):.1f}",
+            )
+            if stop and i + 1 < n_chunks:
+                bar.close()
+                saved = "saved" if checkpoints is not None else "not saved (no checkpoints)"
+                raise Interrupted(f"stopped by signal {stop[0]} at step {done}; state {saved}")
     bar.close()
     wall = time.perf_counter() - start
+    seq = lambda x: np.moveaxis(x, 0, 2)  # (chunks, V, S, ...) -> (V, S, chunks, ...)
+    merge = lambda x: seq(x).reshape(*x.shape[1:3], -1, *x.shape[4:])
     out = {
-        "episode_return": np.concatenate([c.episode_return for c in chunks], axis=2),
-        "episode_task": np.concatenate([c.episode_task for c in chunks], axis=2),
-        "losses": np.concatenate([c.losses for c in chunks], axis=2),
-        "eval_return": np.stack([c.eval_return[:, :, 0] for c in chunks], axis=2),
-        "random_return": np.stack([c.eval_return[:, :, 1] for c in chunks], axis=2),
-        "eval_steps": np.arange(1, len(chunks) + 1) * cfg.eval_every,
+        "episode_return": merge(history.episode_return),
+        "episode_task": merge(history.episode_task),
+        "losses": merge(history.losses),
+        "eval_return": seq(history.eval_return[:, :, :, 0]),
+        "random_return": seq(history.eval_return[:, :, :, 1]),
+        "eval_steps": np.arange(1, n_chunks + 1) * cfg.eval_every,
         "wall_s": wall,
         "first_chunk_s": compile_s,
-        "agent_steps_per_s": agents * cfg.steps / wall,
+        "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9),
     }
     return state, out

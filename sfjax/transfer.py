@@ -79,11 +79,13 @@ def run_transfer(library_dir: pathlib.Path, family_name: str, family: tasks_lib.
         start[agent] = {**p, "w": np.zeros((seeds, n_tasks, d), np.float32)}
     gpi_mask = jnp.ones((n_tasks, n_skills), bool)
     params, by_agent = train_agents(cfg, meta["agents"], seeds, library, family, gpi_mask, params=start,
-                                    desc=f"transfer {family_name}", progress=progress)
+                                    desc=f"transfer {family_name}", progress=progress,
+                                    state_dir=run_dir / "state" / "gpi")
 
     scratch_cfg = transfer_config(dataclasses.replace(lib_cfg, features="learnt"), steps, train="all")
     _, scratch = train_agents(scratch_cfg, ["representation"], seeds, family, family, identity_mask(n_tasks),
-                              desc=f"{family_name} from scratch", progress=progress)
+                              desc=f"{family_name} from scratch", progress=progress,
+                              state_dir=run_dir / "state" / "scratch")
     by_agent[SCRATCH] = scratch["representation"]
 
     held_out = random_transitions(jax.random.PRNGKey(10_000), HELD_OUT_EPISODES)

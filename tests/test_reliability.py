@@ -1,0 +1,134 @@
+"""Resume after SIGKILL, checkpoint integrity, numerical health, existing run folders."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sfjax import checkpoints, run
+from sfjax.runner import NumericalError, check_finite
+from sfjax.train import ChunkMetrics
+
+# child processes share one compilation cache, so only the first one compiles
+ENV = {**os.environ, "JAX_COMPILATION_CACHE_DIR": os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache"),
+       "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
+# the quick preset at 3000 steps: 2 chunks of 1500; learning starts at 2000, so the resumed chunk learns
+LIBRARY = [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
+           "--steps", "3000", "--no-progress"]
+
+
+def library_result(out):
+    metrics = json.loads((out / "library-d32" / "metrics.json").read_text())["representation"]
+    params, _ = checkpoints.load_library(out / "library-d32" / "library")
+    return metrics, params
+
+
+def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path):
+    ref, again, killed = tmp_path / "ref", tmp_path / "again", tmp_path / "killed"
+    subprocess.run(LIBRARY + ["--out", str(ref)], check=True, env=ENV, capture_output=True)
+    child = subprocess.Popen(LIBRARY + ["--out", str(killed)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first_checkpoint = killed / "library-d32" / "state" / "learnt" / "1"
+    deadline = time.time() + 300
+    while not first_checkpoint.exists() and child.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    assert child.poll() is None, "the run ended before it could be killed"
+    child.kill()
+    child.wait()
+    assert not (killed / "library-d32" / "library").exists()
+    subprocess.run(LIBRARY + ["--out", str(killed), "--resume"], check=True, env=ENV, capture_output=True)
+    subprocess.run(LIBRARY + ["--out", str(again)], check=True, env=ENV, capture_output=True)
+    (m_ref, p_ref), (m_res, p_res), (m_again, p_again) = map(library_result, (ref, killed, again))
+    for key in ("episode_return", "eval_return", "losses", "random_return"):
+        np.testing.assert_array_equal(m_res[key], m_ref[key])  # resumed == uninterrupted
+        np.testing.assert_array_equal(m_again[key], m_ref[key])  # determinism: same config and seed
+    for a, b, c in zip(*(jax_leaves(p) for p in (p_ref, p_res, p_again))):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+
+
+def jax_leaves(tree):
+    import jax
+
+    return jax.tree.leaves(tree)
+
+
+def small_state():
+    return {"w": jnp.arange(6.0).reshape(2, 3), "step": jnp.array(4, jnp.int32)}
+
+
+def test_checkpoint_from_an_incompatible_run_names_the_mismatch(tmp_path):
+    ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"config": {"d": 32}, "seeds": 2})
+    ckpt.save(1, small_state(), {"m": np.zeros(3)})
+    ckpt.close()
+    other = checkpoints.RunCheckpoints(tmp_path / "s", {"config": {"d": 8}, "seeds": 2})
+    with pytest.raises(checkpoints.LibraryError, match="incompatible.*config"):
+        other.restore(1, small_state(), {"m": np.zeros(3)})
+    same = checkpoints.RunCheckpoints(tmp_path / "s", {"config": {"d": 32}, "seeds": 2})
+    state, m = same.restore(1, small_state(), {"m": np.zeros(3)})
+    np.testing.assert_array_equal(state["w"], small_state()["w"])
+
+
+def test_corrupted_checkpoint_is_an_error_not_a_restart(tmp_path):
+    ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
+    ckpt.save(1, small_state(), {"m": np.zeros(3)})
+    ckpt.close()
+    for path in (tmp_path / "s" / "1" / "state").rglob("*"):
+        if path.is_file():
+            path.write_bytes(b"garbage")
+    again = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
+    assert again.latest_chunk() == 1
+    with pytest.raises(checkpoints.LibraryError, match="partial or corrupt"):
+        again.restore(1, small_state(), {"m": np.zeros(3)})
+
+
+def test_non_finite_values_name_step_seed_and_variant():
+    losses = np.zeros((2, 3, 4, 3), np.float32)
+    metrics = ChunkMetrics(np.zeros((2, 3, 4)), np.zeros((2, 3, 4)), losses, np.zeros((2, 3, 2, 5)))
+    params = {"w": np.zeros((2, 3, 5, 8), np.float32)}
+    check_finite(metrics, params, 1000, ["representation", "no-aux"])  # healthy: no error
+    losses[1, 2, 0, 1] = np.nan
+    with pytest.raises(NumericalError, match="loss by step 1000 in seed 2 of no-aux"):
+        check_finite(metrics, params, 1000, ["representation", "no-aux"])
+    losses[:] = 0
+    params["w"][0, 1, 3, 3] = np.inf
+    with pytest.raises(NumericalError, match="parameter by step 1000 in seed 1 of representation"):
+        check_finite(metrics, params, 1000, ["representation", "no-aux"])
+
+
+def test_existing_run_folder_needs_resume_or_force(tmp_path, capsys):
+    (tmp_path / "library-d32").mkdir()
+    (tmp_path / "library-d32" / "keep.txt").write_text("precious")
+    assert run.main(["library", "--out", str(tmp_path)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert (tmp_path / "library-d32" / "keep.txt").read_text() == "precious"
+    assert run.main(["library", "--out", str(tmp_path), "--resume", "--force"]) == 2
+
+
+def test_unwritable_output_folder(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert run.main(["library", "--out", str(blocker / "sub")]) == 2
+    assert "cannot create output folder" in capsys.readouterr().err
+
+
+def test_sigterm_saves_the_chunk_in_flight_and_exits(tmp_path):
+    three_chunks = LIBRARY[:-2] + ["4500", "--no-progress"]  # the same compiled chunk, one more of it
+    child = subprocess.Popen(three_chunks + ["--out", str(tmp_path)], env=ENV, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    state = tmp_path / "library-d32" / "state" / "learnt"
+    deadline = time.time() + 300
+    while not (state / "1").exists() and child.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=300)
+    assert child.returncode == 130, err
+    assert "--resume" in err
+    assert (state / "2").exists()  # the chunk in flight when the signal came was saved
+    assert not (tmp_path / "library-d32" / "library").exists()

@@ -15,6 +15,7 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
 from sfjax.checkpoints import RunCheckpoints
@@ -24,6 +25,18 @@ from sfjax.train import ChunkMetrics, Phase, TrainState
 
 def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
     return jax.tree.map(lambda *xs: jnp.asarray(xs, jnp.float32), *weights)
+
+
+def seed_sharding(seeds: int) -> NamedSharding | None:
+    """Shard the seed axis (axis 1 of (variants, seeds, ...)) over every device JAX sees.
+
+    Seeds are independent, so the sharded program needs no communication and computes what one
+    device would. With one device, or seeds not divisible by the device count, None (one device).
+    """
+    devices = jax.devices()
+    if len(devices) == 1 or seeds % len(devices):
+        return None
+    return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec(None, "seed"))
 
 
 def seed_keys(seeds: int, variants: int, base_seed: int = 0) -> jax.Array:
@@ -86,6 +99,9 @@ def run_phase(
     """
     variants, seeds = keys.shape[:2]
     names = list(names) or [f"variant {v}" for v in range(variants)]
+    sharding = seed_sharding(seeds)
+    if sharding is not None:
+        keys, params = jax.device_put((keys, params), sharding)
     init = jax.jit(jax.vmap(jax.vmap(phase.init)))
     state = init(keys) if params is None else init(keys, params)
     chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)

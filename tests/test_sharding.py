@@ -1,0 +1,27 @@
+"""Seeds sharded over two (forced host) devices compute what one device computes."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from test_reliability import ENV, LIBRARY
+
+CHECK = ("from sfjax import run, runner; import sys; "
+         "print('devices', len(runner.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
+
+
+def test_two_devices_match_one(tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    subprocess.run(LIBRARY + ["--out", str(one)], check=True, env=ENV, capture_output=True)
+    env2 = {**ENV, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    out = subprocess.run([sys.executable, "-c", CHECK, *LIBRARY[3:], "--out", str(two)], check=True, env=env2,
+                         capture_output=True, text=True)
+    assert "devices 2" in out.stdout
+    a, b = (json.loads((p / "library-d32" / "metrics.json").read_text())["representation"] for p in (one, two))
+    np.testing.assert_array_equal(a["episode_return"], b["episode_return"])
+    # the per-device program fuses reductions differently: equal up to float32 rounding
+    np.testing.assert_allclose(a["losses"], b["losses"], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(a["eval_return"], b["eval_return"], atol=0.05)

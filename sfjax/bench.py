@@ -1,0 +1,150 @@
+"""Benchmark (never a test): ``python -m sfjax.bench [--seeds 1 10 40] [--envs 1 40 1000]``.
+
+Prints one table and writes it as JSON to results/bench-<device>.json:
+- env step: microseconds per action (2 substeps) at each vmapped env count;
+- library phase: agent-steps/s (seeds x steps / wall, compile excluded) and compile time;
+- a reference loop written the usual way: Python steps native MuJoCo and calls a jitted
+  per-step update of the same agent, one seed; and the ratio to the compiled phase;
+- bytes per agent of the training state (replay buffer, parameters, optimiser state).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import platform
+import subprocess
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import optax
+
+from sfjax import buffer as buffer_lib
+from sfjax import config, losses, runner, tasks
+from sfjax.envs import reacher
+from sfjax.train import identity_mask, make_optimizer, make_train
+
+LIB = tasks.family("library")
+
+
+def env_step_us(n: int, actions: int = 200) -> float:
+    states = jax.vmap(reacher.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    acts = jax.random.randint(jax.random.PRNGKey(1), (actions, n), 0, reacher.NUM_ACTIONS)
+    run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (jax.vmap(reacher.step)(s, a), None), s, acts)[0].obs)
+    run(states).block_until_ready()
+    t0 = time.perf_counter()
+    run(states).block_until_ready()
+    return (time.perf_counter() - t0) / actions * 1e6
+
+
+def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
+    """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase."""
+    cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
+    phase = make_train(cfg, LIB, LIB, identity_mask(5))
+    weights = runner.stack_weights([config.loss_weights("representation")])
+    state = jax.jit(jax.vmap(jax.vmap(phase.init)))(runner.seed_keys(seeds, 1))
+    nbytes = lambda tree: sum(x.nbytes for x in jax.tree.leaves(tree)) // seeds
+    memory = {"buffer": nbytes(state.buffer), "params": nbytes(state.params) * 2,  # with the target copy
+              "optimizer": nbytes(state.opt_state)}
+    chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
+    t0 = time.perf_counter()
+    compiled = chunk.lower(state, weights).compile()
+    compile_s = time.perf_counter() - t0
+    state, m = compiled(state, weights)
+    jax.block_until_ready(m)
+    t0 = time.perf_counter()
+    state, m = compiled(state, weights)
+    jax.block_until_ready(m)
+    return seeds * steps / (time.perf_counter() - t0), compile_s, memory
+
+
+def reference_rate(steps: int) -> float:
+    """One seed, the usual way: native MuJoCo in Python, a jitted update per step."""
+    cfg = config.Config(learning_starts=0)
+    model = reacher.mj_model()
+    data = mujoco.MjData(model)
+    from sfjax import networks
+
+    params = networks.init_params(jax.random.PRNGKey(0), cfg, 5, 5)
+    opt = make_optimizer(cfg, params)
+    opt_state, buf = opt.init(params), buffer_lib.init(cfg.buffer_size, reacher.OBS_DIM)
+    weights = config.loss_weights("representation")
+
+    @jax.jit
+    def act(params, obs, task, key):
+        psi = networks.successor_features(params, cfg, 5, obs)
+        q = networks.gpi_values(psi, params["w"][task], identity_mask(5)[task])
+        k1, k2 = jax.random.split(key)
+        return jnp.where(jax.random.uniform(k1) < cfg.epsilon, jax.random.randint(k2, (), 0, 9), jnp.argmax(q))
+
+    @jax.jit
+    def update(params, target, opt_state, buf, transition, key):
+        buf = buffer_lib.add(buf, transition)
+        batch = buffer_lib.sample(buf, key, cfg.batch_size)
+        grads, _ = jax.grad(losses.total_loss, has_aux=True)(params, target, batch, cfg, weights, LIB)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, buf
+
+    task_of = jax.jit(lambda o: tasks.rewards(LIB, o))
+    key = jax.random.PRNGKey(1)
+    obs = np.asarray(reacher.observe(jnp.asarray(data.qpos), jnp.asarray(data.qvel)))
+
+    def one_step(params, opt_state, buf, obs, key):
+        key, k_act, k_up = jax.random.split(key, 3)
+        a = int(act(params, obs, 0, k_act))
+        data.ctrl[:] = reacher.ACTIONS[a]
+        mujoco.mj_step(model, data, reacher.SUBSTEPS)
+        nxt = np.concatenate([[(data.qpos[0] + np.pi) % (2 * np.pi) - np.pi, data.qpos[1]], data.qvel / 10])
+        r = float(task_of(nxt)[0])
+        tr = buffer_lib.Transition(jnp.asarray(obs, jnp.float32), jnp.int32(a), jnp.asarray(nxt, jnp.float32),
+                                   jnp.int32(0), jnp.float32(r))
+        params, opt_state, buf = update(params, params, opt_state, buf, tr, k_up)
+        return params, opt_state, buf, nxt.astype(np.float32), key
+
+    for _ in range(20):  # compile and warm up
+        params, opt_state, buf, obs, key = one_step(params, opt_state, buf, obs, key)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        params, opt_state, buf, obs, key = one_step(params, opt_state, buf, obs, key)
+    jax.block_until_ready(params)
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 10, 40])
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 40, 1000])
+    parser.add_argument("--steps", type=int, default=1000, help="steps per timed chunk (a multiple of 100)")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
+    args = parser.parse_args()
+    device = jax.devices()[0].device_kind
+    rows = {"device": device, "machine": platform.node(), "jax": jax.__version__,
+            "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()}
+    rows["env_step_us"] = {n: env_step_us(n) for n in args.envs}
+    rows["library"] = {}
+    for s in args.seeds:
+        rate, compile_s, memory = library_rate(s, args.steps)
+        rows["library"][s] = {"agent_steps_per_s": rate, "compile_s": compile_s, "bytes_per_agent": memory}
+    rows["reference_loop_agent_steps_per_s"] = reference_rate(args.steps)
+    ref = rows["reference_loop_agent_steps_per_s"]
+    print(f"device: {device}, commit {rows['commit']}")
+    for n, us in rows["env_step_us"].items():
+        print(f"env step, {n:5d} envs: {us:10.0f} us per action")
+    for s, r in rows["library"].items():
+        print(f"library phase, {s:4d} seeds: {r['agent_steps_per_s']:10.0f} agent-steps/s "
+              f"({r['agent_steps_per_s'] / ref:6.1f}x the reference loop), compile {r['compile_s']:.0f} s, "
+              f"{sum(r['bytes_per_agent'].values()) / 2**20:.1f} MiB per agent {r['bytes_per_agent']}")
+    print(f"reference loop (native MuJoCo + jitted update, 1 seed): {ref:.0f} agent-steps/s")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"bench-{device.replace(' ', '_')}.json"
+    path.write_text(json.dumps(rows, indent=1))
+    print(f"written to {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -72,6 +72,10 @@ def config_from_meta(meta: dict) -> Config:
     return Config(**meta["config"])
 
 
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
 class RunCheckpoints:
     """The whole training state of a phase (parameters, optimiser, target network, buffer, env
     states, keys, step) and its metrics so far, saved atomically by orbax after each chunk.
@@ -93,14 +97,23 @@ class RunCheckpoints:
 
     @staticmethod
     def _flat(tree) -> dict:
-        """Leaves by path, without the empty arrays orbax refuses (MJX data has some)."""
+        """Leaves by path, typed PRNG keys as their raw data, without the empty arrays orbax
+        refuses (MJX data has some)."""
         leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
-        return {jax.tree_util.keystr(p): x for p, x in leaves if np.size(x) > 0}
+        raw = lambda x: jax.random.key_data(x) if _is_key(x) else x
+        return {jax.tree_util.keystr(p): raw(x) for p, x in leaves if np.size(x) > 0}
 
     @staticmethod
     def _unflat(flat: dict, like):
         paths, treedef = jax.tree_util.tree_flatten_with_path(like)
-        return jax.tree_util.tree_unflatten(treedef, [flat.get(jax.tree_util.keystr(p), x) for p, x in paths])
+
+        def leaf(path, x):
+            saved = flat.get(jax.tree_util.keystr(path))
+            if saved is None:
+                return x
+            return jax.random.wrap_key_data(saved, impl=jax.random.key_impl(x)) if _is_key(x) else saved
+
+        return jax.tree_util.tree_unflatten(treedef, [leaf(p, x) for p, x in paths])
 
     def save(self, chunk: int, state, metrics) -> None:
         self.manager.save(chunk, args=ocp.args.Composite(

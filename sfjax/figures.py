@@ -186,7 +186,7 @@ def make_figures(lib_params: dict, meta: dict, out_dir: pathlib.Path, seed: int 
         if agent in lib_params:
             p = jax.tree.map(lambda x: jnp.asarray(x[seed]), lib_params[agent])
             data[agent] = figure_data(p, dataclasses.replace(cfg, features="learnt"), library,
-                                      jax.random.PRNGKey(seed), distance_episodes)
+                                      jax.random.key(seed), distance_episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_figure5(data, out_dir / "figure5.png")
     plot_figure6(data, out_dir / "figure6.png")

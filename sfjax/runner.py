@@ -41,7 +41,7 @@ def seed_sharding(seeds: int) -> NamedSharding | None:
 
 def seed_keys(seeds: int, variants: int, base_seed: int = 0) -> jax.Array:
     """Seed s of every variant gets the same key, so variants differ only by their weights."""
-    keys = jax.random.split(jax.random.PRNGKey(base_seed), seeds)
+    keys = jax.random.split(jax.random.key(base_seed), seeds)
     return jnp.broadcast_to(keys, (variants, *keys.shape))
 
 
@@ -91,7 +91,7 @@ def run_phase(
     checkpoints: RunCheckpoints | None = None,
     names: Sequence[str] = (),
 ) -> tuple[TrainState, dict]:
-    """Run cfg.steps steps for keys of shape (variants, seeds, 2).
+    """Run cfg.steps steps for typed PRNG keys of shape (variants, seeds).
 
     params, if given, has leading axes (variants, seeds). With ``checkpoints`` the whole state
     is saved after every chunk and a run resumes from the latest one. Returns the final state

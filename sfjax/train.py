@@ -137,11 +137,13 @@ def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, ski
         def run(key, task, epsilon):
             k_reset, k_steps = jax.random.split(key)
 
-            def body(env, k):
-                env = reacher.step(env, policy_action(params, env.obs, task, k, epsilon))
-                return env, tasks_lib.reward(task_at(task), env.obs)
+            def body(carry, _):
+                env, key = carry
+                key, k_act = jax.random.split(key)
+                env = reacher.step(env, policy_action(params, env.obs, task, k_act, epsilon))
+                return (env, key), tasks_lib.reward(task_at(task), env.obs)
 
-            _, rewards = jax.lax.scan(body, reacher.reset(k_reset), jax.random.split(k_steps, T))
+            _, rewards = jax.lax.scan(body, (reacher.reset(k_reset), k_steps), None, T)
             return rewards.sum()
 
         eps = jnp.array([0.0, 1.0])

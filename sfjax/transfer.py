@@ -88,7 +88,7 @@ def run_transfer(library_dir: pathlib.Path, family_name: str, family: tasks_lib.
                               state_dir=run_dir / "state" / "scratch")
     by_agent[SCRATCH] = scratch["representation"]
 
-    held_out = random_transitions(jax.random.PRNGKey(10_000), HELD_OUT_EPISODES)
+    held_out = random_transitions(jax.random.key(10_000), HELD_OUT_EPISODES)
     for agent, p in params.items():
         agent_cfg = dataclasses.replace(cfg, features=config.AGENTS[agent][0])
         err = jax.jit(jax.vmap(lambda q: prediction_error(q, agent_cfg, library, family, held_out)))(p)

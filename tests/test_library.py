@@ -72,3 +72,13 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
     np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
     np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])
+
+
+def test_no_prng_key_is_reused():
+    cfg = dataclasses.replace(CFG, steps=CFG.eval_every)
+    phase = make_train(cfg, LIB, LIB, MASK)
+    weights = runner.stack_weights([config.loss_weights("representation")])
+    with jax.debug_key_reuse(True):
+        with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
+            jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))
+        runner.run_phase(phase, cfg, weights, runner.seed_keys(2, 1), progress=False)

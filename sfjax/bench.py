@@ -11,7 +11,6 @@ Prints one table and writes it as JSON to results/bench-<device>.json:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import pathlib
 import platform
@@ -25,7 +24,7 @@ import numpy as np
 import optax
 
 from sfjax import buffer as buffer_lib
-from sfjax import config, losses, runner, tasks
+from sfjax import config, losses, networks, runner, tasks
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_optimizer, make_train
 
@@ -68,8 +67,6 @@ def reference_rate(steps: int) -> float:
     cfg = config.Config(learning_starts=0)
     model = reacher.mj_model()
     data = mujoco.MjData(model)
-    from sfjax import networks
-
     params = networks.init_params(jax.random.PRNGKey(0), cfg, 5, 5)
     opt = make_optimizer(cfg, params)
     opt_state, buf = opt.init(params), buffer_lib.init(cfg.buffer_size, reacher.OBS_DIM)

@@ -7,7 +7,6 @@ names it and exit code 2.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import shutil

@@ -1,7 +1,6 @@
 """Seeds sharded over two (forced host) devices compute what one device computes."""
 
 import json
-import os
 import subprocess
 import sys
 

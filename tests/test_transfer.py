@@ -1,4 +1,3 @@
-import dataclasses
 import json
 
 import jax
@@ -10,7 +9,6 @@ import pytest
 from sfjax import losses, networks, run, tasks, train
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
-from sfjax.envs import reacher
 
 LIB = tasks.family("library")
 

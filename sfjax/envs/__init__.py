@@ -1,1 +1,1 @@
-from sfjax.envs import reacher
+"""Environments: the MJX Reacher."""

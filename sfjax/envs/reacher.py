@@ -13,7 +13,9 @@ fingertip by centimetres per action (``../shared/NOTES.md``), so we keep RK4.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import pathlib
 
 import jax
@@ -21,7 +23,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
+
+with contextlib.redirect_stdout(io.StringIO()):  # MJX prints "Failed to import warp" without its optional GPU backend
+    from mujoco import mjx
 
 XML_PATH = pathlib.Path(__file__).with_name("reacher.xml")
 SUBSTEPS = 2

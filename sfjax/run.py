@@ -172,6 +172,11 @@ def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
     return steps, eval_every
 
 
+def _final_returns(by_agent: dict) -> str:
+    """The last greedy evaluation of each agent, averaged over seeds and tasks."""
+    return ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+
+
 def library_command(args) -> None:
     agents = list(config.AGENTS) if args.agents == "all" else [a.strip() for a in args.agents.split(",")]
     unknown = [a for a in agents if a not in config.AGENTS]
@@ -191,10 +196,9 @@ def library_command(args) -> None:
 
     start = time.perf_counter()
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress)
-    final = ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
-          f"final greedy return {final}; random agent {random_ref:.1f}; written to {run_dir}")
+          f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
 
 
 def _latest_library(out: pathlib.Path) -> pathlib.Path:
@@ -215,16 +219,15 @@ def transfer_command(args) -> None:
     from sfjax.transfer import run_transfer
 
     try:
-        _, meta = checkpoints.load_library(library_dir / "library")
+        lib_params, meta = checkpoints.load_library(library_dir / "library")
     except checkpoints.LibraryError as err:
         raise UsageError(str(err))
     run_dir = _run_dir(args, f"transfer-{family_name}-d{meta['config']['d']}")
     start = time.perf_counter()
-    by_agent = run_transfer(library_dir / "library", family_name, family, names, steps, run_dir,
-                            progress=not args.no_progress)
-    final = ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+    by_agent = run_transfer(lib_params, meta, library_dir / "library", family_name, family, names, steps,
+                            run_dir, progress=not args.no_progress)
     print(f"transfer {family_name}: {len(by_agent)} agents x {meta['seeds']} seeds x {steps} steps in "
-          f"{time.perf_counter() - start:.0f} s; final greedy return {final}; written to {run_dir}")
+          f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
 
 FIGURES_LIBRARY = "python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper"

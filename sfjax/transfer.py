@@ -65,18 +65,18 @@ def prediction_error(params: dict, cfg: config.Config, library: tasks_lib.Task, 
     return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
 
 
-def run_transfer(library_dir: pathlib.Path, family_name: str, family: tasks_lib.Task, task_names: list[str],
-                 steps: int, run_dir: pathlib.Path, progress: bool = True) -> dict:
-    lib_params, meta = checkpoints.load_library(library_dir)
+def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family_name: str,
+                 family: tasks_lib.Task, task_names: list[str], steps: int, run_dir: pathlib.Path,
+                 progress: bool = True) -> dict:
+    """Transfer every agent of a library loaded by checkpoints.load_library from library_dir."""
     lib_cfg = checkpoints.config_from_meta(meta)
     library = checkpoints.task_from_json(meta["tasks"])
     seeds, n_tasks, n_skills = meta["seeds"], tasks_lib.num_tasks(family), tasks_lib.num_tasks(library)
 
     cfg = transfer_config(lib_cfg, steps, train="w")
-    start = {}
-    for agent, p in lib_params.items():
-        d = networks.feature_dim(dataclasses.replace(cfg, features=config.AGENTS[agent][0]), n_skills)
-        start[agent] = {**p, "w": np.zeros((seeds, n_tasks, d), np.float32)}
+    agent_cfgs = {agent: dataclasses.replace(cfg, features=config.AGENTS[agent][0]) for agent in lib_params}
+    start = {agent: {**p, "w": np.zeros((seeds, n_tasks, networks.feature_dim(agent_cfgs[agent], n_skills)), np.float32)}
+             for agent, p in lib_params.items()}
     gpi_mask = jnp.ones((n_tasks, n_skills), bool)
     params, by_agent = train_agents(cfg, meta["agents"], seeds, library, family, gpi_mask, params=start,
                                     desc=f"transfer {family_name}", progress=progress,
@@ -90,7 +90,7 @@ def run_transfer(library_dir: pathlib.Path, family_name: str, family: tasks_lib.
 
     held_out = random_transitions(jax.random.key(10_000), HELD_OUT_EPISODES)
     for agent, p in params.items():
-        agent_cfg = dataclasses.replace(cfg, features=config.AGENTS[agent][0])
+        agent_cfg = agent_cfgs[agent]
         err = jax.jit(jax.vmap(lambda q: prediction_error(q, agent_cfg, library, family, held_out)))(p)
         by_agent[agent]["reward_prediction_nmse"] = np.asarray(err)  # (seeds, num_tasks)
 

@@ -1,8 +1,11 @@
 """Benchmark (never a test): ``python -m sfjax.bench [--seeds 1 10 40] [--envs 1 40 1000]``.
 
-Prints one table and writes it as JSON to results/bench-<device>.json:
+Prints one table and writes it as JSON to results/bench-<device>.json (rewritten after each row,
+so a run cut short keeps what it measured):
 - env step: microseconds per action (2 substeps) at each vmapped env count;
-- library phase: agent-steps/s (seeds x steps / wall, compile excluded) and compile time;
+- library phase: agent-steps/s (seeds x steps / wall, compile excluded) and compile time, with the
+  paper's evaluation cadence (a greedy evaluation every 5K steps) inside the timed chunk;
+- the gradient step alone (no env, no acting) at each seed count, which splits an iteration's cost;
 - a reference loop written the usual way: Python steps native MuJoCo and calls a jitted
   per-step update of the same agent, one seed; and the ratio to the compiled phase;
 - bytes per agent of the training state (replay buffer, parameters, optimiser state).
@@ -41,8 +44,44 @@ def env_step_us(n: int, actions: int = 200) -> float:
     return (time.perf_counter() - t0) / actions * 1e6
 
 
+def update_us(seeds: int, reps: int = 500) -> float:
+    """Microseconds per gradient step of the representation agent alone, vmapped over seeds,
+    on a full buffer of random transitions."""
+    cfg = config.Config(learning_starts=0, buffer_size=10_000)
+    weights = config.loss_weights("representation")
+    opt = make_optimizer(cfg, networks.init_params(jax.random.key(0), cfg, 5, 5))
+
+    def init(key):
+        k_params, k_obs = jax.random.split(key)
+        params = networks.init_params(k_params, cfg, 5, 5)
+        obs = jax.random.uniform(k_obs, (cfg.buffer_size, reacher.OBS_DIM), minval=-1, maxval=1)
+        i = jnp.arange(cfg.buffer_size)
+        data = buffer_lib.Transition(obs, i % reacher.NUM_ACTIONS, obs[::-1], i % 5, obs[:, 0])
+        buf = buffer_lib.Buffer(data, jnp.int32(0), jnp.int32(cfg.buffer_size))
+        return params, opt.init(params), buf
+
+    def update(carry, key):
+        params, opt_state, buf = carry
+        batch = buffer_lib.sample(buf, key, cfg.batch_size)
+        grads, _ = jax.grad(losses.total_loss, has_aux=True)(params, params, batch, cfg, weights, LIB)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state, buf), None
+
+    def run(carry, key):
+        step = lambda c, k: jax.vmap(update)(c, jax.random.split(k, seeds))
+        return jax.lax.scan(step, carry, jax.random.split(key, reps))[0][0]
+
+    carry = jax.vmap(init)(jax.random.split(jax.random.key(1), seeds))
+    compiled = jax.jit(run).lower(carry, jax.random.key(2)).compile()
+    jax.block_until_ready(compiled(carry, jax.random.key(3)))
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(carry, jax.random.key(4)))
+    return (time.perf_counter() - t0) / reps * 1e6
+
+
 def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
-    """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase."""
+    """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase:
+    one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, LIB, LIB, identity_mask(5))
     weights = runner.stack_weights([config.loss_weights("representation")])
@@ -116,18 +155,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 10, 40])
     parser.add_argument("--envs", type=int, nargs="+", default=[1, 40, 1000])
-    parser.add_argument("--steps", type=int, default=1000, help="steps per timed chunk (a multiple of 100)")
+    parser.add_argument("--steps", type=int, default=5000,
+                        help="steps per timed chunk, one evaluation included (a multiple of 100; the paper's cadence is 5000)")
+    parser.add_argument("--reference-steps", type=int, default=1000, help="steps of the reference loop")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
     args = parser.parse_args()
     device = jax.devices()[0].device_kind
     rows = {"device": device, "machine": platform.node(), "jax": jax.__version__,
             "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()}
-    rows["env_step_us"] = {n: env_step_us(n) for n in args.envs}
-    rows["library"] = {}
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"bench-{device.replace(' ', '_')}.json"
+    save = lambda: path.write_text(json.dumps(rows, indent=1))
+    rows["env_step_us"], rows["library"] = {}, {}
+    for n in args.envs:
+        rows["env_step_us"][n] = env_step_us(n)
+        save()
+    rows["reference_loop_agent_steps_per_s"] = reference_rate(args.reference_steps)
+    save()
     for s in args.seeds:
         rate, compile_s, memory = library_rate(s, args.steps)
-        rows["library"][s] = {"agent_steps_per_s": rate, "compile_s": compile_s, "bytes_per_agent": memory}
-    rows["reference_loop_agent_steps_per_s"] = reference_rate(args.steps)
+        rows["library"][s] = {"agent_steps_per_s": rate, "compile_s": compile_s, "bytes_per_agent": memory,
+                              "update_alone_us": update_us(s)}
+        save()
     ref = rows["reference_loop_agent_steps_per_s"]
     print(f"device: {device}, commit {rows['commit']}")
     for n, us in rows["env_step_us"].items():
@@ -135,11 +184,9 @@ def main() -> None:
     for s, r in rows["library"].items():
         print(f"library phase, {s:4d} seeds: {r['agent_steps_per_s']:10.0f} agent-steps/s "
               f"({r['agent_steps_per_s'] / ref:6.1f}x the reference loop), compile {r['compile_s']:.0f} s, "
+              f"gradient step alone {r['update_alone_us']:.0f} us, "
               f"{sum(r['bytes_per_agent'].values()) / 2**20:.1f} MiB per agent {r['bytes_per_agent']}")
     print(f"reference loop (native MuJoCo + jitted update, 1 seed): {ref:.0f} agent-steps/s")
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / f"bench-{device.replace(' ', '_')}.json"
-    path.write_text(json.dumps(rows, indent=1))
     print(f"written to {path}")
 
 

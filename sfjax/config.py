@@ -63,13 +63,14 @@ class Config:
     buffer_size: int = 100_000
     eval_every: int = 5_000
     eval_episodes: int = 4
-    # which parts learn: "all" (library phase, or a learner from scratch) or "w" (transfer)
+    # which parts learn: "all" (library phase, or a learner from scratch), "w" (transfer), or
+    # "finetune" (transfer that also trains one new skill per task: networks.new_skills_from)
     train: str = "all"
 
     def __post_init__(self):
         checks = {
             "features": self.features in ("learnt", "reward"),
-            "train": self.train in ("all", "w"),
+            "train": self.train in ("all", "w", "finetune"),
             "d": self.d > 0,
             "steps": self.steps > 0,
             "batch_size": self.batch_size > 0,

@@ -44,23 +44,34 @@ def forced_bellman_target(phi: jax.Array, psi_next: jax.Array, w: jax.Array, gam
 
 
 def sf_loss(params, target_params, cfg, num_skills, phi, batch, weights) -> jax.Array:
-    """L_SF: Q-learning on the successor features of every skill, on every transition."""
-    psi = networks.successor_features(params, cfg, num_skills, batch.obs, weights.detach)
+    """L_SF: Q-learning on the successor features of every trained skill, on every transition.
+
+    The library phase trains the library's skills, each with its own w_j; fine-tuning trains the
+    new skills alone, each with its new task's w'.
+    """
+    if cfg.train == "finetune":
+        sf = lambda p, obs, detach=1.0: networks.new_successor_features(p, cfg, num_skills, obs)
+        w = params["w"]
+    else:
+        sf = lambda p, obs, detach=1.0: networks.successor_features(p, cfg, num_skills, obs, detach)
+        w = params["w"][:num_skills]
+    psi = sf(params, batch.obs, weights.detach)
     psi_sa = jnp.take_along_axis(psi, batch.action[:, None, None, None], axis=2)[:, :, 0]
-    psi_next = networks.successor_features(target_params, cfg, num_skills, batch.next_obs)
-    w = jax.lax.stop_gradient(params["w"][:num_skills])
-    target = jax.lax.stop_gradient(forced_bellman_target(phi, psi_next, w, cfg.gamma))
+    psi_next = sf(target_params, batch.next_obs)
+    target = jax.lax.stop_gradient(forced_bellman_target(phi, psi_next, jax.lax.stop_gradient(w), cfg.gamma))
     return jnp.mean(jnp.sum((target - psi_sa) ** 2, axis=-1))
 
 
 def total_loss(params, target_params, batch, cfg: Config, weights: LossWeights, library: tasks_lib.Task):
-    """Returns (L, [L_r, L_aux, L_SF]). A transfer phase (cfg.train == "w") needs L_r alone."""
+    """Returns (L, [L_r, L_aux, L_SF]). A transfer phase (cfg.train == "w") needs L_r alone;
+    fine-tuning (cfg.train == "finetune") L_r and the new skills' L_SF, phi being frozen."""
     num_skills = tasks_lib.num_tasks(library)
     phi = transition_features(params, cfg, library, batch)
     l_r = reward_loss(phi, params["w"], batch)
     zero = jnp.zeros(())
     if cfg.train == "w":
         return l_r, jnp.stack([l_r, zero, zero])
-    l_aux = aux_loss(params, cfg, phi, batch, weights) if cfg.features == "learnt" else zero
+    learns_phi = cfg.features == "learnt" and cfg.train == "all"
+    l_aux = aux_loss(params, cfg, phi, batch, weights) if learns_phi else zero
     l_sf = sf_loss(params, target_params, cfg, num_skills, phi, batch, weights)
     return l_r + weights.lambda_aux * l_aux + l_sf, jnp.stack([l_r, l_aux, l_sf])

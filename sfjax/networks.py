@@ -1,7 +1,8 @@
 """Networks: transition features phi(s, a), successor features Psi_j(s, a), GPI.
 
 Parameters are one dict {"phi", "aux", "psi", "w"}; reward-based agents have empty "phi" and
-"aux" entries, so every agent shares the same functions below.
+"aux" entries, so every agent shares the same functions below. Fine-tuning after transfer adds
+"psi_new", the successor features of one new skill per new task.
 """
 
 from __future__ import annotations
@@ -96,22 +97,58 @@ def reward_features(library: tasks_lib.Task, next_obs: jax.Array) -> jax.Array:
     return fn(next_obs)
 
 
+def sf_input(params: dict, cfg: Config, obs: jax.Array, detach: jax.Array = 1.0) -> jax.Array:
+    """What Psi reads: phi(s, .) flattened for learnt features, s itself for reward features.
+
+    ``detach`` = 1 stops Psi's gradient at phi, 0 lets it flow into phi. The blend keeps both
+    variants on one vmapped axis: the forward value is the same, only the gradient is scaled.
+    """
+    if cfg.features == "reward":
+        return obs
+    phi = features(params, cfg, obs)
+    phi = detach * jax.lax.stop_gradient(phi) + (1.0 - detach) * phi
+    return phi.reshape(*obs.shape[:-1], -1)
+
+
+def _heads(psi_params: dict, d: int) -> int:
+    return psi_params["params"]["MLP_0"]["Dense_2"]["bias"].shape[-1] // (K * d)
+
+
+def new_successor_features(params: dict, cfg: Config, num_skills: int, obs: jax.Array) -> jax.Array:
+    """Psi of the new skills that fine-tuning trains, one per new task: (..., N, K, d)."""
+    d = feature_dim(cfg, num_skills)
+    x = sf_input(params, cfg, obs)
+    return SFNet(_heads(params["psi_new"], d), d, cfg.hidden).apply(params["psi_new"], x)
+
+
 def successor_features(
     params: dict, cfg: Config, num_skills: int, obs: jax.Array, detach: jax.Array = 1.0
 ) -> jax.Array:
-    """Psi_j(s, .) for every skill: (..., D, K, d).
+    """Psi_j(s, .) for every library skill, then every new skill if fine-tuning added some:
+    (..., D [+ N], K, d)."""
+    d = feature_dim(cfg, num_skills)
+    x = sf_input(params, cfg, obs, detach)
+    psi = SFNet(num_skills, d, cfg.hidden).apply(params["psi"], x)
+    if params.get("psi_new"):
+        new = SFNet(_heads(params["psi_new"], d), d, cfg.hidden).apply(params["psi_new"], x)
+        psi = jnp.concatenate([psi, new], axis=-3)
+    return psi
 
-    Learnt-feature agents feed Psi the features phi(s, .); ``detach`` = 1 stops Psi's gradient
-    there, 0 lets it flow into phi. The blend keeps both variants on one vmapped axis: the
-    forward value is the same, only the gradient is scaled.
+
+def new_skills_from(psi_params: dict, num_skills: int, num_new: int, d: int) -> dict:
+    """Psi parameters of ``num_new`` new skills, each a copy of library skill 0 (body and head).
+
+    Acting by GPI over the library and these copies starts exactly as GPI over the library (a
+    copy's values are already in the max), which is the jump-start; any library skill would do.
+    Works with leading (seed) axes.
     """
-    if cfg.features == "learnt":
-        phi = features(params, cfg, obs)
-        phi = detach * jax.lax.stop_gradient(phi) + (1.0 - detach) * phi
-        x = phi.reshape(*obs.shape[:-1], -1)
-    else:
-        x = obs
-    return SFNet(num_skills, feature_dim(cfg, num_skills), cfg.hidden).apply(params["psi"], x)
+    def first_head(x):
+        heads = x.reshape(*x.shape[:-1], num_skills, K * d)[..., :1, :]
+        return jnp.repeat(heads, num_new, axis=-2).reshape(*x.shape[:-1], num_new * K * d)
+
+    out = psi_params["params"]["MLP_0"]["Dense_2"]
+    mlp = {**psi_params["params"]["MLP_0"], "Dense_2": jax.tree.map(first_head, out)}
+    return {"params": {"MLP_0": mlp}}
 
 
 def gpi_values(psi: jax.Array, w: jax.Array, skill_mask: jax.Array) -> jax.Array:

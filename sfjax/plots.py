@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
 from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
 
+FINETUNED = " fine-tuned"  # as sfjax.transfer names fine-tuned agents
 EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
 
 
@@ -26,11 +27,16 @@ def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> No
     """Left: returns of training episodes; right: greedy evaluation. Both averaged over tasks."""
     fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     random_ref = []
+    colors = {}  # a fine-tuned agent ("<agent> fine-tuned") gets its agent's colour, dotted
     for agent, m in by_agent.items():
+        base = agent.removesuffix(FINETUNED)
+        color = colors.setdefault(base, f"C{len(colors)}")
+        style = {"color": color, "linestyle": ":" if base != agent else "-"}
         episodes = smooth_episodes(np.asarray(m["episode_return"]), EPISODES_PER_POINT)
         steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * reacher.EPISODE_LENGTH
-        _band(ax_train, steps, episodes, agent)
-        _band(ax_eval, np.asarray(m["eval_steps"]), np.asarray(m["eval_return"]).mean(-1), agent, marker="o", ms=3)
+        _band(ax_train, steps, episodes, agent, **style)
+        _band(ax_eval, np.asarray(m["eval_steps"]), np.asarray(m["eval_return"]).mean(-1), agent,
+              marker="o", ms=3, **style)
         random_ref.append(np.asarray(m["random_return"]).mean())
     for ax in (ax_train, ax_eval):
         ax.axhline(np.mean(random_ref), color="grey", linestyle="--", label="random agent")

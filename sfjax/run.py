@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                          '{"sum": [[weight, task], ...]}')
     tr.add_argument("--library", type=pathlib.Path,
                     help="library run folder (default: the newest library-* folder under --out)")
+    tr.add_argument("--finetune", action="store_true",
+                    help="also fine-tune: each agent again with one new skill per task, learnt beside w' "
+                         "and started as a library skill, so it starts from the GPI policy (jump-start)")
     common(tr, "transfer")
 
     fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
@@ -225,7 +228,7 @@ def transfer_command(args) -> None:
     run_dir = _run_dir(args, f"transfer-{family_name}-d{meta['config']['d']}")
     start = time.perf_counter()
     by_agent = run_transfer(lib_params, meta, library_dir / "library", family_name, family, names, steps,
-                            run_dir, progress=not args.no_progress)
+                            run_dir, progress=not args.no_progress, finetune=args.finetune)
     print(f"transfer {family_name}: {len(by_agent)} agents x {meta['seeds']} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 

@@ -7,6 +7,8 @@ chunk repeatedly, vmapped over seeds and loss-weight variants, and reports betwe
 One code path serves three phases, by configuration:
 - library: the family is the library, each task uses only its own skill (identity mask);
 - transfer: phi and Psi frozen (cfg.train == "w"), new task vectors, GPI over all skills;
+- fine-tuning (cfg.train == "finetune"): transfer plus one new skill per task, trained by L_SF
+  and started as a copy of a library skill, so that acting by GPI starts from the GPI policy;
 - from scratch: a library phase whose "library" is the transfer family itself.
 Fixed cadences (episode reset, target copy, learning start) are arithmetic on the step count,
 not per-seed conds, which vmap would turn into both branches.
@@ -59,7 +61,8 @@ def make_optimizer(cfg: Config, params: dict) -> optax.GradientTransformation:
     adam = optax.adam(cfg.learning_rate)
     if cfg.train == "all":
         return adam
-    labels = {k: jax.tree.map(lambda _: "train" if k == "w" else "frozen", v) for k, v in params.items()}
+    trained = {"w"} if cfg.train == "w" else {"w", "psi_new"}
+    labels = {k: jax.tree.map(lambda _, k=k: "train" if k in trained else "frozen", v) for k, v in params.items()}
     return optax.multi_transform({"train": adam, "frozen": optax.set_to_zero()}, labels)
 
 
@@ -69,10 +72,12 @@ def identity_mask(n: int) -> jax.Array:
 
 def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, skill_mask: jax.Array) -> Phase:
     """library: the skills' tasks (reward features come from them); family: the tasks acted on;
-    skill_mask: (num_tasks, num_skills), which skills each task's policy may use."""
+    skill_mask: (num_tasks, num_skills [+ num_tasks when fine-tuning]), which skills each task's
+    policy may use."""
     num_skills, num_tasks = tasks_lib.num_tasks(library), tasks_lib.num_tasks(family)
-    if skill_mask.shape != (num_tasks, num_skills):
-        raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, num_skills)}")
+    heads = num_skills + (num_tasks if cfg.train == "finetune" else 0)
+    if skill_mask.shape != (num_tasks, heads):
+        raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, heads)}")
     task_at = lambda i: jax.tree.map(lambda x: x[i], family)
 
     def policy_action(params, obs, task, key, epsilon):

@@ -23,6 +23,7 @@ from sfjax.library import train_agents
 from sfjax.train import identity_mask
 
 SCRATCH = "from scratch"
+FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
 HELD_OUT_EPISODES = 10
 
 
@@ -67,8 +68,12 @@ def prediction_error(params: dict, cfg: config.Config, library: tasks_lib.Task, 
 
 def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family_name: str,
                  family: tasks_lib.Task, task_names: list[str], steps: int, run_dir: pathlib.Path,
-                 progress: bool = True) -> dict:
-    """Transfer every agent of a library loaded by checkpoints.load_library from library_dir."""
+                 progress: bool = True, finetune: bool = False) -> dict:
+    """Transfer every agent of a library loaded by checkpoints.load_library from library_dir.
+
+    With ``finetune``, every agent also runs a second time with one new skill per task that
+    learns beside w' (the jump-start of the paper's Section 4.1), as "<agent> fine-tuned".
+    """
     lib_cfg = checkpoints.config_from_meta(meta)
     library = checkpoints.task_from_json(meta["tasks"])
     seeds, n_tasks, n_skills = meta["seeds"], tasks_lib.num_tasks(family), tasks_lib.num_tasks(library)
@@ -87,6 +92,18 @@ def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family
                               desc=f"{family_name} from scratch", progress=progress,
                               state_dir=run_dir / "state" / "scratch")
     by_agent[SCRATCH] = scratch["representation"]
+
+    if finetune:
+        ft_start = {agent: {**p, "psi_new": networks.new_skills_from(
+            p["psi"], n_skills, n_tasks, networks.feature_dim(agent_cfgs[agent], n_skills))}
+            for agent, p in start.items()}
+        ft_mask = jnp.concatenate([gpi_mask, jnp.eye(n_tasks, dtype=bool)], axis=1)
+        ft_params, ft = train_agents(dataclasses.replace(cfg, train="finetune"), meta["agents"], seeds, library,
+                                     family, ft_mask, params=ft_start, desc=f"{family_name} fine-tuned",
+                                     progress=progress, state_dir=run_dir / "state" / "finetune")
+        for agent in meta["agents"]:
+            params[agent + FINETUNED], by_agent[agent + FINETUNED] = ft_params[agent], ft[agent]
+            agent_cfgs[agent + FINETUNED] = agent_cfgs[agent]
 
     held_out = random_transitions(jax.random.key(10_000), HELD_OUT_EPISODES)
     for agent, p in params.items():

@@ -47,6 +47,45 @@ def test_w_regression_recovers_known_w():
     jax.tree.map(np.testing.assert_array_equal, p["psi"], params["psi"])
 
 
+@pytest.mark.parametrize("features", ["learnt", "reward"])
+def test_finetuning_starts_from_the_gpi_policy(features):
+    """New skills copied from the library: GPI over library + own new skill = GPI over the library."""
+    cfg = Config(features=features, d=6, hidden=16, aux_hidden=8, train="finetune")
+    n_tasks = 3
+    params = networks.init_params(jax.random.PRNGKey(0), cfg, 5, n_tasks)
+    d = networks.feature_dim(cfg, 5)
+    params["w"] = jax.random.normal(jax.random.PRNGKey(1), (n_tasks, d))
+    params["psi_new"] = networks.new_skills_from(params["psi"], 5, n_tasks, d)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (64, 4))
+    psi = networks.successor_features(params, cfg, 5, obs)
+    assert psi.shape == (64, 5 + n_tasks, 9, d)
+    mask = jnp.concatenate([jnp.ones((n_tasks, 5), bool), jnp.eye(n_tasks, dtype=bool)], 1)
+    for task in range(n_tasks):
+        with_new = networks.gpi_values(psi, params["w"][task], mask[task])
+        library_only = networks.gpi_values(psi[:, :5], params["w"][task], mask[task, :5])
+        np.testing.assert_array_equal(with_new, library_only)
+    np.testing.assert_allclose(psi[:, 5:], jnp.repeat(psi[:, :1], n_tasks, 1), rtol=1e-6, atol=1e-6)
+
+
+def test_finetuning_trains_the_new_skills_and_w_alone():
+    cfg = Config(d=6, hidden=16, aux_hidden=8, train="finetune")
+    params = networks.init_params(jax.random.PRNGKey(0), cfg, 5, 2)
+    params["w"] = jax.random.normal(jax.random.PRNGKey(1), (2, 6))
+    params["psi_new"] = networks.new_skills_from(params["psi"], 5, 2, 6)
+    b = random_batch(3, 64)
+    b = b.replace(task=jnp.arange(64, dtype=jnp.int32) % 2, reward=jnp.ones(64))
+    opt = train.make_optimizer(cfg, params)
+    grads, parts = jax.grad(losses.total_loss, has_aux=True)(params, params, b, cfg, LossWeights(), LIB)
+    assert float(parts[2]) > 0 and float(parts[1]) == 0  # L_SF of the new skills, no L_aux
+    updates, _ = opt.update(grads, opt.init(params), params)
+    new = optax.apply_updates(params, updates)
+    for frozen in ("phi", "psi", "aux"):
+        jax.tree.map(np.testing.assert_array_equal, new[frozen], params[frozen])
+    for trained in ("w", "psi_new"):
+        moved = jax.tree.map(lambda a, b: bool(np.any(a != b)), new[trained], params[trained])
+        assert all(jax.tree.leaves(moved)), trained
+
+
 def nmse_of_least_squares(features, target):
     x = np.concatenate([features, np.ones((len(features), 1))], 1)  # with a bias
     coef, *_ = np.linalg.lstsq(x, target, rcond=None)
@@ -69,10 +108,13 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
     assert run.main(["library", "--agents", "representation,reward", "--seeds", "2", "--steps", "1000",
                      "--out", out, "--no-progress"]) == 0
     assert (tmp_path / "library-d32" / "library.png").exists()
-    assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--out", out, "--no-progress"]) == 0
+    assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--finetune", "--out", out,
+                     "--no-progress"]) == 0
     result = json.loads((tmp_path / "transfer-speed-d32" / "metrics.json").read_text())
-    assert set(result) >= {"representation", "reward", "from scratch"}
-    assert np.asarray(result["representation"]["eval_return"]).shape == (2, 2, 8)
+    assert set(result) >= {"representation", "reward", "from scratch",
+                           "representation fine-tuned", "reward fine-tuned"}
+    for agent in ("representation", "representation fine-tuned"):
+        assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
     nmse = np.asarray(result["reward"]["reward_prediction_nmse"])
     assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse))
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()

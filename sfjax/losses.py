@@ -49,7 +49,7 @@ def sf_loss(params, target_params, cfg, num_skills, phi, batch, weights) -> jax.
     The library phase trains the library's skills, each with its own w_j; fine-tuning trains the
     new skills alone, each with its new task's w'.
     """
-    if cfg.train == "finetune":
+    if cfg.train == "finetune":  # phi is frozen, so detach does not matter
         sf = lambda p, obs, detach=1.0: networks.new_successor_features(p, cfg, num_skills, obs)
         w = params["w"]
     else:
@@ -58,7 +58,7 @@ def sf_loss(params, target_params, cfg, num_skills, phi, batch, weights) -> jax.
     psi = sf(params, batch.obs, weights.detach)
     psi_sa = jnp.take_along_axis(psi, batch.action[:, None, None, None], axis=2)[:, :, 0]
     psi_next = sf(target_params, batch.next_obs)
-    target = jax.lax.stop_gradient(forced_bellman_target(phi, psi_next, jax.lax.stop_gradient(w), cfg.gamma))
+    target = jax.lax.stop_gradient(forced_bellman_target(phi, psi_next, w, cfg.gamma))
     return jnp.mean(jnp.sum((target - psi_sa) ** 2, axis=-1))
 
 

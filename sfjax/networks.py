@@ -114,11 +114,14 @@ def _heads(psi_params: dict, d: int) -> int:
     return psi_params["params"]["MLP_0"]["Dense_2"]["bias"].shape[-1] // (K * d)
 
 
+def _new_heads(params: dict, cfg: Config, d: int, x: jax.Array) -> jax.Array:
+    return SFNet(_heads(params["psi_new"], d), d, cfg.hidden).apply(params["psi_new"], x)
+
+
 def new_successor_features(params: dict, cfg: Config, num_skills: int, obs: jax.Array) -> jax.Array:
     """Psi of the new skills that fine-tuning trains, one per new task: (..., N, K, d)."""
     d = feature_dim(cfg, num_skills)
-    x = sf_input(params, cfg, obs)
-    return SFNet(_heads(params["psi_new"], d), d, cfg.hidden).apply(params["psi_new"], x)
+    return _new_heads(params, cfg, d, sf_input(params, cfg, obs))
 
 
 def successor_features(
@@ -130,8 +133,7 @@ def successor_features(
     x = sf_input(params, cfg, obs, detach)
     psi = SFNet(num_skills, d, cfg.hidden).apply(params["psi"], x)
     if params.get("psi_new"):
-        new = SFNet(_heads(params["psi_new"], d), d, cfg.hidden).apply(params["psi_new"], x)
-        psi = jnp.concatenate([psi, new], axis=-3)
+        psi = jnp.concatenate([psi, _new_heads(params, cfg, d, x)], axis=-3)
     return psi
 
 

@@ -55,6 +55,7 @@ class Phase(NamedTuple):
     init: Callable[..., TrainState]
     run_chunk: Callable[[TrainState, LossWeights], tuple[TrainState, ChunkMetrics]]
     evaluate: Callable[[dict, jax.Array], jax.Array]
+    act: Callable[..., jax.Array]  # (params, obs, task, key, epsilon) -> action, by GPI over the task's skills
 
 
 def make_optimizer(cfg: Config, params: dict) -> optax.GradientTransformation:
@@ -167,4 +168,4 @@ def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, ski
         ts = ts.replace(key=key)
         return ts, ChunkMetrics(returns, task_ids, parts, evaluate(ts.params, k_eval))
 
-    return Phase(init=init, run_chunk=run_chunk, evaluate=evaluate)
+    return Phase(init=init, run_chunk=run_chunk, evaluate=evaluate, act=policy_action)

@@ -20,11 +20,12 @@ from sfjax import tasks as tasks_lib
 from sfjax.buffer import Transition
 from sfjax.envs import reacher
 from sfjax.library import train_agents
-from sfjax.train import identity_mask
+from sfjax.train import identity_mask, make_train
 
 SCRATCH = "from scratch"
 FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
-HELD_OUT_EPISODES = 10
+HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
+ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 
 
 def transfer_config(lib_cfg: config.Config, steps: int, train: str) -> config.Config:
@@ -33,25 +34,40 @@ def transfer_config(lib_cfg: config.Config, steps: int, train: str) -> config.Co
                                eval_every=1_000, buffer_size=steps)
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def random_transitions(key: jax.Array, episodes: int) -> Transition:
-    """Held-out transitions of a uniformly random policy: leaves of shape (episodes * T, ...)."""
+def _rollouts(key: jax.Array, episodes: int, choose) -> Transition:
+    """``episodes`` episodes from reset, acting by choose(obs, key) -> action: leaves (episodes * T, ...)."""
 
     def episode(key):
-        k_reset, k_act = jax.random.split(key)
-        actions = jax.random.randint(k_act, (reacher.EPISODE_LENGTH,), 0, reacher.NUM_ACTIONS)
+        k_reset, k_steps = jax.random.split(key)
 
-        def body(env, a):
+        def body(env, k):
+            a = choose(env.obs, k)
             nxt = reacher.step(env, a)
-            return nxt, (env.obs, nxt.obs)
+            return nxt, (env.obs, a, nxt.obs)
 
-        _, (obs, next_obs) = jax.lax.scan(body, reacher.reset(k_reset), actions)
-        return obs, actions, next_obs
+        _, out = jax.lax.scan(body, reacher.reset(k_reset), jax.random.split(k_steps, reacher.EPISODE_LENGTH))
+        return out
 
     obs, actions, next_obs = jax.vmap(episode)(jax.random.split(key, episodes))
     n = episodes * reacher.EPISODE_LENGTH
     zeros = jnp.zeros(n, jnp.int32)
     return Transition(obs.reshape(n, -1), actions.reshape(n), next_obs.reshape(n, -1), zeros, zeros * 0.0)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def random_transitions(key: jax.Array, episodes: int) -> Transition:
+    """Held-out transitions of a uniformly random policy: leaves of shape (episodes * T, ...)."""
+    return _rollouts(key, episodes, lambda obs, k: jax.random.randint(k, (), 0, reacher.NUM_ACTIONS))
+
+
+def policy_transitions(act, params: dict, key: jax.Array, num_tasks: int, episodes: int) -> Transition:
+    """Held-out transitions of the agent's own greedy policy on each task (fresh episodes, not its
+    buffer): leaves of shape (num_tasks, episodes * T, ...)."""
+
+    def task_rollouts(task, key):
+        return _rollouts(key, episodes, lambda obs, k: act(params, obs, task, k, 0.0))
+
+    return jax.vmap(task_rollouts)(jnp.arange(num_tasks), jax.random.split(key, num_tasks))
 
 
 def prediction_error(params: dict, cfg: config.Config, library: tasks_lib.Task, family: tasks_lib.Task,
@@ -93,23 +109,31 @@ def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family
                               state_dir=run_dir / "state" / "scratch")
     by_agent[SCRATCH] = scratch["representation"]
 
+    ft_mask = jnp.concatenate([gpi_mask, jnp.eye(n_tasks, dtype=bool)], axis=1)
     if finetune:
         ft_start = {agent: {**p, "psi_new": networks.new_skills_from(
             p["psi"], n_skills, n_tasks, networks.feature_dim(agent_cfgs[agent], n_skills))}
             for agent, p in start.items()}
-        ft_mask = jnp.concatenate([gpi_mask, jnp.eye(n_tasks, dtype=bool)], axis=1)
         ft_params, ft = train_agents(dataclasses.replace(cfg, train="finetune"), meta["agents"], seeds, library,
                                      family, ft_mask, params=ft_start, desc=f"{family_name} fine-tuned",
                                      progress=progress, state_dir=run_dir / "state" / "finetune")
         for agent in meta["agents"]:
             params[agent + FINETUNED], by_agent[agent + FINETUNED] = ft_params[agent], ft[agent]
-            agent_cfgs[agent + FINETUNED] = agent_cfgs[agent]
+            agent_cfgs[agent + FINETUNED] = dataclasses.replace(agent_cfgs[agent], train="finetune")
 
     held_out = random_transitions(jax.random.key(10_000), HELD_OUT_EPISODES)
     for agent, p in params.items():
-        agent_cfg = agent_cfgs[agent]
-        err = jax.jit(jax.vmap(lambda q: prediction_error(q, agent_cfg, library, family, held_out)))(p)
-        by_agent[agent]["reward_prediction_nmse"] = np.asarray(err)  # (seeds, num_tasks)
+        agent_cfg, mask = agent_cfgs[agent], (ft_mask if agent.endswith(FINETUNED) else gpi_mask)
+        act = make_train(agent_cfg, library, family, mask).act
+
+        def errors(q, key, agent_cfg=agent_cfg, act=act):
+            own = policy_transitions(act, q, key, n_tasks, ON_POLICY_EPISODES)
+            on_policy = jax.vmap(lambda b: prediction_error(q, agent_cfg, library, family, b))(own)
+            return prediction_error(q, agent_cfg, library, family, held_out), jnp.diagonal(on_policy)
+
+        off, on = jax.jit(jax.vmap(errors))(p, jax.random.split(jax.random.key(10_001), seeds))
+        by_agent[agent]["reward_prediction_nmse"] = np.asarray(off)  # (seeds, num_tasks)
+        by_agent[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 
     run_dir.mkdir(parents=True, exist_ok=True)
     metrics.write_json(run_dir / "metrics.json", {"library": str(library_dir), "tasks": task_names, **by_agent})
@@ -121,13 +145,16 @@ def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family
 
 
 def write_final_table(path: pathlib.Path, by_agent: dict, task_names: list[str]) -> None:
-    """Final greedy return per agent and task (mean and 95% CI over seeds), and the NMSE."""
-    rows = ["agent,task,final_return_mean,final_return_ci95,reward_prediction_nmse_mean"]
+    """Final greedy return per agent and task (mean and 95% CI over seeds), and both NMSEs."""
+    rows = ["agent,task,final_return_mean,final_return_ci95,"
+            "reward_prediction_nmse_random_mean,reward_prediction_nmse_on_policy_mean"]
     for agent, m in by_agent.items():
         final = np.asarray(m["eval_return"])[:, -1, :]  # (seeds, tasks)
         mean, half = metrics.mean_ci(final, axis=0)
-        nmse = np.asarray(m.get("reward_prediction_nmse", np.full_like(final, np.nan))).mean(0)
+        nmse = [np.asarray(m.get(k, np.full_like(final, np.nan))).mean(0)
+                for k in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy")]
         for t, name in enumerate(task_names):
-            rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[t]:.4f}")
-        rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{metrics.mean_ci(final.mean(-1))[1]:.3f},{nmse.mean():.4f}")
+            rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
+        rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{metrics.mean_ci(final.mean(-1))[1]:.3f},"
+                    f"{nmse[0].mean():.4f},{nmse[1].mean():.4f}")
     path.write_text("\n".join(rows) + "\n")

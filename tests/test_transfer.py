@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from sfjax import losses, networks, run, tasks, train
+from sfjax import losses, networks, run, tasks, train, transfer
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
 
@@ -86,6 +86,18 @@ def test_finetuning_trains_the_new_skills_and_w_alone():
         assert all(jax.tree.leaves(moved)), trained
 
 
+def test_policy_transitions_follow_the_policy_of_each_task():
+    """A policy that plays action (task + 1) shows it in every transition of that task, and each
+    episode's transitions chain (next_obs of one step is obs of the next)."""
+    act = lambda params, obs, task, key, epsilon: task + 1
+    batch = transfer.policy_transitions(act, {}, jax.random.key(0), 3, 2)
+    assert batch.obs.shape == (3, 2 * 100, 4) and batch.action.shape == (3, 200)
+    np.testing.assert_array_equal(batch.action, np.repeat(np.arange(1, 4)[:, None], 200, 1))
+    episodes = np.asarray(batch.obs).reshape(3, 2, 100, 4), np.asarray(batch.next_obs).reshape(3, 2, 100, 4)
+    np.testing.assert_array_equal(episodes[0][:, :, 1:], episodes[1][:, :, :-1])
+    assert not np.allclose(episodes[0][0, 0], episodes[0][1, 0])  # tasks start from different states
+
+
 def nmse_of_least_squares(features, target):
     x = np.concatenate([features, np.ones((len(features), 1))], 1)  # with a bias
     coef, *_ = np.linalg.lstsq(x, target, rcond=None)
@@ -115,8 +127,9 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
                            "representation fine-tuned", "reward fine-tuned"}
     for agent in ("representation", "representation fine-tuned"):
         assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
-    nmse = np.asarray(result["reward"]["reward_prediction_nmse"])
-    assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse))
+    for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):
+        nmse = np.asarray(result["reward fine-tuned"][key])
+        assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse)), key
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
     assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
 

@@ -82,6 +82,21 @@ def prediction_error(params: dict, cfg: config.Config, library: tasks_lib.Task, 
     return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
 
 
+def reward_prediction_errors(cfg: config.Config, library: tasks_lib.Task, family: tasks_lib.Task,
+                             skill_mask: jax.Array, held_out: Transition):
+    """Compiled (params, keys) -> (NMSE on ``held_out``, NMSE on fresh greedy episodes of the
+    agent's own policy for each task), both (seeds, num_tasks), vmapped over seeds."""
+    act = make_train(cfg, library, family, skill_mask).act
+    n_tasks = tasks_lib.num_tasks(family)
+
+    def errors(params, key):
+        own = policy_transitions(act, params, key, n_tasks, ON_POLICY_EPISODES)
+        on_policy = jax.vmap(lambda b: prediction_error(params, cfg, library, family, b))(own)
+        return prediction_error(params, cfg, library, family, held_out), jnp.diagonal(on_policy)
+
+    return jax.jit(jax.vmap(errors))
+
+
 def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family_name: str,
                  family: tasks_lib.Task, task_names: list[str], steps: int, run_dir: pathlib.Path,
                  progress: bool = True, finetune: bool = False) -> dict:
@@ -122,16 +137,14 @@ def run_transfer(lib_params: dict, meta: dict, library_dir: pathlib.Path, family
             agent_cfgs[agent + FINETUNED] = dataclasses.replace(agent_cfgs[agent], train="finetune")
 
     held_out = random_transitions(jax.random.key(10_000), HELD_OUT_EPISODES)
+    keys = jax.random.split(jax.random.key(10_001), seeds)
+    error_fns = {}  # agents of one config (say representation and no-aux) share one compiled function
     for agent, p in params.items():
-        agent_cfg, mask = agent_cfgs[agent], (ft_mask if agent.endswith(FINETUNED) else gpi_mask)
-        act = make_train(agent_cfg, library, family, mask).act
-
-        def errors(q, key, agent_cfg=agent_cfg, act=act):
-            own = policy_transitions(act, q, key, n_tasks, ON_POLICY_EPISODES)
-            on_policy = jax.vmap(lambda b: prediction_error(q, agent_cfg, library, family, b))(own)
-            return prediction_error(q, agent_cfg, library, family, held_out), jnp.diagonal(on_policy)
-
-        off, on = jax.jit(jax.vmap(errors))(p, jax.random.split(jax.random.key(10_001), seeds))
+        c = agent_cfgs[agent]
+        if c not in error_fns:
+            mask = ft_mask if c.train == "finetune" else gpi_mask
+            error_fns[c] = reward_prediction_errors(c, library, family, mask, held_out)
+        off, on = error_fns[c](p, keys)
         by_agent[agent]["reward_prediction_nmse"] = np.asarray(off)  # (seeds, num_tasks)
         by_agent[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 

@@ -14,51 +14,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 
 import jax
-import jax.numpy as jnp
 import mujoco
 
 from sfjax import bench
 from sfjax.envs import reacher
 
 
-def timed(fn, *args, reps: int) -> tuple[float, float]:
-    """(compile s, us per iteration) of fn(*args), which runs ``reps`` iterations."""
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(*args))
-    return compile_s, (time.perf_counter() - t0) / reps * 1e6
-
-
-def env_part(n: int, reps: int, model=None, unrolled: bool = False):
-    model = model or reacher.mjx_model()
-    states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), n))
-    acts = jax.random.randint(jax.random.key(1), (reps, n), 0, reacher.NUM_ACTIONS)
-
-    def one(state, a):
-        data = state.data.replace(ctrl=jnp.asarray(reacher.ACTIONS)[a])
-        if unrolled:
-            for _ in range(reacher.SUBSTEPS):
-                data = reacher.mjx.step(model, data)
-        else:
-            data = jax.lax.fori_loop(0, reacher.SUBSTEPS, lambda _, d: reacher.mjx.step(model, d), data)
-        return reacher.State(data, reacher.observe(data.qpos, data.qvel))
-
-    run = lambda s, acts: jax.lax.scan(lambda s, a: (jax.vmap(one)(s, a), None), s, acts)[0].obs
-    return timed(run, states, acts, reps=reps)
-
-
 def no_warmstart_model():
-    m = reacher.mj_model()
-    m2 = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
-    m2.opt.disableflags = m.opt.disableflags | mujoco.mjtDisableBit.mjDSBL_WARMSTART
-    with jax.ensure_compile_time_eval():
-        return reacher.mjx.put_model(m2)
+    flags = reacher.mj_model().opt.disableflags | mujoco.mjtDisableBit.mjDSBL_WARMSTART
+    return reacher.make_model(disableflags=flags)
 
 
 def main() -> None:
@@ -70,11 +36,11 @@ def main() -> None:
     flags = os.environ.get("XLA_FLAGS", "")
     for part in args.parts:
         if part == "env":
-            c, us = env_part(args.seeds, args.reps)
+            c, us = bench.env_step_us(args.seeds, args.reps)
         elif part == "env-no-warmstart":
-            c, us = env_part(args.seeds, args.reps, model=no_warmstart_model())
+            c, us = bench.env_step_us(args.seeds, args.reps, model=no_warmstart_model())
         elif part == "env-unrolled":
-            c, us = env_part(args.seeds, args.reps, unrolled=True)
+            c, us = bench.env_step_us(args.seeds, args.reps, unroll=True)
         elif part == "update":
             c, us = 0.0, bench.update_us(args.seeds, args.reps)
         elif part == "chunk":

@@ -24,48 +24,57 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-import optax
 
 from sfjax import buffer as buffer_lib
-from sfjax import config, losses, networks, runner, tasks
+from sfjax import config, runner, tasks
+from sfjax.agent import make_agent
 from sfjax.envs import reacher
-from sfjax.train import identity_mask, make_optimizer, make_train
+from sfjax.train import identity_mask, make_train
 
+ENV = reacher.ENV
 LIB = tasks.family("library")
+NUM_SKILLS = tasks.num_tasks(LIB)
 
 
-def env_step_us(n: int, actions: int = 200) -> float:
+def env_step_us(n: int, actions: int = 200, model=None, unroll: int | bool = False,
+                repeats: int = 1) -> tuple[float, float]:
+    """(compile s, us per action, the median of ``repeats`` timed runs) of the Reacher step vmapped
+    over ``n`` envs in a scan of ``actions`` actions; ``model`` and ``unroll`` as in reacher.step."""
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.PRNGKey(0), n))
-    acts = jax.random.randint(jax.random.PRNGKey(1), (actions, n), 0, reacher.NUM_ACTIONS)
-    run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (jax.vmap(reacher.step)(s, a), None), s, acts)[0].obs)
-    run(states).block_until_ready()
+    acts = jax.random.randint(jax.random.PRNGKey(1), (actions, n), 0, ENV.num_actions)
+    step = jax.vmap(lambda s, a: reacher.step(s, a, model=model, unroll=unroll))
     t0 = time.perf_counter()
+    run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (step(s, a), None), s, acts)[0].obs).lower(states).compile()
+    compile_s = time.perf_counter() - t0
     run(states).block_until_ready()
-    return (time.perf_counter() - t0) / actions * 1e6
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run(states).block_until_ready()
+        times.append(time.perf_counter() - t0)
+    return compile_s, float(np.median(times)) / actions * 1e6
 
 
 def update_us(seeds: int, reps: int = 500) -> float:
     """Microseconds per gradient step of the representation agent alone, vmapped over seeds,
     on a full buffer of random transitions."""
-    cfg = config.Config(learning_starts=0, buffer_size=10_000)
-    weights = config.loss_weights("representation")
-    opt = make_optimizer(cfg, networks.init_params(jax.random.key(0), cfg, 5, 5))
+    agent = make_agent(config.Config(learning_starts=0, buffer_size=10_000), ENV, LIB, NUM_SKILLS)
+    cfg, weights = agent.cfg, config.loss_weights("representation")
 
     def init(key):
         k_params, k_obs = jax.random.split(key)
-        params = networks.init_params(k_params, cfg, 5, 5)
-        obs = jax.random.uniform(k_obs, (cfg.buffer_size, reacher.OBS_DIM), minval=-1, maxval=1)
+        params = agent.init_params(k_params)
+        obs = jax.random.uniform(k_obs, (cfg.buffer_size, ENV.obs_dim), minval=-1, maxval=1)
         i = jnp.arange(cfg.buffer_size)
-        data = buffer_lib.Transition(obs, i % reacher.NUM_ACTIONS, obs[::-1], i % 5, obs[:, 0])
+        data = buffer_lib.Transition(obs, i % ENV.num_actions, obs[::-1], i % NUM_SKILLS, obs[:, 0])
         buf = buffer_lib.Buffer(data, jnp.int32(0), jnp.int32(cfg.buffer_size))
-        return params, opt.init(params), buf
+        return params, agent.optimizer.init(params), buf
 
     def update(carry, key):
         params, opt_state, buf = carry
         batch = buffer_lib.sample(buf, key, cfg.batch_size)
-        grads, _ = jax.grad(losses.total_loss, has_aux=True)(params, params, batch, cfg, weights, LIB)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state, buf), None
+        params, opt_state, _ = agent.update(params, params, opt_state, batch, weights)
+        return (params, opt_state, buf), None
 
     def run(carry, key):
         step = lambda c, k: jax.vmap(update)(c, jax.random.split(k, seeds))
@@ -83,13 +92,13 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
-    phase = make_train(cfg, LIB, LIB, identity_mask(5))
+    phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
     weights = runner.stack_weights([config.loss_weights("representation")])
-    state = jax.jit(jax.vmap(jax.vmap(phase.init)))(runner.seed_keys(seeds, 1))
+    init, chunk = runner.vmapped(phase)
+    state = init(runner.seed_keys(seeds, 1))
     nbytes = lambda tree: sum(x.nbytes for x in jax.tree.leaves(tree)) // seeds
     memory = {"buffer": nbytes(state.buffer), "params": nbytes(state.params) * 2,  # with the target copy
               "optimizer": nbytes(state.opt_state)}
-    chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
     t0 = time.perf_counter()
     compiled = chunk.lower(state, weights).compile()
     compile_s = time.perf_counter() - t0
@@ -103,44 +112,34 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
 
 def reference_rate(steps: int) -> float:
     """One seed, the usual way: native MuJoCo in Python, a jitted update per step."""
-    cfg = config.Config(learning_starts=0)
+    agent = make_agent(config.Config(learning_starts=0), ENV, LIB, NUM_SKILLS)
     model = reacher.mj_model()
     data = mujoco.MjData(model)
-    params = networks.init_params(jax.random.PRNGKey(0), cfg, 5, 5)
-    opt = make_optimizer(cfg, params)
-    opt_state, buf = opt.init(params), buffer_lib.init(cfg.buffer_size, reacher.OBS_DIM)
-    weights = config.loss_weights("representation")
-
-    @jax.jit
-    def act(params, obs, task, key):
-        psi = networks.successor_features(params, cfg, 5, obs)
-        q = networks.gpi_values(psi, params["w"][task], identity_mask(5)[task])
-        k1, k2 = jax.random.split(key)
-        return jnp.where(jax.random.uniform(k1) < cfg.epsilon, jax.random.randint(k2, (), 0, 9), jnp.argmax(q))
+    params = agent.init_params(jax.random.PRNGKey(0))
+    opt_state, buf = agent.optimizer.init(params), buffer_lib.init(agent.cfg.buffer_size, ENV.obs_dim)
+    weights, mask = config.loss_weights("representation"), identity_mask(NUM_SKILLS)
+    act = jax.jit(lambda params, obs, task, key: agent.policy(params, mask, task, agent.cfg.epsilon)(obs, key))
 
     @jax.jit
     def update(params, target, opt_state, buf, transition, key):
         buf = buffer_lib.add(buf, transition)
-        batch = buffer_lib.sample(buf, key, cfg.batch_size)
-        grads, _ = jax.grad(losses.total_loss, has_aux=True)(params, target, batch, cfg, weights, LIB)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, buf
+        batch = buffer_lib.sample(buf, key, agent.cfg.batch_size)
+        return (*agent.update(params, target, opt_state, batch, weights)[:2], buf)
 
-    task_of = jax.jit(lambda o: tasks.rewards(LIB, o))
-    key = jax.random.PRNGKey(1)
-    obs = np.asarray(reacher.observe(jnp.asarray(data.qpos), jnp.asarray(data.qvel)))
+    task_of = jax.jit(lambda o: tasks.rewards(LIB, o, ENV))
+    observe = lambda: np.asarray(reacher.observe(jnp.asarray(data.qpos), jnp.asarray(data.qvel)), np.float32)
+    key, obs = jax.random.PRNGKey(1), observe()
 
     def one_step(params, opt_state, buf, obs, key):
         key, k_act, k_up = jax.random.split(key, 3)
         a = int(act(params, obs, 0, k_act))
         data.ctrl[:] = reacher.ACTIONS[a]
         mujoco.mj_step(model, data, reacher.SUBSTEPS)
-        nxt = np.concatenate([[(data.qpos[0] + np.pi) % (2 * np.pi) - np.pi, data.qpos[1]], data.qvel / 10])
-        r = float(task_of(nxt)[0])
-        tr = buffer_lib.Transition(jnp.asarray(obs, jnp.float32), jnp.int32(a), jnp.asarray(nxt, jnp.float32),
-                                   jnp.int32(0), jnp.float32(r))
+        nxt = observe()
+        tr = buffer_lib.Transition(jnp.asarray(obs), jnp.int32(a), jnp.asarray(nxt), jnp.int32(0),
+                                   jnp.float32(task_of(nxt)[0]))
         params, opt_state, buf = update(params, params, opt_state, buf, tr, k_up)
-        return params, opt_state, buf, nxt.astype(np.float32), key
+        return params, opt_state, buf, nxt, key
 
     for _ in range(20):  # compile and warm up
         params, opt_state, buf, obs, key = one_step(params, opt_state, buf, obs, key)
@@ -168,7 +167,7 @@ def main() -> None:
     save = lambda: path.write_text(json.dumps(rows, indent=1))
     rows["env_step_us"], rows["library"] = {}, {}
     for n in args.envs:
-        rows["env_step_us"][n] = env_step_us(n)
+        rows["env_step_us"][n] = env_step_us(n)[1]
         save()
     rows["reference_loop_agent_steps_per_s"] = reference_rate(args.reference_steps)
     save()

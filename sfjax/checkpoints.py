@@ -1,7 +1,9 @@
-"""Skill libraries on disk with orbax: parameters of every agent and seed, with their metadata.
+"""Skill libraries and run states on disk with orbax.
 
 A library folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
-leading seed axis}) and ``meta`` (JSON: the config, the agents, the task family, the seeds).
+leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds);
+``load_library`` returns it as a typed ``Library``. Format 1 (before per-agent configs) stored
+one config for every agent; it loads unchanged, each agent's feature kind taken from its name.
 """
 
 from __future__ import annotations
@@ -14,14 +16,37 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 
-FORMAT = 1
+FORMAT = 2
 
 
 class LibraryError(ValueError):
     """A library folder that is missing, partial or incompatible."""
+
+
+class CheckpointError(ValueError):
+    """A run checkpoint that is partial, corrupt or written by another config."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Library:
+    params: dict  # agent -> params with a leading seed axis
+    configs: dict[str, Config]  # agent -> the config it was trained with
+    seeds: int
+    family: str  # the family's name ("library")
+    tasks: tasks_lib.Task  # the skills' tasks
+    path: pathlib.Path | None = None
+
+    @property
+    def agents(self) -> list[str]:
+        return list(self.params)
+
+    @property
+    def d(self) -> int:
+        return next(iter(self.configs.values())).d
 
 
 def task_to_json(family: tasks_lib.Task) -> dict:
@@ -32,16 +57,16 @@ def task_from_json(data: dict) -> tasks_lib.Task:
     return tasks_lib.Task(**{k: np.asarray(v, np.float32) for k, v in data.items()})
 
 
-def save_library(path: pathlib.Path, params: dict, cfg: Config, family_name: str,
-                 family: tasks_lib.Task, seeds: int) -> None:
+def save_library(path: pathlib.Path, library: Library) -> None:
     meta = {
         "format": FORMAT,
-        "config": dataclasses.asdict(cfg),
-        "agents": sorted(params),
-        "family": family_name,
-        "tasks": task_to_json(family),
-        "seeds": seeds,
+        "configs": {agent: dataclasses.asdict(library.configs[agent]) for agent in sorted(library.params)},
+        "agents": sorted(library.params),
+        "family": library.family,
+        "tasks": task_to_json(library.tasks),
+        "seeds": library.seeds,
     }
+    params = library.params
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         ckpt.save(
             pathlib.Path(path).absolute(),
@@ -50,8 +75,8 @@ def save_library(path: pathlib.Path, params: dict, cfg: Config, family_name: str
         )
 
 
-def load_library(path: pathlib.Path) -> tuple[dict, dict]:
-    """Returns (params, meta); raises LibraryError naming what is wrong."""
+def load_library(path: pathlib.Path) -> Library:
+    """Raises LibraryError naming what is wrong."""
     path = pathlib.Path(path).absolute()
     if not path.is_dir():
         raise LibraryError(f"no skill library at {path}; run `python -m sfjax.run library` first")
@@ -61,15 +86,16 @@ def load_library(path: pathlib.Path) -> tuple[dict, dict]:
             params = ckpt.restore(path, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
     except Exception as err:  # orbax raises many types for a partial or corrupt folder
         raise LibraryError(f"the skill library at {path} is partial or corrupt ({type(err).__name__}: {err})") from err
-    if meta.get("format") != FORMAT:
+    if meta.get("format") not in (1, FORMAT):
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    return params, meta
-
-
-def config_from_meta(meta: dict) -> Config:
-    return Config(**meta["config"])
+    if meta["format"] == 1:
+        configs = config.agent_configs(Config(**meta["config"]), meta["agents"])
+    else:
+        configs = {agent: Config(**c) for agent, c in meta["configs"].items()}
+    return Library(params={a: params[a] for a in meta["agents"]}, configs=configs, seeds=meta["seeds"],
+                   family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path)
 
 
 def _is_key(x) -> bool:
@@ -81,7 +107,7 @@ class RunCheckpoints:
     states, keys, step) and its metrics so far, saved atomically by orbax after each chunk.
 
     ``meta`` (the config and what else must match) is stored beside; restoring under another
-    meta raises a LibraryError that names the differing fields.
+    meta raises a CheckpointError that names the differing fields.
     """
 
     def __init__(self, path: pathlib.Path, meta: dict):
@@ -125,18 +151,18 @@ class RunCheckpoints:
         try:
             meta = self.manager.restore(chunk, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
         except Exception as err:
-            raise LibraryError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
+            raise CheckpointError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
         diff = sorted(k for k in set(meta) | set(self.meta) if meta.get(k) != self.meta.get(k))
         if diff:
             detail = "; ".join(f"{k}: saved {meta.get(k)!r}, now {self.meta.get(k)!r}" for k in diff)
-            raise LibraryError(f"checkpoint {self.path} was written by an incompatible run ({detail})")
+            raise CheckpointError(f"checkpoint {self.path} was written by an incompatible run ({detail})")
         abstract = lambda tree: jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
         try:
             out = self.manager.restore(chunk, args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(abstract(self._flat(like_state))),
                 history=ocp.args.StandardRestore(abstract(self._flat(like_metrics)))))
         except Exception as err:
-            raise LibraryError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
+            raise CheckpointError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
         return self._unflat(out.state, like_state), self._unflat(out.history, like_metrics)
 
     def close(self) -> None:

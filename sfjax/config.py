@@ -64,7 +64,7 @@ class Config:
     eval_every: int = 5_000
     eval_episodes: int = 4
     # which parts learn: "all" (library phase, or a learner from scratch), "w" (transfer), or
-    # "finetune" (transfer that also trains one new skill per task: networks.new_skills_from)
+    # "finetune" (transfer that also trains one new skill per task: Agent.new_skills)
     train: str = "all"
 
     def __post_init__(self):
@@ -75,8 +75,8 @@ class Config:
             "steps": self.steps > 0,
             "batch_size": self.batch_size > 0,
             "buffer_size": self.buffer_size > 0,
-            "eval_every": self.eval_every > 0 and self.eval_every % 100 == 0,
-            "target_period": self.target_period > 0 and self.target_period % 100 == 0,
+            "eval_every": self.eval_every > 0,  # make_train also needs multiples of the episode length
+            "target_period": self.target_period > 0,
             "learning_starts": self.learning_starts >= 0,
             "gamma": 0.0 <= self.gamma < 1.0,
             "epsilon": 0.0 <= self.epsilon <= 1.0,
@@ -98,14 +98,12 @@ PRESET_SEEDS = {"quick": 3, "paper": 10}
 TRANSFER_STEPS = {"quick": 5_000, "paper": 10_000}
 
 
-def agent_group(names: list[str], d: int) -> dict[str, list[str]]:
-    """Agents grouped by compiled program: one group per feature kind."""
-    groups: dict[str, list[str]] = {}
-    for name in names:
-        if name not in AGENTS:
-            raise ValueError(f"unknown agent {name!r}; choose from {', '.join(AGENTS)} or all")
-        groups.setdefault(AGENTS[name][0], []).append(name)
-    return groups
+def agent_configs(cfg: Config, names: list[str]) -> dict[str, Config]:
+    """The config each named agent runs with: ``cfg`` with the agent's feature kind."""
+    unknown = [name for name in names if name not in AGENTS]
+    if unknown:
+        raise ValueError(f"unknown agent {', '.join(unknown)}; choose from {', '.join(AGENTS)} or all")
+    return {name: dataclasses.replace(cfg, features=AGENTS[name][0]) for name in names}
 
 
 def loss_weights(name: str) -> LossWeights:

@@ -13,7 +13,6 @@ One seed is shown (``seed``, default 0), as the paper shows one.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import pathlib
 
@@ -25,10 +24,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sfjax import config, losses, metrics, networks  # noqa: E402
+from sfjax import metrics, rollout  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
+from sfjax.agent import Agent, make_agent  # noqa: E402
+from sfjax.checkpoints import Library  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
-from sfjax.transfer import random_transitions  # noqa: E402
 
 STATE_NAMES = ["theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10"]
 SWEEP_RANGES = [(-np.pi, np.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0)]
@@ -45,19 +45,19 @@ def sweep_states(var: int, n: int = 101) -> np.ndarray:
     return states
 
 
-def feature_sweep(params: dict, cfg: config.Config, n: int = 101) -> list[tuple[np.ndarray, np.ndarray]]:
+def feature_sweep(agent: Agent, params: dict, n: int = 101) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each state variable: (swept values, phi averaged over actions (n, d))."""
     out = []
-    for var in range(reacher.OBS_DIM):
+    for var in range(len(S0)):
         states = sweep_states(var, n)
-        phi = networks.features(params, cfg, jnp.asarray(states)).mean(axis=-2)
+        phi = agent.features(params, jnp.asarray(states)).mean(axis=-2)
         out.append((states[:, var], np.asarray(phi)))
     return out
 
 
-def action_distance(params: dict, cfg: config.Config, states: jax.Array) -> np.ndarray:
+def action_distance(agent: Agent, params: dict, states: jax.Array) -> np.ndarray:
     """(K, K) matrix of mean over states and features of |phi(s, a) - phi(s, a')|."""
-    phi = networks.features(params, cfg, states)  # (n, K, d)
+    phi = agent.features(params, states)  # (n, K, d)
     return np.asarray(jnp.abs(phi[:, :, None] - phi[:, None, :]).mean(axis=(0, 3)))
 
 
@@ -66,50 +66,42 @@ def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
     return int(i), int(j)
 
 
-def fit_task_vector(params, cfg, library, task: tasks_lib.Task, batch) -> np.ndarray:
-    phi = np.asarray(losses.transition_features(params, cfg, library, batch), np.float64)
-    r = np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o))(batch.next_obs), np.float64)
+def fit_task_vector(agent: Agent, params: dict, task: tasks_lib.Task, batch) -> np.ndarray:
+    phi = np.asarray(agent.transition_features(params, batch), np.float64)
+    r = np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(batch.next_obs), np.float64)
     return np.linalg.lstsq(phi, r, rcond=None)[0].astype(np.float32)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_skills"))
-def greedy_trajectory(params, w: jax.Array, key: jax.Array, cfg: config.Config, num_skills: int):
-    """Observations, actions and next observations of one greedy GPI episode for task vector w."""
-    mask = jnp.ones(num_skills, bool)
-
-    def body(env, _):
-        psi = networks.successor_features(params, cfg, num_skills, env.obs)
-        action = jnp.argmax(networks.gpi_values(psi, w, mask))
-        nxt = reacher.step(env, action)
-        return nxt, (env.obs, action, nxt.obs)
-
-    _, out = jax.lax.scan(body, reacher.reset(key), None, reacher.EPISODE_LENGTH)
-    return out
+@functools.partial(jax.jit, static_argnums=0)
+def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
+    """(obs, action, next_obs) of one greedy GPI episode over every library skill for task vector w."""
+    mask = jnp.ones(agent.num_skills, bool)
+    policy = lambda obs, k: agent.gpi_action(params, obs, w, mask, k, 0.0)
+    return rollout.rollout(agent.env, key, policy, agent.env.episode_length)
 
 
-def figure_data(params: dict, cfg: config.Config, library: tasks_lib.Task, key: jax.Array,
-                distance_episodes: int = DISTANCE_EPISODES) -> dict:
+def figure_data(agent: Agent, params: dict, key: jax.Array, distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Everything Figures 5 and 6 show for one agent and seed."""
     k_data, k_traj = jax.random.split(key)
-    batch = random_transitions(k_data, distance_episodes)
+    batch = rollout.random_transitions(agent.env, k_data, distance_episodes)
     task = tasks_lib.speed_task(*SPEED_TASK)
-    w = fit_task_vector(params, cfg, library, task, batch)
-    obs, actions, next_obs = greedy_trajectory(params, jnp.asarray(w), k_traj, cfg, tasks_lib.num_tasks(library))
+    w = fit_task_vector(agent, params, task, batch)
+    obs, actions, next_obs = greedy_episode(agent, params, jnp.asarray(w), k_traj)
     traj = batch.replace(obs=obs, action=actions.astype(jnp.int32), next_obs=next_obs)
-    phi_traj = np.asarray(losses.transition_features(params, cfg, library, traj))
-    dist = action_distance(params, cfg, batch.obs)
+    phi_traj = np.asarray(agent.transition_features(params, traj))
+    dist = action_distance(agent, params, batch.obs)
     pair = most_distant_pair(dist)
     return {
         "sweep": [{"variable": STATE_NAMES[v], "values": x, "phi_mean_over_actions": f}
-                  for v, (x, f) in enumerate(feature_sweep(params, cfg))],
+                  for v, (x, f) in enumerate(feature_sweep(agent, params))],
         "speed_task": list(SPEED_TASK),
         "task_vector": w,
-        "trajectory_reward_true": np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o))(next_obs)),
+        "trajectory_reward_true": np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(next_obs)),
         "trajectory_reward_pred": phi_traj @ w,
         "distance_states": int(batch.obs.shape[0]),
         "action_distance": dist,
         "most_distant_pair": pair,
-        "phi_s0_of_pair": np.asarray(networks.features(params, cfg, jnp.asarray(S0)))[list(pair)],
+        "phi_s0_of_pair": np.asarray(agent.features(params, jnp.asarray(S0)))[list(pair)],
     }
 
 
@@ -174,21 +166,19 @@ def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
     plt.close(fig)
 
 
-def make_figures(lib_params: dict, meta: dict, out_dir: pathlib.Path, seed: int = 0,
+def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON."""
-    from sfjax import checkpoints
-
-    cfg = checkpoints.config_from_meta(meta)
-    library = checkpoints.task_from_json(meta["tasks"])
+    agents = {}  # one Agent per config: agents of one config share the compiled episode
     data = {}
-    for agent in AGENTS:
-        if agent in lib_params:
-            p = jax.tree.map(lambda x: jnp.asarray(x[seed]), lib_params[agent])
-            data[agent] = figure_data(p, dataclasses.replace(cfg, features="learnt"), library,
-                                      jax.random.key(seed), distance_episodes)
+    for name in AGENTS:
+        if name in library.params:
+            cfg = library.configs[name]
+            agent = agents.setdefault(cfg, make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks)))
+            p = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
+            data[name] = figure_data(agent, p, jax.random.key(seed), distance_episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_figure5(data, out_dir / "figure5.png")
     plot_figure6(data, out_dir / "figure6.png")
-    metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": cfg.d, **data})
+    metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, **data})
     return data

@@ -52,3 +52,19 @@ def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: li
                 for e, step in enumerate(m["eval_steps"]):
                     for t, name in enumerate(task_names):
                         out.writerow([agent, seed, int(step), name, f"{greedy[seed, e, t]:.4f}", f"{rand[seed, e, t]:.4f}"])
+
+
+def write_final_table(path: pathlib.Path, by_agent: dict, task_names: list[str]) -> None:
+    """Final greedy return per agent and task (mean and 95% CI over seeds), and both NMSEs."""
+    rows = ["agent,task,final_return_mean,final_return_ci95,"
+            "reward_prediction_nmse_random_mean,reward_prediction_nmse_on_policy_mean"]
+    for agent, m in by_agent.items():
+        final = np.asarray(m["eval_return"])[:, -1, :]  # (seeds, tasks)
+        mean, half = mean_ci(final, axis=0)
+        nmse = [np.asarray(m.get(k, np.full_like(final, np.nan))).mean(0)
+                for k in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy")]
+        for t, name in enumerate(task_names):
+            rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
+        rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{mean_ci(final.mean(-1))[1]:.3f},"
+                    f"{nmse[0].mean():.4f},{nmse[1].mean():.4f}")
+    path.write_text("\n".join(rows) + "\n")

@@ -7,7 +7,6 @@ names it and exit code 2.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import pathlib
@@ -15,6 +14,7 @@ import sys
 import time
 
 from sfjax import config, tasks
+from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
 
@@ -91,61 +91,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _task_from_spec(spec) -> tasks.Task:
-    if not isinstance(spec, dict) or len(spec) != 1:
-        raise ValueError(f"a task is an object with one key (goal, speed or sum), got {spec!r}")
-    (kind, value), = spec.items()
-    if kind == "goal":
-        if not isinstance(value, list) or len(value) != 2:
-            raise ValueError(f"a goal has 2 coordinates, got {value!r}")
-        return tasks.goal_task(*value)
-    if kind == "speed":
-        if not isinstance(value, list):
-            raise ValueError(f"a speed vector is a list of 2 numbers, got {value!r}")
-        return tasks.speed_task_from(value)
-    if kind == "sum":
-        if not isinstance(value, list) or not all(isinstance(t, list) and len(t) == 2 for t in value):
-            raise ValueError(f"a sum is a list of [weight, task] pairs, got {value!r}")
-        return tasks.weighted_sum([(w, _task_from_spec(t)) for w, t in value])
-    raise ValueError(f"unknown task kind {kind!r}; use goal, speed or sum")
-
-
-def transfer_tasks(args) -> tuple[str, tasks.Task, list[str]]:
+def transfer_tasks(args) -> tasks.TaskSet:
     try:
-        return _transfer_tasks(args)
+        custom = [(tasks.goal_task(x, y), f"goal({x:g},{y:g})") for x, y in args.goal]
+        custom += [(tasks.speed_task_from(m), f"speed({m[0]:g},{m[1]:g})") for m in args.speed]
+        if args.tasks is not None:
+            custom += tasks.tasks_from_file(args.tasks)
     except ValueError as err:
         raise UsageError(str(err))
-
-
-def _transfer_tasks(args) -> tuple[str, tasks.Task, list[str]]:
-    custom, names = [], []
-    for x, y in args.goal:
-        custom.append(tasks.goal_task(x, y))
-        names.append(f"goal({x:g},{y:g})")
-    for m in args.speed:
-        custom.append(tasks.speed_task_from(m))
-        names.append(f"speed({m[0]:g},{m[1]:g})")
-    if args.tasks is not None:
-        try:
-            specs = json.loads(args.tasks.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise UsageError(f"cannot read task file {args.tasks}: {err}")
-        if not isinstance(specs, list) or not specs:
-            raise UsageError(f"task file {args.tasks} must hold a non-empty JSON list of tasks")
-        for i, spec in enumerate(specs):
-            try:
-                custom.append(_task_from_spec(spec))
-            except (ValueError, TypeError) as err:
-                raise UsageError(f"task {i} of {args.tasks}: {err}")
-            names.append(f"{args.tasks.stem}[{i}]")
     if custom and args.family:
         raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
     if custom:
-        return "custom", tasks.stack(custom), names
+        return tasks.TaskSet("custom", tasks.stack([t for t, _ in custom]), [name for _, name in custom])
     if not args.family:
         raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
-    fam = tasks.family(args.family)
-    return args.family, fam, [f"{args.family}{i}" for i in range(tasks.num_tasks(fam))]
+    return tasks.named_family(args.family)
 
 
 def _run_dir(args, name: str) -> pathlib.Path:
@@ -167,11 +127,11 @@ def _run_dir(args, name: str) -> pathlib.Path:
 
 
 def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
-    steps = args.steps or default
-    if steps % 100:
-        raise UsageError(f"--steps must be a multiple of the episode length 100, got {steps}")
+    steps, episode = args.steps or default, reacher.EPISODE_LENGTH
+    if steps % episode:
+        raise UsageError(f"--steps must be a multiple of the episode length {episode}, got {steps}")
     while steps % eval_every:
-        eval_every -= 100
+        eval_every -= episode
     return steps, eval_every
 
 
@@ -212,7 +172,7 @@ def _latest_library(out: pathlib.Path) -> pathlib.Path:
 
 
 def transfer_command(args) -> None:
-    family_name, family, names = transfer_tasks(args)
+    task_set = transfer_tasks(args)
     library_dir = args.library or _latest_library(args.out)
     steps, _ = _steps(args, config.TRANSFER_STEPS[args.preset], 1_000)
     if steps <= 1_000 or steps % 1_000:
@@ -221,15 +181,11 @@ def transfer_command(args) -> None:
     from sfjax import checkpoints
     from sfjax.transfer import run_transfer
 
-    try:
-        lib_params, meta = checkpoints.load_library(library_dir / "library")
-    except checkpoints.LibraryError as err:
-        raise UsageError(str(err))
-    run_dir = _run_dir(args, f"transfer-{family_name}-d{meta['config']['d']}")
+    library = checkpoints.load_library(library_dir / "library")
+    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}")
     start = time.perf_counter()
-    by_agent = run_transfer(lib_params, meta, library_dir / "library", family_name, family, names, steps,
-                            run_dir, progress=not args.no_progress, finetune=args.finetune)
-    print(f"transfer {family_name}: {len(by_agent)} agents x {meta['seeds']} seeds x {steps} steps in "
+    by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune)
+    print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
 
@@ -241,18 +197,18 @@ def figures_command(args) -> None:
     from sfjax import checkpoints
 
     try:
-        params, meta = checkpoints.load_library(library_dir / "library")
+        library = checkpoints.load_library(library_dir / "library")
     except checkpoints.LibraryError as err:
         raise UsageError(f"{err}; the figures need d = 8 libraries: {FIGURES_LIBRARY}")
-    missing = [a for a in ("representation", "no-aux") if a not in params]
-    if meta["config"]["d"] != 8 or missing:
-        raise UsageError(f"{library_dir} has d = {meta['config']['d']} and lacks {missing or 'nothing'}; "
+    missing = [a for a in ("representation", "no-aux") if a not in library.params]
+    if library.d != 8 or missing:
+        raise UsageError(f"{library_dir} has d = {library.d} and lacks {missing or 'nothing'}; "
                          f"the figures need d = 8 libraries with and without auxiliary tasks: {FIGURES_LIBRARY}")
-    if not 0 <= args.seed < meta["seeds"]:
-        raise UsageError(f"--seed must lie in [0, {meta['seeds'] - 1}] for {library_dir}, got {args.seed}")
+    if not 0 <= args.seed < library.seeds:
+        raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library_dir}, got {args.seed}")
     from sfjax.figures import make_figures
 
-    data = make_figures(params, meta, library_dir / "figures", seed=args.seed)
+    data = make_figures(library, library_dir / "figures", seed=args.seed)
     pairs = ", ".join(f"{a}: a{d['most_distant_pair'][0]}/a{d['most_distant_pair'][1]} "
                       f"{d['action_distance'][d['most_distant_pair']]:.3f}" for a, d in data.items())
     print(f"figures written to {library_dir / 'figures'}; largest action-feature distance {pairs}")
@@ -260,12 +216,12 @@ def figures_command(args) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from sfjax.checkpoints import LibraryError
+    from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
     try:
         {"library": library_command, "transfer": transfer_command, "figures": figures_command}[args.command](args)
-    except (UsageError, LibraryError) as err:
+    except (UsageError, LibraryError, CheckpointError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2
     except Interrupted as err:

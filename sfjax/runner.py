@@ -1,16 +1,19 @@
-"""Run a phase from Python: compiled chunks vmapped over (variant, seed), a progress bar between.
+"""Run phases from Python: compiled chunks vmapped over (variant, seed), a progress bar between.
 
 ``jax.jit(jax.vmap(jax.vmap(run_chunk)))`` puts every seed of every variant that shares one
-compiled program on the same batch axis; the driver only loops over chunks.
+compiled program on the same batch axis; ``run_phase`` only loops over chunks, and
+``train_agents`` (the driver every phase uses) groups named agents by config into such programs.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import pathlib
 import signal
 import threading
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -18,7 +21,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax.checkpoints import RunCheckpoints
+from sfjax import config
+from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
 from sfjax.train import ChunkMetrics, Phase, TrainState
 
@@ -80,9 +84,16 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
                                  "the last good checkpoint is kept")
 
 
+def vmapped(phase: Phase):
+    """(init, run_chunk) of ``phase``, vmapped over (variant, seed) and jitted; a chunk's loss
+    weights vary by variant only, and its input state is donated."""
+    init = jax.jit(jax.vmap(jax.vmap(phase.init)))
+    chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
+    return init, chunk
+
+
 def run_phase(
     phase: Phase,
-    cfg: Config,
     weights: LossWeights,
     keys: jax.Array,
     params: dict | None = None,
@@ -91,20 +102,20 @@ def run_phase(
     checkpoints: RunCheckpoints | None = None,
     names: Sequence[str] = (),
 ) -> tuple[TrainState, dict]:
-    """Run cfg.steps steps for typed PRNG keys of shape (variants, seeds).
+    """Run the phase's cfg.steps steps for typed PRNG keys of shape (variants, seeds).
 
     params, if given, has leading axes (variants, seeds). With ``checkpoints`` the whole state
     is saved after every chunk and a run resumes from the latest one. Returns the final state
     and the metrics as numpy arrays with leading axes (variants, seeds).
     """
+    cfg = phase.agent.cfg
     variants, seeds = keys.shape[:2]
     names = list(names) or [f"variant {v}" for v in range(variants)]
     sharding = seed_sharding(seeds)
     if sharding is not None:
         keys, params = jax.device_put((keys, params), sharding)
-    init = jax.jit(jax.vmap(jax.vmap(phase.init)))
+    init, chunk = vmapped(phase)
     state = init(keys) if params is None else init(keys, params)
-    chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
     n_chunks = cfg.steps // cfg.eval_every
     shapes = jax.eval_shape(chunk, state, weights)[1]
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
@@ -156,3 +167,40 @@ def run_phase(
         "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9),
     }
     return state, out
+
+
+def train_agents(configs: dict[str, Config], seeds: int, make_phase: Callable[[Config], Phase],
+                 params: dict | None = None, desc: str = "", progress: bool = True,
+                 state_dir: pathlib.Path | None = None) -> tuple[dict, dict]:
+    """Train named agents, each with its config, agents of equal configs in one compiled program
+    (their loss weights on the vmapped variant axis).
+
+    params, if given, maps agent -> params with a leading seed axis. With ``state_dir``, each
+    program's whole training state is checkpointed under state_dir/<feature kind> after every
+    chunk, and a run that finds checkpoints there resumes from them.
+    Returns ({agent: final params (seeds, ...)}, {agent: metrics}).
+    """
+    groups: dict[Config, list[str]] = {}
+    for name, cfg in configs.items():
+        groups.setdefault(cfg, []).append(name)
+    out_params, out_metrics = {}, {}
+    for cfg, names in groups.items():
+        phase = make_phase(cfg)
+        weights = stack_weights([config.loss_weights(n) for n in names])
+        start = None if params is None else jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
+        ckpt = None
+        if state_dir is not None:
+            meta = {"config": dataclasses.asdict(cfg), "agents": names, "seeds": seeds,
+                    "family": task_to_json(phase.family), "skills": task_to_json(phase.agent.library)}
+            ckpt = RunCheckpoints(state_dir / cfg.features, meta)
+        try:
+            state, m = run_phase(phase, weights, seed_keys(seeds, len(names)), start,
+                                 desc=f"{desc} [{', '.join(names)}]", progress=progress, checkpoints=ckpt, names=names)
+        finally:
+            if ckpt is not None:
+                ckpt.close()
+        for v, name in enumerate(names):
+            out_params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
+            out_metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val)
+                                 for k, val in m.items()}
+    return out_params, out_metrics

@@ -4,6 +4,10 @@ A Task is a weighted sum of goal-reaching terms plus one speed term:
 
     r(s, a, s') = sum_k c_k * (1 - ||g_k - tip(s')||_2) + sum_j m_j * dtheta_j(s') / 10
 
+where tip and dtheta / 10 are read from s' by the env value (``Env.fingertip`` and
+``Env.joint_velocity``), so a reward needs the env it is computed in. The goal checks and the
+families below are the Reacher's (its reach and its workspace).
+
 Goal coordinates (the paper shows its goals only in its Figure 3): the library goals sit on a
 ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace
 (reach 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a
@@ -13,8 +17,11 @@ direction. Both rings lie well inside the reachable annulus [REACH_MIN, REACH].
 
 from __future__ import annotations
 
+import json
 import math
+import pathlib
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +29,7 @@ import numpy as np
 from flax import struct
 
 from sfjax.envs import reacher
+from sfjax.envs.base import Env
 
 _L1, _L2 = reacher.LINK_LENGTHS
 REACH_MIN = math.sqrt(_L1**2 + _L2**2 + 2 * _L1 * _L2 * math.cos(reacher.ELBOW_LIMIT))
@@ -93,6 +101,43 @@ def stack(tasks: Sequence[Task]) -> Task:
     return jax.tree.map(lambda *xs: jnp.stack(xs), *[pad(t) for t in tasks])
 
 
+def task_from_spec(spec) -> Task:
+    """A Task from its JSON form: {"goal": [x, y]}, {"speed": [m1, m2]} or {"sum": [[weight, task], ...]}."""
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise ValueError(f"a task is an object with one key (goal, speed or sum), got {spec!r}")
+    (kind, value), = spec.items()
+    if kind == "goal":
+        if not isinstance(value, list) or len(value) != 2:
+            raise ValueError(f"a goal has 2 coordinates, got {value!r}")
+        return goal_task(*value)
+    if kind == "speed":
+        if not isinstance(value, list):
+            raise ValueError(f"a speed vector is a list of 2 numbers, got {value!r}")
+        return speed_task_from(value)
+    if kind == "sum":
+        if not isinstance(value, list) or not all(isinstance(t, list) and len(t) == 2 for t in value):
+            raise ValueError(f"a sum is a list of [weight, task] pairs, got {value!r}")
+        return weighted_sum([(w, task_from_spec(t)) for w, t in value])
+    raise ValueError(f"unknown task kind {kind!r}; use goal, speed or sum")
+
+
+def tasks_from_file(path: pathlib.Path) -> list[tuple[Task, str]]:
+    """(task, name) for each task of a JSON task file; a ValueError names the file and the task."""
+    try:
+        specs = json.loads(pathlib.Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"cannot read task file {path}: {err}")
+    if not isinstance(specs, list) or not specs:
+        raise ValueError(f"task file {path} must hold a non-empty JSON list of tasks")
+    out = []
+    for i, spec in enumerate(specs):
+        try:
+            out.append((task_from_spec(spec), f"{pathlib.Path(path).stem}[{i}]"))
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"task {i} of {path}: {err}")
+    return out
+
+
 def _ring(radius: float, n: int, offset_deg: float) -> list[Task]:
     angles = np.deg2rad(offset_deg + 360.0 * np.arange(n) / n)
     return [goal_task(radius * math.cos(a), radius * math.sin(a)) for a in angles]
@@ -112,17 +157,29 @@ def family(name: str) -> Task:
     raise ValueError(f"unknown task family {name!r}; choose one of {', '.join(FAMILIES)}")
 
 
+class TaskSet(NamedTuple):
+    """Tasks to act on, named: ``name`` for the run folder, ``names`` one per task for tables."""
+
+    name: str
+    tasks: Task
+    names: list[str]
+
+
+def named_family(name: str) -> TaskSet:
+    fam = family(name)
+    return TaskSet(name, fam, [f"{name}{i}" for i in range(num_tasks(fam))])
+
+
 def num_tasks(tasks: Task) -> int:
     return tasks.speed.shape[0]
 
 
-def reward(task: Task, next_obs: jax.Array) -> jax.Array:
-    """r(s, a, s') of one task; every term depends on s' alone."""
-    tip = reacher.fingertip_from_obs(next_obs)
-    dist = jnp.linalg.norm(task.goal - tip, axis=-1)
-    return jnp.sum(task.goal_weight * (1.0 - dist)) + jnp.dot(task.speed, next_obs[2:4])
+def reward(task: Task, next_obs: jax.Array, env: Env) -> jax.Array:
+    """r(s, a, s') of one task; every term depends on s' alone, through the env's quantities."""
+    dist = jnp.linalg.norm(task.goal - env.fingertip(next_obs), axis=-1)
+    return jnp.sum(task.goal_weight * (1.0 - dist)) + jnp.dot(task.speed, env.joint_velocity(next_obs))
 
 
-def rewards(tasks: Task, next_obs: jax.Array) -> jax.Array:
-    """Rewards of every task of a family: shape (num_tasks,)."""
-    return jax.vmap(reward, (0, None))(tasks, next_obs)
+def rewards(tasks: Task, next_obs: jax.Array, env: Env) -> jax.Array:
+    """Rewards of every task of a family at one next observation: shape (num_tasks,)."""
+    return jax.vmap(reward, (0, None, None))(tasks, next_obs, env)

@@ -1,10 +1,11 @@
-"""The training loop, pure: ``make_train`` returns ``init`` and ``run_chunk``.
+"""The training loop, pure: ``make_train`` returns a Phase with ``init`` and ``run_chunk``.
 
 One chunk is ``cfg.eval_every`` environment steps followed by a greedy evaluation: a scan over
-episodes, each a scan over T steps. The Python driver (``sfjax.runner``) calls the compiled
-chunk repeatedly, vmapped over seeds and loss-weight variants, and reports between chunks.
+episodes, each a scan over T steps. A step is act (the agent), env step (the env value, outside
+the agent), learn (store, sample, update). The Python driver (``sfjax.runner``) calls the
+compiled chunk repeatedly, vmapped over seeds and loss-weight variants, and reports between.
 
-One code path serves three phases, by configuration:
+One code path serves every phase, by configuration:
 - library: the family is the library, each task uses only its own skill (identity mask);
 - transfer: phi and Psi frozen (cfg.train == "w"), new task vectors, GPI over all skills;
 - fine-tuning (cfg.train == "finetune"): transfer plus one new skill per task, trained by L_SF
@@ -16,7 +17,7 @@ not per-seed conds, which vmap would turn into both branches.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,12 +25,11 @@ import optax
 from flax import struct
 
 from sfjax import buffer as buffer_lib
-from sfjax import losses, networks
 from sfjax import tasks as tasks_lib
+from sfjax.agent import Agent, make_agent
 from sfjax.config import Config, LossWeights
-from sfjax.envs import reacher
-
-T = reacher.EPISODE_LENGTH
+from sfjax.envs.base import Env
+from sfjax.rollout import rollout
 
 
 @struct.dataclass
@@ -38,7 +38,7 @@ class TrainState:
     target_params: dict
     opt_state: optax.OptState
     buffer: buffer_lib.Buffer
-    env: reacher.State
+    env: Any  # the env value's state
     task: jax.Array  # index of the current episode's task
     key: jax.Array
     step: jax.Array
@@ -52,85 +52,72 @@ class ChunkMetrics(NamedTuple):
 
 
 class Phase(NamedTuple):
-    init: Callable[..., TrainState]
+    agent: Agent
+    family: tasks_lib.Task  # the tasks acted on
+    init: Callable[..., TrainState]  # (key, params=None) -> TrainState
     run_chunk: Callable[[TrainState, LossWeights], tuple[TrainState, ChunkMetrics]]
-    evaluate: Callable[[dict, jax.Array], jax.Array]
-    act: Callable[..., jax.Array]  # (params, obs, task, key, epsilon) -> action, by GPI over the task's skills
-
-
-def make_optimizer(cfg: Config, params: dict) -> optax.GradientTransformation:
-    adam = optax.adam(cfg.learning_rate)
-    if cfg.train == "all":
-        return adam
-    trained = {"w"} if cfg.train == "w" else {"w", "psi_new"}
-    labels = {k: jax.tree.map(lambda _, k=k: "train" if k in trained else "frozen", v) for k, v in params.items()}
-    return optax.multi_transform({"train": adam, "frozen": optax.set_to_zero()}, labels)
 
 
 def identity_mask(n: int) -> jax.Array:
     return jnp.eye(n, dtype=bool)
 
 
-def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, skill_mask: jax.Array) -> Phase:
+def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib.Task,
+               skill_mask: jax.Array) -> Phase:
     """library: the skills' tasks (reward features come from them); family: the tasks acted on;
     skill_mask: (num_tasks, num_skills [+ num_tasks when fine-tuning]), which skills each task's
     policy may use."""
-    num_skills, num_tasks = tasks_lib.num_tasks(library), tasks_lib.num_tasks(family)
-    heads = num_skills + (num_tasks if cfg.train == "finetune" else 0)
-    if skill_mask.shape != (num_tasks, heads):
-        raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, heads)}")
+    T = env.episode_length
+    for name in ("eval_every", "target_period"):  # both act at episode starts
+        if getattr(cfg, name) % T:
+            raise ValueError(f"{name} ({getattr(cfg, name)}) must be a multiple of the episode length {T}")
+    num_tasks = tasks_lib.num_tasks(family)
+    agent = make_agent(cfg, env, library, num_tasks)
+    if skill_mask.shape != (num_tasks, agent.num_heads):
+        raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, agent.num_heads)}")
     task_at = lambda i: jax.tree.map(lambda x: x[i], family)
 
-    def policy_action(params, obs, task, key, epsilon):
-        k_eps, k_rand = jax.random.split(key)
-        psi = networks.successor_features(params, cfg, num_skills, obs)
-        greedy = jnp.argmax(networks.gpi_values(psi, params["w"][task], skill_mask[task]))
-        explore = jax.random.uniform(k_eps) < epsilon
-        return jnp.where(explore, jax.random.randint(k_rand, (), 0, reacher.NUM_ACTIONS), greedy)
+    policy = lambda params, task, epsilon: agent.policy(params, skill_mask, task, epsilon)
 
     def init(key: jax.Array, params: dict | None = None) -> TrainState:
         k_params, k_env, k_state = jax.random.split(key, 3)
         if params is None:
-            params = networks.init_params(k_params, cfg, num_skills, num_tasks)
-        optimizer = make_optimizer(cfg, params)
+            params = agent.init_params(k_params)
         return TrainState(
             params=params,
             target_params=params,
-            opt_state=optimizer.init(params),
-            buffer=buffer_lib.init(cfg.buffer_size, reacher.OBS_DIM),
-            env=reacher.reset(k_env),  # replaced at the first episode start
+            opt_state=agent.optimizer.init(params),
+            buffer=buffer_lib.init(cfg.buffer_size, env.obs_dim),
+            env=env.reset(k_env),  # replaced at the first episode start
             task=jnp.zeros((), jnp.int32),
             key=k_state,
             step=jnp.zeros((), jnp.int32),
         )
 
+    def learn(ts: TrainState, next_env, action, key, warmup, weights: LossWeights):
+        """Store the transition, sample a batch, update (kept only after warm-up)."""
+        reward = tasks_lib.reward(task_at(ts.task), next_env.obs, env)
+        buf = buffer_lib.add(ts.buffer, buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward))
+        batch = buffer_lib.sample(buf, key, cfg.batch_size)
+        params, opt_state, parts = agent.update(ts.params, ts.target_params, ts.opt_state, batch, weights)
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(warmup, o, n), new, old)
+        ts = ts.replace(params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
+                        buffer=buf, env=next_env, step=ts.step + 1)
+        return ts, (reward, parts)
+
     def train_step(ts: TrainState, weights: LossWeights):
         key, k_act, k_sample = jax.random.split(ts.key, 3)
         warmup = ts.step < cfg.learning_starts  # act uniformly and do not learn yet
-        action = policy_action(ts.params, ts.env.obs, ts.task, k_act, jnp.where(warmup, 1.0, cfg.epsilon))
-        env = reacher.step(ts.env, action)
-        reward = tasks_lib.reward(task_at(ts.task), env.obs)
-        buf = buffer_lib.add(ts.buffer, buffer_lib.Transition(ts.env.obs, action, env.obs, ts.task, reward))
-        batch = buffer_lib.sample(buf, k_sample, cfg.batch_size)
-        grads, parts = jax.grad(losses.total_loss, has_aux=True)(
-            ts.params, ts.target_params, batch, cfg, weights, library
-        )
-        optimizer = make_optimizer(cfg, ts.params)
-        updates, opt_state = optimizer.update(grads, ts.opt_state, ts.params)
-        params = optax.apply_updates(ts.params, updates)
-        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(warmup, o, n), new, old)
-        ts = ts.replace(
-            params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
-            buffer=buf, env=env, key=key, step=ts.step + 1,
-        )
-        return ts, (reward, parts)
+        action = policy(ts.params, ts.task, jnp.where(warmup, 1.0, cfg.epsilon))(ts.env.obs, k_act)
+        next_env = env.step(ts.env, action)
+        return learn(ts.replace(key=key), next_env, action, k_sample, warmup, weights)
 
     def episode(ts: TrainState, weights: LossWeights):
         key, k_reset, k_task = jax.random.split(ts.key, 3)
         copy = ts.step % cfg.target_period == 0
         target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), ts.params, ts.target_params)
         ts = ts.replace(
-            env=reacher.reset(k_reset), task=jax.random.randint(k_task, (), 0, num_tasks),
+            env=env.reset(k_reset), task=jax.random.randint(k_task, (), 0, num_tasks),
             target_params=target, key=key,
         )
         task = ts.task
@@ -141,23 +128,14 @@ def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, ski
         """Mean return per task over cfg.eval_episodes episodes: (2, num_tasks), greedy then random."""
 
         def run(key, task, epsilon):
-            k_reset, k_steps = jax.random.split(key)
+            reward = lambda obs, action, next_obs: tasks_lib.reward(task_at(task), next_obs, env)
+            return rollout(env, key, policy(params, task, epsilon), T, record=reward).sum()
 
-            def body(carry, _):
-                env, key = carry
-                key, k_act = jax.random.split(key)
-                env = reacher.step(env, policy_action(params, env.obs, task, k_act, epsilon))
-                return (env, key), tasks_lib.reward(task_at(task), env.obs)
-
-            _, rewards = jax.lax.scan(body, (reacher.reset(k_reset), k_steps), None, T)
-            return rewards.sum()
-
-        eps = jnp.array([0.0, 1.0])
         keys = jax.random.split(key, (2, num_tasks, cfg.eval_episodes))
         task_ids = jnp.broadcast_to(jnp.arange(num_tasks)[None, :, None], keys.shape[:3])
-        eps_b = jnp.broadcast_to(eps[:, None, None], keys.shape[:3])
+        eps = jnp.broadcast_to(jnp.array([0.0, 1.0])[:, None, None], keys.shape[:3])
         flat = lambda x: x.reshape(-1, *x.shape[3:])
-        returns = jax.vmap(run)(flat(keys), flat(task_ids), flat(eps_b))
+        returns = jax.vmap(run)(flat(keys), flat(task_ids), flat(eps))
         return returns.reshape(2, num_tasks, cfg.eval_episodes).mean(-1)
 
     def run_chunk(ts: TrainState, weights: LossWeights):
@@ -168,4 +146,4 @@ def make_train(cfg: Config, library: tasks_lib.Task, family: tasks_lib.Task, ski
         ts = ts.replace(key=key)
         return ts, ChunkMetrics(returns, task_ids, parts, evaluate(ts.params, k_eval))
 
-    return Phase(init=init, run_chunk=run_chunk, evaluate=evaluate, act=policy_action)
+    return Phase(agent=agent, family=family, init=init, run_chunk=run_chunk)

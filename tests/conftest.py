@@ -1,9 +1,27 @@
 import os
+import sys
 import tempfile
 
 import jax
+import pytest
 
 # Tests compile the same programs more than once (MJX compiles cost 10-30 s on a 2-core CPU):
 # a per-run compilation cache lets a repeated compile be a cache hit.
-jax.config.update("jax_compilation_cache_dir", os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache"))
+CACHE = os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache")
+jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+@pytest.fixture(scope="session")
+def child_env() -> dict:
+    """Environment of child processes: they share the tests' compilation cache, so only the
+    first one compiles."""
+    return {**os.environ, "JAX_COMPILATION_CACHE_DIR": CACHE, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
+
+
+@pytest.fixture(scope="session")
+def library_cmd() -> list[str]:
+    """A short library run as a child process: the representation agent, 2 seeds, the quick preset
+    at 3000 steps (2 chunks of 1500; learning starts at 2000, so the second chunk learns)."""
+    return [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
+            "--steps", "3000", "--no-progress"]

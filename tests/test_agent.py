@@ -9,6 +9,7 @@ import optax
 import pytest
 
 from sfjax import config, losses, networks, tasks
+from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
 from sfjax.envs import reacher
@@ -16,6 +17,7 @@ from sfjax.envs import reacher
 LIB = tasks.family("library")
 D, K = 5, reacher.NUM_ACTIONS
 CFG = Config(d=8, hidden=16, aux_hidden=8)
+AGENT = make_agent(CFG, reacher.ENV, LIB, D)
 
 
 def batch(seed, n=16):
@@ -27,27 +29,27 @@ def batch(seed, n=16):
 
 
 def test_shapes_and_phi_range():
-    params = networks.init_params(jax.random.PRNGKey(0), CFG, D, D)
+    params = AGENT.init_params(jax.random.PRNGKey(0))
     obs = jax.random.normal(jax.random.PRNGKey(1), (32, 4)) * 5
-    phi = networks.features(params, CFG, obs)
-    psi = networks.successor_features(params, CFG, D, obs)
+    phi = AGENT.features(params, obs)
+    psi = AGENT.successor_features(params, obs)
     assert phi.shape == (32, K, 8) and psi.shape == (32, D, K, 8) and params["w"].shape == (D, 8)
     assert float(jnp.abs(phi).max()) <= 1.0
-    reward_cfg = dataclasses.replace(CFG, features="reward")
-    rparams = networks.init_params(jax.random.PRNGKey(0), reward_cfg, D, D)
+    reward_agent = make_agent(dataclasses.replace(CFG, features="reward"), reacher.ENV, LIB, D)
+    rparams = reward_agent.init_params(jax.random.PRNGKey(0))
     assert rparams["phi"] == {} and rparams["w"].shape == (D, D)
-    assert networks.successor_features(rparams, reward_cfg, D, obs).shape == (32, D, K, D)
+    assert reward_agent.successor_features(rparams, obs).shape == (32, D, K, D)
 
 
 @pytest.mark.parametrize("detach, zero", [(1.0, True), (0.0, False)])
 def test_sf_gradient_reaches_phi_only_when_attached(detach, zero):
-    params = networks.init_params(jax.random.PRNGKey(0), CFG, D, D)
+    params = AGENT.init_params(jax.random.PRNGKey(0))
     params["w"] = jax.random.normal(jax.random.PRNGKey(2), params["w"].shape)
     b = batch(0)
 
     def l_sf(p):
-        phi = losses.transition_features(p, CFG, LIB, b)
-        return losses.sf_loss(p, params, CFG, D, phi, b, LossWeights(detach=detach))
+        phi = AGENT.transition_features(p, b)
+        return losses.sf_loss(AGENT, p, params, phi, b, LossWeights(detach=detach))
 
     grads = jax.grad(l_sf)(params)
     phi_norm = optax.global_norm(grads["phi"])
@@ -69,11 +71,11 @@ def test_forced_bellman_target_by_hand():
 
 
 def test_reward_features_are_the_library_rewards():
-    cfg = dataclasses.replace(CFG, features="reward")
+    agent = make_agent(dataclasses.replace(CFG, features="reward"), reacher.ENV, LIB, D)
     b = batch(4)
-    phi = losses.transition_features({}, cfg, LIB, b)
+    phi = agent.transition_features({}, b)
     for i in range(b.obs.shape[0]):
-        np.testing.assert_allclose(phi[i], tasks.rewards(LIB, b.next_obs[i]), rtol=1e-6)
+        np.testing.assert_allclose(phi[i], tasks.rewards(LIB, b.next_obs[i], reacher.ENV), rtol=1e-6)
 
 
 def test_gpi_takes_the_max_over_skills_and_actions():
@@ -91,29 +93,23 @@ def test_gpi_takes_the_max_over_skills_and_actions():
 @pytest.mark.parametrize("features", ["learnt", "reward"])
 def test_probe_psi_times_w_converges_to_true_q(features):
     """A state that loops onto itself under every action: Q(s, a) = r / (1 - gamma) for every a."""
-    cfg = dataclasses.replace(CFG, features=features, gamma=0.5)
     lib = tasks.stack([tasks.goal_task(0.15, 0.0)])
+    agent = make_agent(dataclasses.replace(CFG, features=features, gamma=0.5, learning_rate=3e-3), reacher.ENV, lib, 1)
     s = jnp.array([0.3, -0.4, 0.0, 0.0])
     n = K
-    probe = Transition(jnp.tile(s, (n, 1)), jnp.arange(n, dtype=jnp.int32), jnp.tile(s, (n, 1)),
-                       jnp.zeros(n, jnp.int32), jnp.full(n, tasks.reward(jax.tree.map(lambda x: x[0], lib), s)))
-    true_q = float(probe.reward[0]) / (1 - cfg.gamma)
-    params = networks.init_params(jax.random.PRNGKey(5), cfg, 1, 1)
-    opt = optax.adam(3e-3)
+    probe = Transition(jnp.tile(s, (n, 1)), jnp.arange(n, dtype=jnp.int32), jnp.tile(s, (n, 1)), jnp.zeros(n, jnp.int32),
+                       jnp.full(n, tasks.reward(jax.tree.map(lambda x: x[0], lib), s, reacher.ENV)))
+    true_q = float(probe.reward[0]) / (1 - agent.cfg.gamma)
+    params = agent.init_params(jax.random.PRNGKey(5))
     weights = LossWeights(lambda_aux=0.0)
+    update = jax.jit(lambda params, target, opt_state: agent.update(params, target, opt_state, probe, weights)[:2])
 
-    @jax.jit
-    def update(params, target, opt_state):
-        grads, _ = jax.grad(losses.total_loss, has_aux=True)(params, target, probe, cfg, weights, lib)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state
-
-    opt_state, target = opt.init(params), params
+    opt_state, target = agent.optimizer.init(params), params
     for i in range(3000):
         if i % 100 == 0:
             target = params
         params, opt_state = update(params, target, opt_state)
-    psi = networks.successor_features(params, cfg, 1, s)[0]
+    psi = agent.successor_features(params, s)[0]
     q = psi @ params["w"][0]
     np.testing.assert_allclose(q, true_q, rtol=0.02)
 
@@ -123,5 +119,5 @@ def test_config_rejects_bad_values():
         Config(features="pixels")
     with pytest.raises(ValueError, match="multiple of eval_every"):
         Config(steps=1500, eval_every=1000)
-    with pytest.raises(ValueError, match="unknown agent"):
-        config.agent_group(["representation", "rainbow"], 32)
+    with pytest.raises(ValueError, match="unknown agent rainbow"):
+        config.agent_configs(Config(), ["representation", "rainbow"])

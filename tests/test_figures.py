@@ -2,21 +2,23 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, figures, networks, run, tasks
+from sfjax import checkpoints, figures, run, tasks
+from sfjax.agent import make_agent
 from sfjax.config import Config
 from sfjax.envs import reacher
 
 CFG = Config(d=8, hidden=16, aux_hidden=8)
 LIB = tasks.family("library")
+AGENT = make_agent(CFG, reacher.ENV, LIB, 5)
 
 
 @pytest.fixture(scope="module")
 def untrained_library(tmp_path_factory):
     """A d = 8 library of untrained networks, through the real save and load."""
     path = tmp_path_factory.mktemp("lib") / "library-d8"
-    stacked = lambda key: jax.tree.map(lambda *x: np.stack(x), *[networks.init_params(k, CFG, 5, 5) for k in jax.random.split(key, 2)])
+    stacked = lambda key: jax.tree.map(lambda *x: np.stack(x), *[AGENT.init_params(k) for k in jax.random.split(key, 2)])
     params = {"representation": stacked(jax.random.PRNGKey(0)), "no-aux": stacked(jax.random.PRNGKey(1))}
-    checkpoints.save_library(path / "library", params, CFG, "library", LIB, seeds=2)
+    checkpoints.save_library(path / "library", checkpoints.Library(params, {a: CFG for a in params}, 2, "library", LIB))
     return path
 
 
@@ -29,9 +31,9 @@ def test_sweep_holds_other_variables_at_s0():
 
 
 def test_distance_matrix_is_symmetric_with_zero_diagonal():
-    params = networks.init_params(jax.random.PRNGKey(3), CFG, 5, 5)
+    params = AGENT.init_params(jax.random.PRNGKey(3))
     states = jax.random.normal(jax.random.PRNGKey(4), (50, 4))
-    dist = figures.action_distance(params, CFG, states)
+    dist = figures.action_distance(AGENT, params, states)
     assert dist.shape == (reacher.NUM_ACTIONS, reacher.NUM_ACTIONS)
     np.testing.assert_allclose(dist, dist.T, atol=1e-7)
     np.testing.assert_array_equal(np.diag(dist), 0.0)
@@ -40,9 +42,8 @@ def test_distance_matrix_is_symmetric_with_zero_diagonal():
 
 
 def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_library):
-    params, meta = checkpoints.load_library(untrained_library / "library")
     out = untrained_library / "figures"
-    data = figures.make_figures(params, meta, out, seed=1, distance_episodes=4)
+    data = figures.make_figures(checkpoints.load_library(untrained_library / "library"), out, seed=1, distance_episodes=4)
     for name in ("figure5.png", "figure6.png", "figures.json"):
         assert (out / name).stat().st_size > 1000
     assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH

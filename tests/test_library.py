@@ -1,13 +1,15 @@
 """A short real library phase, shared by the tests below (it compiles once: about a minute)."""
 
 import dataclasses
+import functools
+import pathlib
 
 import jax
 import numpy as np
 import pytest
 
 from sfjax import checkpoints, config, runner, tasks
-from sfjax.library import train_agents
+from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
 
 LIB = tasks.family("library")
@@ -15,11 +17,12 @@ MASK = identity_mask(5)
 # 8K steps, learning from 1K: enough for greedy returns to pull clear of the random agent
 CFG = config.Config(steps=8_000, eval_every=1_000, learning_starts=1_000, target_period=500, buffer_size=8_000)
 MARGIN = 3.0  # greedy return above the random agent's, per episode of T = 100 (measured: 5 to 8)
+MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=LIB, skill_mask=MASK)
 
 
 @pytest.fixture(scope="module")
 def trained():
-    return train_agents(CFG, ["representation"], 2, LIB, LIB, MASK, progress=False)
+    return runner.train_agents({"representation": CFG}, 2, MAKE_PHASE, progress=False)
 
 
 def test_greedy_return_beats_random_agent(trained):
@@ -45,12 +48,18 @@ def test_every_task_is_trained(trained):
 
 def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
     params, _ = trained
-    checkpoints.save_library(tmp_path / "library", params, CFG, "library", LIB, seeds=2)
-    restored, meta = checkpoints.load_library(tmp_path / "library")
-    assert meta["agents"] == ["representation"] and meta["seeds"] == 2
-    assert checkpoints.config_from_meta(meta) == CFG
-    jax.tree.map(np.testing.assert_array_equal, params, restored)
-    np.testing.assert_array_equal(checkpoints.task_from_json(meta["tasks"]).goal, LIB.goal)
+    checkpoints.save_library(tmp_path / "library", checkpoints.Library(params, {"representation": CFG}, 2, "library", LIB))
+    restored = checkpoints.load_library(tmp_path / "library")
+    assert restored.agents == ["representation"] and restored.seeds == 2 and restored.family == "library"
+    assert restored.configs == {"representation": CFG}
+    jax.tree.map(np.testing.assert_array_equal, params, restored.params)
+    np.testing.assert_array_equal(restored.tasks.goal, LIB.goal)
+
+
+def test_committed_format_1_library_loads_with_each_agents_own_config():
+    library = checkpoints.load_library(pathlib.Path(__file__).parents[1] / "results" / "library-d8" / "library")
+    assert library.agents == ["no-aux", "representation"] and library.seeds == 10 and library.d == 8
+    assert {a: c.features for a, c in library.configs.items()} == {"no-aux": "learnt", "representation": "learnt"}
 
 
 def test_missing_or_partial_library_is_named(tmp_path):
@@ -63,22 +72,20 @@ def test_missing_or_partial_library_is_named(tmp_path):
 
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
-    cfg = dataclasses.replace(CFG, steps=CFG.eval_every)
-    phase = make_train(cfg, LIB, LIB, MASK)
+    phase = MAKE_PHASE(dataclasses.replace(CFG, steps=CFG.eval_every))
     weights = runner.stack_weights([config.loss_weights("representation")])
     keys = runner.seed_keys(2, 1)
-    _, batched = runner.run_phase(phase, cfg, weights, keys, progress=False)
-    _, alone = runner.run_phase(phase, cfg, weights, keys[:, 1:2], progress=False)
+    _, batched = runner.run_phase(phase, weights, keys, progress=False)
+    _, alone = runner.run_phase(phase, weights, keys[:, 1:2], progress=False)
     np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
     np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])
 
 
 def test_no_prng_key_is_reused():
-    cfg = dataclasses.replace(CFG, steps=CFG.eval_every)
-    phase = make_train(cfg, LIB, LIB, MASK)
+    phase = MAKE_PHASE(dataclasses.replace(CFG, steps=CFG.eval_every))
     weights = runner.stack_weights([config.loss_weights("representation")])
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))
-        runner.run_phase(phase, cfg, weights, runner.seed_keys(2, 1), progress=False)
+        runner.run_phase(phase, weights, runner.seed_keys(2, 1), progress=False)

@@ -1,13 +1,11 @@
 """Resume after SIGKILL, checkpoint integrity, numerical health, existing run folders."""
 
 import json
-import os
 import signal
 import subprocess
-import sys
-import tempfile
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -16,24 +14,17 @@ from sfjax import checkpoints, run
 from sfjax.runner import NumericalError, check_finite
 from sfjax.train import ChunkMetrics
 
-# child processes share one compilation cache, so only the first one compiles
-ENV = {**os.environ, "JAX_COMPILATION_CACHE_DIR": os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache"),
-       "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1"}
-# the quick preset at 3000 steps: 2 chunks of 1500; learning starts at 2000, so the resumed chunk learns
-LIBRARY = [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
-           "--steps", "3000", "--no-progress"]
-
 
 def library_result(out):
     metrics = json.loads((out / "library-d32" / "metrics.json").read_text())["representation"]
-    params, _ = checkpoints.load_library(out / "library-d32" / "library")
-    return metrics, params
+    return metrics, checkpoints.load_library(out / "library-d32" / "library").params
 
 
-def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path):
+def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env):
     ref, again, killed = tmp_path / "ref", tmp_path / "again", tmp_path / "killed"
-    subprocess.run(LIBRARY + ["--out", str(ref)], check=True, env=ENV, capture_output=True)
-    child = subprocess.Popen(LIBRARY + ["--out", str(killed)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(library_cmd + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
+    child = subprocess.Popen(library_cmd + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
     first_checkpoint = killed / "library-d32" / "state" / "learnt" / "1"
     deadline = time.time() + 300
     while not first_checkpoint.exists() and child.poll() is None and time.time() < deadline:
@@ -42,21 +33,15 @@ def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path):
     child.kill()
     child.wait()
     assert not (killed / "library-d32" / "library").exists()
-    subprocess.run(LIBRARY + ["--out", str(killed), "--resume"], check=True, env=ENV, capture_output=True)
-    subprocess.run(LIBRARY + ["--out", str(again)], check=True, env=ENV, capture_output=True)
+    subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
+    subprocess.run(library_cmd + ["--out", str(again)], check=True, env=child_env, capture_output=True)
     (m_ref, p_ref), (m_res, p_res), (m_again, p_again) = map(library_result, (ref, killed, again))
     for key in ("episode_return", "eval_return", "losses", "random_return"):
         np.testing.assert_array_equal(m_res[key], m_ref[key])  # resumed == uninterrupted
         np.testing.assert_array_equal(m_again[key], m_ref[key])  # determinism: same config and seed
-    for a, b, c in zip(*(jax_leaves(p) for p in (p_ref, p_res, p_again))):
+    for a, b, c in zip(*(jax.tree.leaves(p) for p in (p_ref, p_res, p_again))):
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(a, c)
-
-
-def jax_leaves(tree):
-    import jax
-
-    return jax.tree.leaves(tree)
 
 
 def small_state():
@@ -68,7 +53,7 @@ def test_checkpoint_from_an_incompatible_run_names_the_mismatch(tmp_path):
     ckpt.save(1, small_state(), {"m": np.zeros(3)})
     ckpt.close()
     other = checkpoints.RunCheckpoints(tmp_path / "s", {"config": {"d": 8}, "seeds": 2})
-    with pytest.raises(checkpoints.LibraryError, match="incompatible.*config"):
+    with pytest.raises(checkpoints.CheckpointError, match="incompatible.*config"):
         other.restore(1, small_state(), {"m": np.zeros(3)})
     same = checkpoints.RunCheckpoints(tmp_path / "s", {"config": {"d": 32}, "seeds": 2})
     state, m = same.restore(1, small_state(), {"m": np.zeros(3)})
@@ -84,7 +69,7 @@ def test_corrupted_checkpoint_is_an_error_not_a_restart(tmp_path):
             path.write_bytes(b"garbage")
     again = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
     assert again.latest_chunk() == 1
-    with pytest.raises(checkpoints.LibraryError, match="partial or corrupt"):
+    with pytest.raises(checkpoints.CheckpointError, match="partial or corrupt"):
         again.restore(1, small_state(), {"m": np.zeros(3)})
 
 
@@ -118,17 +103,30 @@ def test_unwritable_output_folder(tmp_path, capsys):
     assert "cannot create output folder" in capsys.readouterr().err
 
 
-def test_sigterm_saves_the_chunk_in_flight_and_exits(tmp_path):
-    three_chunks = LIBRARY[:-2] + ["4500", "--no-progress"]  # the same compiled chunk, one more of it
-    child = subprocess.Popen(three_chunks + ["--out", str(tmp_path)], env=ENV, stdout=subprocess.DEVNULL,
+def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_env):
+    """SIGTERM finishes and saves the chunk in flight. Whenever it lands (in a chunk, or between a
+    save and the loop's next check of the stop flag): exit 130 with a complete newest checkpoint,
+    or exit 0 if the run had already finished; either way --resume ends as an uninterrupted run."""
+    three_chunks = library_cmd[:-2] + ["4500", "--no-progress"]  # the same compiled chunk, one more of it
+    killed, ref = tmp_path / "killed", tmp_path / "ref"
+    child = subprocess.Popen(three_chunks + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True)
-    state = tmp_path / "library-d32" / "state" / "learnt"
+    state = killed / "library-d32" / "state" / "learnt"
     deadline = time.time() + 300
     while not (state / "1").exists() and child.poll() is None and time.time() < deadline:
         time.sleep(0.1)
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=300)
-    assert child.returncode == 130, err
-    assert "--resume" in err
-    assert (state / "2").exists()  # the chunk in flight when the signal came was saved
-    assert not (tmp_path / "library-d32" / "library").exists()
+    assert child.returncode in (0, 130), err
+    if child.returncode == 130:
+        assert "--resume" in err
+        assert not (killed / "library-d32" / "library").exists()
+        assert max(int(p.name) for p in state.iterdir() if p.name.isdigit()) >= 1
+        subprocess.run(three_chunks + ["--out", str(killed), "--resume"], check=True, env=child_env,
+                       capture_output=True)
+    subprocess.run(three_chunks + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
+    (m_res, p_res), (m_ref, p_ref) = library_result(killed), library_result(ref)
+    for key in ("episode_return", "eval_return", "losses"):
+        np.testing.assert_array_equal(m_res[key], m_ref[key])
+    for a, b in zip(jax.tree.leaves(p_res), jax.tree.leaves(p_ref)):
+        np.testing.assert_array_equal(a, b)

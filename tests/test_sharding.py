@@ -6,17 +6,15 @@ import sys
 
 import numpy as np
 
-from test_reliability import ENV, LIBRARY
-
 CHECK = ("from sfjax import run, runner; import sys; "
          "print('devices', len(runner.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
 
 
-def test_two_devices_match_one(tmp_path):
+def test_two_devices_match_one(tmp_path, library_cmd, child_env):
     one, two = tmp_path / "one", tmp_path / "two"
-    subprocess.run(LIBRARY + ["--out", str(one)], check=True, env=ENV, capture_output=True)
-    env2 = {**ENV, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    out = subprocess.run([sys.executable, "-c", CHECK, *LIBRARY[3:], "--out", str(two)], check=True, env=env2,
+    subprocess.run(library_cmd + ["--out", str(one)], check=True, env=child_env, capture_output=True)
+    env2 = {**child_env, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    out = subprocess.run([sys.executable, "-c", CHECK, *library_cmd[3:], "--out", str(two)], check=True, env=env2,
                          capture_output=True, text=True)
     assert "devices 2" in out.stdout
     a, b = (json.loads((p / "library-d32" / "metrics.json").read_text())["representation"] for p in (one, two))

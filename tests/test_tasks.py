@@ -8,6 +8,8 @@ import pytest
 from sfjax import tasks
 from sfjax.envs import reacher
 
+ENV = reacher.ENV
+
 
 def obs_at(theta1, theta2, v1=0.0, v2=0.0):
     return jnp.array([theta1, theta2, v1 / 10, v2 / 10])
@@ -17,22 +19,22 @@ def test_goal_reward_by_hand():
     # straight arm along +x puts the fingertip at (0.21, 0)
     task = tasks.goal_task(0.1, 0.1)
     expected = 1 - math.hypot(0.21 - 0.1, 0.0 - 0.1)
-    assert float(tasks.reward(task, obs_at(0.0, 0.0))) == pytest.approx(expected, abs=1e-6)
+    assert float(tasks.reward(task, obs_at(0.0, 0.0), ENV)) == pytest.approx(expected, abs=1e-6)
     # elbow at 90 degrees: tip at (0.1, 0.11)
-    assert float(tasks.reward(task, obs_at(0.0, math.pi / 2))) == pytest.approx(1 - 0.01, abs=1e-6)
+    assert float(tasks.reward(task, obs_at(0.0, math.pi / 2), ENV)) == pytest.approx(1 - 0.01, abs=1e-6)
 
 
 def test_speed_reward_by_hand():
     task = tasks.speed_task(1, -1)
-    assert float(tasks.reward(task, obs_at(0.3, 0.1, v1=12.0, v2=4.0))) == pytest.approx(1.2 - 0.4, abs=1e-6)
+    assert float(tasks.reward(task, obs_at(0.3, 0.1, v1=12.0, v2=4.0), ENV)) == pytest.approx(1.2 - 0.4, abs=1e-6)
 
 
 def test_weighted_sum():
     a, b = tasks.goal_task(0.1, 0.0), tasks.speed_task(0, 1)
     mix = tasks.weighted_sum([(0.5, a), (2.0, b)])
     obs = obs_at(0.4, -0.7, v1=3.0, v2=-5.0)
-    expected = 0.5 * tasks.reward(a, obs) + 2.0 * tasks.reward(b, obs)
-    assert float(tasks.reward(mix, obs)) == pytest.approx(float(expected), abs=1e-6)
+    expected = 0.5 * tasks.reward(a, obs, ENV) + 2.0 * tasks.reward(b, obs, ENV)
+    assert float(tasks.reward(mix, obs, ENV)) == pytest.approx(float(expected), abs=1e-6)
 
 
 def test_family_sizes_and_reach():
@@ -64,10 +66,10 @@ def test_every_goal_is_reached_by_some_arm_pose():
 def test_family_rewards_vmap():
     fam = tasks.family("library")
     obs = obs_at(0.2, 0.4)
-    r = jax.jit(tasks.rewards)(fam, obs)
+    r = jax.jit(tasks.rewards, static_argnums=2)(fam, obs, ENV)
     assert r.shape == (5,)
     for j in range(5):
-        single = tasks.reward(jax.tree.map(lambda x: x[j], fam), obs)
+        single = tasks.reward(jax.tree.map(lambda x: x[j], fam), obs, ENV)
         assert float(r[j]) == pytest.approx(float(single), abs=1e-6)
 
 
@@ -76,7 +78,7 @@ def test_stack_pads_goal_terms():
                        tasks.weighted_sum([(1.0, tasks.goal_task(0, 0.1)), (1.0, tasks.goal_task(0, -0.1))])])
     assert fam.goal_weight.shape == (3, 2) and fam.goal.shape == (3, 2, 2)
     obs = obs_at(1.0, 0.5, v1=7.0)
-    assert float(tasks.rewards(fam, obs)[1]) == pytest.approx(0.7, abs=1e-6)
+    assert float(tasks.rewards(fam, obs, ENV)[1]) == pytest.approx(0.7, abs=1e-6)
 
 
 @pytest.mark.parametrize(

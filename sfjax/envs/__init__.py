@@ -1,1 +1,1 @@
-"""Environments: the MJX Reacher."""
+"""Environments as values (``base.Env``): the MJX Reacher (``reacher.ENV``)."""

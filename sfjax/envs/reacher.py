@@ -24,6 +24,8 @@ import mujoco
 import numpy as np
 from flax import struct
 
+from sfjax.envs.base import Env
+
 with contextlib.redirect_stdout(io.StringIO()):  # MJX prints "Failed to import warp" without its optional GPU backend
     from mujoco import mjx
 
@@ -57,11 +59,19 @@ def mj_model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(XML_PATH))
 
 
+def make_model(**options) -> mjx.Model:
+    """The MJX model with MuJoCo ``opt`` fields overridden (``iterations=100``, ...), for probes."""
+    model = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    for name, value in options.items():
+        setattr(model.opt, name, value)
+    # Built outside any trace: a cached model must hold concrete arrays, not a jit's tracers.
+    with jax.ensure_compile_time_eval():
+        return mjx.put_model(model)
+
+
 @functools.cache
 def mjx_model() -> mjx.Model:
-    # Built outside any trace: the cache must hold concrete arrays, not a jit's tracers.
-    with jax.ensure_compile_time_eval():
-        return mjx.put_model(mj_model())
+    return make_model()
 
 
 def wrap_angle(x: jax.Array) -> jax.Array:
@@ -102,10 +112,23 @@ def reset(key: jax.Array) -> State:
     return make_state(qpos, jnp.zeros(2))
 
 
-def step(state: State, action: jax.Array) -> State:
-    """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS physics steps."""
-    model = mjx_model()
+def joint_velocity(obs: jax.Array) -> jax.Array:
+    """dtheta / 10 of both joints, as observed."""
+    return obs[..., 2:4]
+
+
+def step(state: State, action: jax.Array, model: mjx.Model | None = None, unroll: int | bool = False) -> State:
+    """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS physics steps.
+
+    ``model`` (default: ours, closed over as a constant) and ``unroll`` let probes time the real
+    step under other settings.
+    """
+    model = mjx_model() if model is None else model
     data = state.data.replace(ctrl=jnp.asarray(ACTIONS)[action])
     # a loop rather than an unrolled pair: half the code for XLA to compile
-    data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: mjx.step(model, d), data)
+    data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: mjx.step(model, d), data, unroll=unroll)
     return State(data=data, obs=observe(data.qpos, data.qvel))
+
+
+ENV = Env(reset=reset, step=step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
+          fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS)

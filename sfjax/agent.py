@@ -1,0 +1,147 @@
+"""An SF agent resolved once from its config: networks, features, what learns, the optimiser.
+
+``make_agent`` is the one place that reads ``cfg.features`` (learnt or reward features) and
+``cfg.train`` (which parameter groups learn); everything downstream reads the Agent's fields:
+- ``learns``: the parameter groups the optimiser updates and the loss trains, one of
+  {"phi", "aux", "psi", "w"} (library, learnt features), {"psi", "w"} (library, reward
+  features), {"w"} (transfer) or {"w", "psi_new"} (transfer with fine-tuning);
+- ``transition_features`` and ``sf_input``: phi(s, a) and what Psi reads, by feature kind;
+- ``update``: one gradient step of the loss of ``sfjax.losses`` with the optimiser built once.
+The env is a value (``sfjax.envs.base.Env``): the agent reads its sizes, never steps it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from sfjax import losses, networks
+from sfjax import tasks as tasks_lib
+from sfjax.buffer import Transition
+from sfjax.config import Config, LossWeights
+from sfjax.envs.base import Env
+from sfjax.rollout import Policy
+
+LEARNS = {"all": {"phi", "aux", "psi", "w"}, "w": {"w"}, "finetune": {"w", "psi_new"}}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: a static argument of jit
+class Agent:
+    cfg: Config
+    env: Env
+    library: tasks_lib.Task  # the skills' tasks (reward features are their rewards)
+    num_tasks: int  # rows of w: the tasks acted on
+    d: int  # feature dimension
+    learns: frozenset[str]
+    sf_net: networks.SFNet  # the library's skills
+    new_sf_net: networks.SFNet  # one new skill per task, present when "psi_new" learns
+    feature_net: networks.FeatureNet | None  # None for reward features
+    aux_net: networks.AuxHeads | None
+    init_features: Callable[[jax.Array, jax.Array], dict]  # (key phi, key aux) -> {"phi", "aux"}, empty for reward features
+    transition_features: Callable[[dict, Transition], jax.Array]  # (params, batch) -> phi(s, a): (B, d)
+    sf_input: Callable[..., jax.Array]  # (params, obs, detach) -> what Psi reads
+    optimizer: optax.GradientTransformation
+
+    @property
+    def num_skills(self) -> int:
+        return tasks_lib.num_tasks(self.library)
+
+    @property
+    def num_heads(self) -> int:
+        """Skills GPI may choose from: the library's, then the new ones when fine-tuning."""
+        return self.num_skills + (self.num_tasks if "psi_new" in self.learns else 0)
+
+    def init_params(self, key: jax.Array) -> dict:
+        k_phi, k_aux, k_psi = jax.random.split(key, 3)
+        params = {**self.init_features(k_phi, k_aux), "w": jnp.zeros((self.num_tasks, self.d))}
+        params["psi"] = self.sf_net.init(k_psi, self.sf_input(params, jnp.zeros(self.env.obs_dim)))
+        return params
+
+    def features(self, params: dict, obs: jax.Array) -> jax.Array:
+        """phi(s, .) of learnt features: (..., K, d)."""
+        return self.feature_net.apply(params["phi"], obs)
+
+    def new_skills(self, params: dict) -> dict:
+        """params with "psi_new": one new skill per task, each a copy of library skill 0 (body and
+        head), so that GPI over the library and the copies starts exactly as GPI over the library
+        (a copy's values are already in the max): the jump-start. Works with leading seed axes."""
+        return {**params, "psi_new": self.sf_net.copies_of_skill_0(params["psi"], self.num_tasks)}
+
+    def new_successor_features(self, params: dict, obs: jax.Array) -> jax.Array:
+        """Psi of the new skills that fine-tuning trains, one per task: (..., N, K, d)."""
+        return self.new_sf_net.apply(params["psi_new"], self.sf_input(params, obs))
+
+    def successor_features(self, params: dict, obs: jax.Array, detach: jax.Array = 1.0) -> jax.Array:
+        """Psi_j(s, .) for every library skill, then every new skill when fine-tuning: (..., heads, K, d)."""
+        x = self.sf_input(params, obs, detach)
+        psi = self.sf_net.apply(params["psi"], x)
+        if "psi_new" in self.learns:
+            psi = jnp.concatenate([psi, self.new_sf_net.apply(params["psi_new"], x)], axis=-3)
+        return psi
+
+    def gpi_action(self, params: dict, obs: jax.Array, w: jax.Array, skill_mask: jax.Array,
+                   key: jax.Array, epsilon: jax.Array) -> jax.Array:
+        """Epsilon-greedy argmax_a max_j Psi_j(s, a)^T w over the skills ``skill_mask`` allows."""
+        k_eps, k_rand = jax.random.split(key)
+        greedy = jnp.argmax(networks.gpi_values(self.successor_features(params, obs), w, skill_mask))
+        explore = jax.random.uniform(k_eps) < epsilon
+        return jnp.where(explore, jax.random.randint(k_rand, (), 0, self.env.num_actions), greedy)
+
+    def policy(self, params: dict, skill_mask: jax.Array, task: jax.Array, epsilon: jax.Array) -> Policy:
+        """The policy of task ``task``: w = params["w"][task], over the skills skill_mask[task] allows."""
+        return lambda obs, key: self.gpi_action(params, obs, params["w"][task], skill_mask[task], key, epsilon)
+
+    def update(self, params: dict, target: dict, opt_state: optax.OptState, batch: Transition,
+               weights: LossWeights) -> tuple[dict, optax.OptState, jax.Array]:
+        """One gradient step: (params, opt_state, [L_r, L_aux, L_SF])."""
+        grads, parts = jax.grad(losses.total_loss, argnums=1, has_aux=True)(self, params, target, batch, weights)
+        updates, opt_state = self.optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, parts
+
+
+def make_agent(cfg: Config, env: Env, library: tasks_lib.Task, num_tasks: int) -> Agent:
+    num_skills, k = tasks_lib.num_tasks(library), env.num_actions
+    if cfg.features == "reward":
+        d = num_skills
+        feature_net = aux_net = None
+        learns = LEARNS[cfg.train] - {"phi", "aux"}
+
+        def init_features(k_phi, k_aux):
+            return {"phi": {}, "aux": {}}
+
+        def transition_features(params, batch):
+            return networks.reward_features(library, batch.next_obs, env)
+
+        def sf_input(params, obs, detach=1.0):
+            return obs
+    else:
+        d = cfg.d
+        feature_net = networks.FeatureNet(d, cfg.hidden, k)
+        aux_net = networks.AuxHeads(cfg.aux_hidden, env.obs_dim)
+        learns = LEARNS[cfg.train]
+
+        def init_features(k_phi, k_aux):
+            return {"phi": feature_net.init(k_phi, jnp.zeros(env.obs_dim)), "aux": aux_net.init(k_aux, jnp.zeros(d))}
+
+        def transition_features(params, batch):
+            phi_all = feature_net.apply(params["phi"], batch.obs)
+            return jnp.take_along_axis(phi_all, batch.action[:, None, None], axis=1)[:, 0]
+
+        def sf_input(params, obs, detach=1.0):
+            """phi(s, .) flattened. ``detach`` = 1 stops Psi's gradient at phi, 0 lets it flow into
+            phi: the blend keeps both variants on one vmapped axis (same forward value)."""
+            phi = feature_net.apply(params["phi"], obs)
+            phi = detach * jax.lax.stop_gradient(phi) + (1.0 - detach) * phi
+            return phi.reshape(*obs.shape[:-1], -1)
+
+    labels = lambda params: {g: jax.tree.map(lambda _: "train" if g in learns else "frozen", p) for g, p in params.items()}
+    optimizer = optax.multi_transform({"train": optax.adam(cfg.learning_rate), "frozen": optax.set_to_zero()}, labels)
+    return Agent(cfg=cfg, env=env, library=library, num_tasks=num_tasks, d=d, learns=frozenset(learns),
+                 sf_net=networks.SFNet(num_skills, d, cfg.hidden, k), new_sf_net=networks.SFNet(num_tasks, d, cfg.hidden, k),
+                 feature_net=feature_net, aux_net=aux_net, init_features=init_features,
+                 transition_features=transition_features,
+                 sf_input=sf_input, optimizer=optimizer)

@@ -1,0 +1,25 @@
+"""The env value: what the learner and the tasks read of a domain, passed in, never imported.
+
+A domain is its pure ``reset(key) -> state`` and ``step(state, action) -> state`` (a state is
+any pytree with an ``obs`` field), the sizes the networks need, and the state quantities tasks
+reward. ``sfjax.envs.reacher.ENV`` is the MJX Reacher's; a test steps a stub of another shape.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+
+
+@dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: a static argument of jit
+class Env:
+    reset: Callable[[jax.Array], Any]
+    step: Callable[[Any, jax.Array], Any]  # action: an index into the discrete action table
+    num_actions: int
+    obs_dim: int
+    episode_length: int  # actions per episode; episodes never terminate
+    fingertip: Callable[[jax.Array], jax.Array]  # obs (..., obs_dim) -> the point goals reward (..., 2)
+    joint_velocity: Callable[[jax.Array], jax.Array]  # obs -> the velocities speed tasks reward (..., 2)
+    link_lengths: tuple[float, ...] = ()  # for drawing the arm

@@ -1,0 +1,55 @@
+"""The learner's seam: make_train runs on an env value of another shape (a stub, no MJX)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+
+from sfjax import config, runner, tasks
+from sfjax.config import Config
+from sfjax.envs.base import Env
+from sfjax.train import identity_mask, make_train
+
+NUM_ACTIONS, OBS_DIM, T = 5, 6, 10
+LIB = tasks.stack([tasks.goal_task(0.1, 0.05), tasks.speed_task(1, -1)])
+CFG = Config(d=4, hidden=8, aux_hidden=8, steps=50, eval_every=50, target_period=10, learning_starts=20,
+             buffer_size=50, batch_size=8, eval_episodes=2)
+
+
+@struct.dataclass
+class StubState:
+    obs: jax.Array
+
+
+def stub_step(state, action):
+    """Action a moves coordinate a by 0.01: the "fingertip" is obs[:2], the "joint velocities" obs[4:]."""
+    return StubState(state.obs + 0.01 * jax.nn.one_hot(action, OBS_DIM))
+
+
+STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minval=-0.1, maxval=0.1)),
+           step=stub_step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=T,
+           fingertip=lambda obs: obs[..., :2], joint_velocity=lambda obs: obs[..., 4:6])
+
+
+def test_one_chunk_on_a_stub_env_of_another_shape():
+    phase = make_train(CFG, STUB, LIB, LIB, identity_mask(2))
+    state, out = runner.run_phase(phase, runner.stack_weights([config.loss_weights("representation")]),
+                                  runner.seed_keys(1, 1), progress=False)
+    data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
+    assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
+    assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
+    np.testing.assert_allclose(data.next_obs - data.obs, 0.01 * np.eye(OBS_DIM)[data.action], atol=1e-6)
+    # rewards read the stub's quantities: goal distance of obs[:2], speed of obs[4:6]
+    goal = 1 - np.linalg.norm(data.next_obs[:, :2] - np.array([0.1, 0.05]), axis=-1)
+    speed = data.next_obs[:, 4] - data.next_obs[:, 5]
+    np.testing.assert_allclose(data.reward, np.where(data.task == 0, goal, speed), atol=1e-6)
+    assert out["episode_return"].shape == (1, 1, 5) and out["eval_return"].shape == (1, 1, 1, 2)
+    assert np.all(np.isfinite(out["losses"])) and np.all(out["losses"][0, 0, -1] > 0)
+
+
+def test_cadences_must_be_whole_episodes_of_the_env():
+    with pytest.raises(ValueError, match="eval_every .* multiple of the episode length 10"):
+        make_train(Config(steps=55, eval_every=55), STUB, LIB, LIB, identity_mask(2))
+    with pytest.raises(ValueError, match="skill_mask has shape"):
+        make_train(CFG, STUB, LIB, LIB, identity_mask(3))

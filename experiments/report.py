@@ -24,7 +24,7 @@ def load_phase(folder: pathlib.Path) -> dict:
     merged = {}
     for path in sorted(folder.glob("metrics*.json")):
         for agent, m in json.loads(path.read_text()).items():
-            if isinstance(m, dict) and agent not in merged:
+            if isinstance(m, dict) and agent != "provenance" and agent not in merged:
                 merged[agent] = {k: np.asarray(v) if isinstance(v, list) else v for k, v in m.items()}
     return merged
 

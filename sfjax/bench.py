@@ -17,7 +17,6 @@ import argparse
 import json
 import pathlib
 import platform
-import subprocess
 import time
 
 import jax
@@ -26,7 +25,7 @@ import mujoco
 import numpy as np
 
 from sfjax import buffer as buffer_lib
-from sfjax import config, runner, tasks
+from sfjax import config, metrics, runner, tasks
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
@@ -160,8 +159,7 @@ def main() -> None:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"))
     args = parser.parse_args()
     device = jax.devices()[0].device_kind
-    rows = {"device": device, "machine": platform.node(), "jax": jax.__version__,
-            "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()}
+    rows = {"device": device, "machine": platform.node(), "jax": jax.__version__, "commit": metrics.commit()}
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"bench-{device.replace(' ', '_')}.json"
     save = lambda: path.write_text(json.dumps(rows, indent=1))

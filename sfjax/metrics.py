@@ -3,11 +3,40 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import importlib.metadata
 import json
 import pathlib
+import shlex
+import subprocess
 
 import numpy as np
 from scipy import stats
+
+
+PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
+
+
+def commit() -> str:
+    """The git commit of this source tree, or "unknown" (a copied tree may have no git metadata)."""
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=pathlib.Path(__file__).parent,
+                         capture_output=True, text=True)
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
+def provenance(command: list[str] | None, configs: dict) -> dict:
+    """What produced a run: the command line, the commit, package versions, the device, the configs."""
+    import jax
+
+    def version(package):
+        try:
+            return importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            return "unknown"
+
+    return {"command": shlex.join(["python", "-m", "sfjax.run", *command]) if command is not None else "python API",
+            "commit": commit(), "versions": {p: version(p) for p in PACKAGES},
+            "device": jax.devices()[0].device_kind, "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}
 
 
 def mean_ci(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -13,24 +13,29 @@ import pathlib
 import sys
 import time
 
-from sfjax import config, tasks
+from sfjax import config, inputs, tasks
 from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
 
 
-class UsageError(Exception):
-    pass
+class UsageError(inputs.InputError):
+    """A command line that cannot run as given (flags that conflict, a run folder in the way)."""
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
+def _count(name: str):
+    """argparse type of an integer flag checked against inputs.RANGES[name]."""
+    def parse(text: str) -> int:
+        try:
+            return inputs.count(name, int(text))
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err) if isinstance(err, inputs.InputError) else f"{text!r} is not an integer")
+
+    return parse
+
+
+def _range(name: str) -> str:
+    return "[{}, {}]".format(*inputs.RANGES[name])
 
 
 def _pair(kind: str):
@@ -54,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     def common(p, what):
         p.add_argument("--preset", choices=sorted(config.PRESETS), default="quick",
                        help="quick: minutes on a laptop CPU; paper: the paper's protocol (default: quick)")
-        p.add_argument("--steps", type=_positive, help=f"environment steps of the {what} phase (default: the preset's)")
+        p.add_argument("--steps", type=_count("steps"),
+                       help=f"environment steps of the {what} phase, a multiple of 100 in {_range('steps')} (default: the preset's)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
         p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
         p.add_argument("--resume", action="store_true",
@@ -64,8 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     lib = sub.add_parser("library", help="train the skill library of each agent and seed")
     lib.add_argument("--agents", default="all",
                      help=f"comma-separated agents from {', '.join(config.AGENTS)}, or all (default: all)")
-    lib.add_argument("--seeds", type=_positive, help="number of seeds (default: the preset's: quick 3, paper 10)")
-    lib.add_argument("--d", type=_positive, default=32, help="feature dimension of learnt features (default: 32)")
+    lib.add_argument("--seeds", type=_count("seeds"),
+                     help=f"number of seeds in {_range('seeds')} (default: the preset's: quick 3, paper 10)")
+    lib.add_argument("--d", type=_count("d"), default=32,
+                     help=f"feature dimension of learnt features in {_range('d')} (default: 32)")
     common(lib, "library")
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
@@ -93,16 +101,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def transfer_tasks(args) -> tasks.TaskSet:
     try:
-        custom = [(tasks.goal_task(x, y), f"goal({x:g},{y:g})") for x, y in args.goal]
-        custom += [(tasks.speed_task_from(m), f"speed({m[0]:g},{m[1]:g})") for m in args.speed]
+        custom = [(inputs.task_from_spec({"goal": [x, y]}, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
+        custom += [(inputs.task_from_spec({"speed": [m1, m2]}, "--speed"), f"speed({m1:g},{m2:g})")
+                   for m1, m2 in args.speed]
         if args.tasks is not None:
-            custom += tasks.tasks_from_file(args.tasks)
+            custom += inputs.tasks_from_file(args.tasks)
     except ValueError as err:
         raise UsageError(str(err))
     if custom and args.family:
         raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
-    if custom:
-        return tasks.TaskSet("custom", tasks.stack([t for t, _ in custom]), [name for _, name in custom])
+    if custom:  # named after its tasks, so a corrected task file starts a run of its own
+        family = tasks.stack([t for t, _ in custom])
+        return tasks.TaskSet(f"custom-{tasks.digest(family)}", family, [name for _, name in custom])
     if not args.family:
         raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
     return tasks.named_family(args.family)
@@ -127,12 +137,7 @@ def _run_dir(args, name: str) -> pathlib.Path:
 
 
 def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
-    steps, episode = args.steps or default, reacher.EPISODE_LENGTH
-    if steps % episode:
-        raise UsageError(f"--steps must be a multiple of the episode length {episode}, got {steps}")
-    while steps % eval_every:
-        eval_every -= episode
-    return steps, eval_every
+    return inputs.steps_and_cadence(args.steps or default, eval_every, reacher.EPISODE_LENGTH)
 
 
 def _final_returns(by_agent: dict) -> str:
@@ -141,10 +146,7 @@ def _final_returns(by_agent: dict) -> str:
 
 
 def library_command(args) -> None:
-    agents = list(config.AGENTS) if args.agents == "all" else [a.strip() for a in args.agents.split(",")]
-    unknown = [a for a in agents if a not in config.AGENTS]
-    if unknown or not agents:
-        raise UsageError(f"unknown agent {', '.join(unknown) or '(none)'}; choose from {', '.join(config.AGENTS)} or all")
+    agents = inputs.agent_names(args.agents)
     preset = dict(config.PRESETS[args.preset])
     steps, eval_every = _steps(args, preset.pop("steps", config.Config.steps),
                                preset.pop("eval_every", config.Config.eval_every))
@@ -158,7 +160,7 @@ def library_command(args) -> None:
     from sfjax.library import run_library  # imports JAX: after the checks
 
     start = time.perf_counter()
-    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress)
+    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv)
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
@@ -184,7 +186,8 @@ def transfer_command(args) -> None:
     library = checkpoints.load_library(library_dir / "library")
     run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}")
     start = time.perf_counter()
-    by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune)
+    by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
+                            command=args.argv)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
@@ -215,13 +218,15 @@ def figures_command(args) -> None:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
     try:
         {"library": library_command, "transfer": transfer_command, "figures": figures_command}[args.command](args)
-    except (UsageError, LibraryError, CheckpointError) as err:
+    except (inputs.InputError, LibraryError, CheckpointError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2
     except Interrupted as err:

@@ -80,8 +80,9 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
             bad |= ~np.isfinite(leaf).reshape(*leaf.shape[:2], -1).all(-1)
         if bad.any():
             v, s = map(int, np.argwhere(bad)[0])
-            raise NumericalError(f"non-finite {what} by step {step} in seed {s} of {names[v]}; "
-                                 "the last good checkpoint is kept")
+            raise NumericalError(f"non-finite {what} by step {step} in seed {s} of {names[v]}; the last good "
+                                 "checkpoint is kept; start again with --force or a changed config "
+                                 "(--resume would meet the same values)")
 
 
 def vmapped(phase: Phase):

@@ -17,9 +17,8 @@ direction. Both rings lie well inside the reachable annulus [REACH_MIN, REACH].
 
 from __future__ import annotations
 
-import json
+import hashlib
 import math
-import pathlib
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -101,43 +100,6 @@ def stack(tasks: Sequence[Task]) -> Task:
     return jax.tree.map(lambda *xs: jnp.stack(xs), *[pad(t) for t in tasks])
 
 
-def task_from_spec(spec) -> Task:
-    """A Task from its JSON form: {"goal": [x, y]}, {"speed": [m1, m2]} or {"sum": [[weight, task], ...]}."""
-    if not isinstance(spec, dict) or len(spec) != 1:
-        raise ValueError(f"a task is an object with one key (goal, speed or sum), got {spec!r}")
-    (kind, value), = spec.items()
-    if kind == "goal":
-        if not isinstance(value, list) or len(value) != 2:
-            raise ValueError(f"a goal has 2 coordinates, got {value!r}")
-        return goal_task(*value)
-    if kind == "speed":
-        if not isinstance(value, list):
-            raise ValueError(f"a speed vector is a list of 2 numbers, got {value!r}")
-        return speed_task_from(value)
-    if kind == "sum":
-        if not isinstance(value, list) or not all(isinstance(t, list) and len(t) == 2 for t in value):
-            raise ValueError(f"a sum is a list of [weight, task] pairs, got {value!r}")
-        return weighted_sum([(w, task_from_spec(t)) for w, t in value])
-    raise ValueError(f"unknown task kind {kind!r}; use goal, speed or sum")
-
-
-def tasks_from_file(path: pathlib.Path) -> list[tuple[Task, str]]:
-    """(task, name) for each task of a JSON task file; a ValueError names the file and the task."""
-    try:
-        specs = json.loads(pathlib.Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"cannot read task file {path}: {err}")
-    if not isinstance(specs, list) or not specs:
-        raise ValueError(f"task file {path} must hold a non-empty JSON list of tasks")
-    out = []
-    for i, spec in enumerate(specs):
-        try:
-            out.append((task_from_spec(spec), f"{pathlib.Path(path).stem}[{i}]"))
-        except (ValueError, TypeError) as err:
-            raise ValueError(f"task {i} of {path}: {err}")
-    return out
-
-
 def _ring(radius: float, n: int, offset_deg: float) -> list[Task]:
     angles = np.deg2rad(offset_deg + 360.0 * np.arange(n) / n)
     return [goal_task(radius * math.cos(a), radius * math.sin(a)) for a in angles]
@@ -168,6 +130,12 @@ class TaskSet(NamedTuple):
 def named_family(name: str) -> TaskSet:
     fam = family(name)
     return TaskSet(name, fam, [f"{name}{i}" for i in range(num_tasks(fam))])
+
+
+def digest(tasks: Task) -> str:
+    """Six hex digits that tell task families apart (for run folder names)."""
+    data = b"".join(np.ascontiguousarray(np.asarray(x, np.float32)).tobytes() for x in jax.tree.leaves(tasks))
+    return hashlib.sha1(data).hexdigest()[:6]
 
 
 def num_tasks(tasks: Task) -> int:

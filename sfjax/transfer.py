@@ -135,10 +135,12 @@ def add_reward_prediction_errors(result: Transferred, library: Library, family: 
         result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 
 
-def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet) -> None:
+def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,
+                   command: list[str] | None = None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     by_agent = result.metrics
-    metrics.write_json(run_dir / "metrics.json", {"library": str(library.path), "tasks": tasks.names, **by_agent})
+    metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, result.configs),
+                                                  "library": str(library.path), "tasks": tasks.names, **by_agent})
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, tasks.names)
     metrics.write_final_table(run_dir / "final_returns.csv", by_agent, tasks.names)
     plots.plot_curves(by_agent, f"Transfer to the {tasks.name} tasks (library d = {library.d})",
@@ -146,9 +148,9 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
-                 progress: bool = True, finetune: bool = False) -> dict:
+                 progress: bool = True, finetune: bool = False, command: list[str] | None = None) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
     result = train_transfer(library, tasks.tasks, steps, finetune, progress, run_dir / "state", desc=tasks.name)
     add_reward_prediction_errors(result, library, tasks.tasks)
-    write_transfer(run_dir, result, library, tasks)
+    write_transfer(run_dir, result, library, tasks, command)
     return result.metrics

@@ -79,7 +79,7 @@ def test_non_finite_values_name_step_seed_and_variant():
     params = {"w": np.zeros((2, 3, 5, 8), np.float32)}
     check_finite(metrics, params, 1000, ["representation", "no-aux"])  # healthy: no error
     losses[1, 2, 0, 1] = np.nan
-    with pytest.raises(NumericalError, match="loss by step 1000 in seed 2 of no-aux"):
+    with pytest.raises(NumericalError, match="loss by step 1000 in seed 2 of no-aux.*start again with --force"):
         check_finite(metrics, params, 1000, ["representation", "no-aux"])
     losses[:] = 0
     params["w"][0, 1, 3, 3] = np.inf

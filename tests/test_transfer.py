@@ -123,6 +123,11 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
     for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):
         nmse = np.asarray(result["reward fine-tuned"][key])
         assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse)), key
+    provenance = result["provenance"]
+    assert provenance["command"].startswith("python -m sfjax.run transfer --family speed")
+    assert provenance["versions"]["mujoco-mjx"] != "unknown" and provenance["device"]
+    assert provenance["configs"]["reward fine-tuned"]["train"] == "finetune"
+    assert provenance["configs"]["reward"]["features"] == "reward"
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
     assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
 
@@ -160,7 +165,7 @@ def test_task_file(tmp_path):
                                 {"sum": [[0.5, {"goal": [0.0, 0.12]}], [0.1, {"speed": [0, 1]}]]}]))
     args = run.build_parser().parse_args(["transfer", "--tasks", str(good)])
     name, family, names = run.transfer_tasks(args)
-    assert name == "custom" and tasks.num_tasks(family) == 3 and len(names) == 3
+    assert name.startswith("custom-") and tasks.num_tasks(family) == 3 and len(names) == 3
     obs = jnp.array([0.2, 0.3, 1.0, -2.0])
     expected = 0.5 * tasks.reward(tasks.goal_task(0.0, 0.12), obs, ENV) + 0.1 * -2.0
     assert float(tasks.rewards(family, obs, ENV)[2]) == pytest.approx(float(expected), abs=1e-6)

@@ -1,0 +1,156 @@
+"""Every user value checked in one place, before anything compiles; the command line calls these.
+
+Ranges (the CLI's --help repeats them): --d in [1, 1024], --seeds in [1, 10000], --steps a
+multiple of the episode length up to 10M, agent names known and unique. A task file is a JSON
+list of at most 1000 tasks, each {"goal": [x, y]} (metres, inside the reachable annulus),
+{"speed": [m1, m2]} or {"sum": [[weight, task], ...]} nested at most 16 deep; numbers are JSON
+numbers (not strings or booleans), finite, and every effective coefficient, once the sums are
+multiplied out, lies within +-1e3, so rewards stay far inside float32. An ``InputError`` is one
+line naming the file, the task index and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+
+from sfjax import config
+from sfjax import tasks as tasks_lib
+
+RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000)}
+MAX_COEFFICIENT = 1e3
+MAX_DEPTH = 16
+MAX_TASKS = 1000
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+class InputError(ValueError):
+    """A user value out of its documented range or of the wrong type; the message is one line."""
+
+
+def count(name: str, value) -> int:
+    """An integer flag within RANGES[name]."""
+    lo, hi = RANGES[name]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"--{name} must be an integer, got {value!r}")
+    if not lo <= value <= hi:
+        raise InputError(f"--{name} must lie in [{lo}, {hi}], got {value}")
+    return value
+
+
+def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple[int, int]:
+    """``steps`` (whole episodes, within RANGES) and the largest evaluation period up to
+    ``eval_every`` that divides it."""
+    count("steps", steps)
+    if steps % episode_length:
+        raise InputError(f"--steps must be a multiple of the episode length {episode_length}, got {steps}")
+    while steps % eval_every:
+        eval_every -= episode_length
+    return steps, eval_every
+
+
+def agent_names(text: str) -> list[str]:
+    """Comma-separated agent names, or "all"; each known, none twice."""
+    names = list(config.AGENTS) if text == "all" else [a.strip() for a in text.split(",")]
+    unknown = [a for a in names if a not in config.AGENTS]
+    if unknown or not names:
+        raise InputError(f"unknown agent {', '.join(unknown) or '(none)'}; choose from {', '.join(config.AGENTS)} or all")
+    twice = sorted({a for a in names if names.count(a) > 1})
+    if twice:
+        raise InputError(f"agent {', '.join(twice)} is named more than once in --agents")
+    return names
+
+
+def _show(value) -> str:
+    """A short description of a JSON value that cannot recurse."""
+    if isinstance(value, (list, dict)):
+        return f"{'a list' if isinstance(value, list) else 'an object'} of {len(value)} entries"
+    return json.dumps(value)[:40]
+
+
+def _number(value, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{field} must be a number, got {_show(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond any float
+        number = math.inf
+    if not math.isfinite(number):
+        raise InputError(f"{field} must be a finite number, got {_show(value)}")
+    if abs(number) > FLOAT32_MAX:
+        raise InputError(f"{field} does not fit a float32, got {number:g}")
+    return number
+
+
+def _pair(value, field: str, what: str) -> list[float]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise InputError(f"{field} must hold 2 entries ({what}), got {_show(value)}")
+    return [_number(v, f"{field}[{i}]") for i, v in enumerate(value)]
+
+
+def _spec(spec, field: str, depth: int) -> tasks_lib.Task:
+    if depth > MAX_DEPTH:
+        raise InputError(f"{field} nests sums more than {MAX_DEPTH} deep")
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise InputError(f"{field} must be an object with one key (goal, speed or sum), got {_show(spec)}")
+    (kind, value), = spec.items()
+    where = field if field == f"--{kind}" else f"{field}.{kind}"  # a flag (--goal, --speed) names itself
+    try:
+        if kind == "goal":
+            return tasks_lib.goal_task(*_pair(value, where, "a goal x, y in metres"))
+        if kind == "speed":
+            return tasks_lib.speed_task(*_pair(value, where, "a speed vector m1, m2"))
+    except InputError:
+        raise
+    except ValueError as err:  # out of reach
+        raise InputError(f"{where}: {err}")
+    if kind == "sum":
+        if not isinstance(value, list) or not value or not all(isinstance(t, list) and len(t) == 2 for t in value):
+            raise InputError(f"{where} must be a non-empty list of [weight, task] pairs, got {_show(value)}")
+        return tasks_lib.weighted_sum([(_number(w, f"{where}[{i}][0]"), _spec(t, f"{where}[{i}][1]", depth + 1))
+                                       for i, (w, t) in enumerate(value)])
+    raise InputError(f"{field} has unknown task kind {kind!r}; use goal, speed or sum")
+
+
+def task_from_spec(spec, field: str = "task") -> tasks_lib.Task:
+    """A Task from its JSON form, its effective coefficients bounded."""
+    task = _spec(spec, field, 0)
+    coefficients = np.concatenate([np.asarray(task.goal_weight, np.float64), np.asarray(task.speed, np.float64)])
+    if not np.all(np.abs(coefficients) <= MAX_COEFFICIENT):  # also catches what overflowed float32
+        raise InputError(f"{field}: its effective coefficients, sums multiplied out, must lie within "
+                         f"+-{MAX_COEFFICIENT:g}, got up to {np.abs(coefficients).max():.3g}")
+    return task
+
+
+def _reject(constant: str):
+    raise ValueError(f"{constant} is not a JSON number")
+
+
+def tasks_from_text(text: str, source: str) -> list[tuple[tasks_lib.Task, str]]:
+    """(task, name) for each task of a JSON list of tasks; ``source`` names it in errors and names."""
+    try:
+        specs = json.loads(text, parse_constant=_reject)
+    except RecursionError:
+        raise InputError(f"task file {source} nests too deep for the JSON reader (sums nest at most {MAX_DEPTH} deep)")
+    except ValueError as err:
+        raise InputError(f"cannot read task file {source}: {str(err).splitlines()[0]}")
+    if not isinstance(specs, list) or not 1 <= len(specs) <= MAX_TASKS:
+        raise InputError(f"task file {source} must hold a JSON list of 1 to {MAX_TASKS} tasks")
+    out = []
+    for i, spec in enumerate(specs):
+        try:
+            out.append((task_from_spec(spec), f"{pathlib.Path(source).stem}[{i}]"))
+        except InputError as err:
+            raise InputError(f"task {i} of {source}: {err}")
+    return out
+
+
+def tasks_from_file(path: pathlib.Path) -> list[tuple[tasks_lib.Task, str]]:
+    try:
+        text = pathlib.Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"cannot read task file {path}: {err}")
+    return tasks_from_text(text, str(path))

@@ -1,0 +1,149 @@
+"""Every user value through one schema (sfjax.inputs): property-based tests of the task parser and
+the flag checks, and the command line's answer to the inputs that once got through."""
+
+import json
+import math
+import re
+
+import jax
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sfjax import inputs, run, tasks
+from sfjax.envs import reacher
+
+ENV = reacher.ENV
+# derandomized and without deadlines: busy cores and JAX's first calls cannot flake them
+PROPERTY = settings(deadline=None, derandomize=True, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
+OBS = np.random.default_rng(0).uniform(-3, 3, (16, 4)).astype(np.float32)
+
+any_json = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=4),
+    lambda inner: st.lists(inner, max_size=3)
+    | st.dictionaries(st.sampled_from(["goal", "speed", "sum"]) | st.text(max_size=3), inner, max_size=2),
+    max_leaves=12)
+odd_numbers = st.floats() | st.integers(-10**400, 10**400) | st.sampled_from([1e308, -1e308, 1e30, "0.1", True, None])
+near_numbers = st.floats(-0.25, 0.25) | st.integers(-3, 3) | odd_numbers
+near_specs = st.recursive(
+    st.builds(lambda k, v: {k: v}, st.sampled_from(["goal", "speed"]), st.lists(near_numbers, min_size=1, max_size=3)),
+    lambda inner: st.builds(lambda terms: {"sum": terms}, st.lists(st.tuples(near_numbers, inner).map(list), max_size=3)),
+    max_leaves=6)
+
+
+def goal_in_reach(radius, angle):
+    return {"goal": [radius * math.cos(angle), radius * math.sin(angle)]}
+
+
+valid_specs = st.recursive(
+    st.builds(goal_in_reach, st.floats(0.03, 0.2), st.floats(-math.pi, math.pi))
+    | st.builds(lambda m: {"speed": m}, st.lists(st.floats(-5, 5), min_size=2, max_size=2)),
+    lambda inner: st.builds(lambda terms: {"sum": terms},
+                            st.lists(st.tuples(st.floats(-3, 3), inner).map(list), min_size=1, max_size=3)),
+    max_leaves=5)
+
+
+def parse_or_error(text: str) -> list:
+    """The property every input must have: valid tasks, or InputError in one line, nothing else."""
+    try:
+        parsed = inputs.tasks_from_text(text, "t.json")
+    except inputs.InputError as err:
+        assert str(err) and "\n" not in str(err)
+        return []
+    for task, _ in parsed:
+        coefficients = np.concatenate([np.asarray(task.goal_weight), np.asarray(task.speed)])
+        assert np.all(np.abs(coefficients) <= inputs.MAX_COEFFICIENT)
+        rewards = jax.vmap(lambda o: tasks.reward(task, o, ENV))(OBS)
+        assert np.all(np.isfinite(np.asarray(rewards)))
+    return parsed
+
+
+@PROPERTY
+@given(any_json)
+def test_any_json_value_is_a_valid_task_list_or_one_line_error(value):
+    parse_or_error(json.dumps(value))
+
+
+@PROPERTY
+@given(st.lists(near_specs, min_size=1, max_size=3))
+def test_near_valid_task_files_are_valid_tasks_or_one_line_errors(specs):
+    parse_or_error(json.dumps(specs))
+
+
+def reward_by_hand(spec, obs):
+    (kind, value), = spec.items()
+    if kind == "goal":
+        return 1 - np.linalg.norm(np.asarray(value) - np.asarray(reacher.fingertip_from_obs(obs)))
+    if kind == "speed":
+        return float(np.dot(value, obs[2:4]))
+    return sum(w * reward_by_hand(t, obs) for w, t in value)
+
+
+@PROPERTY
+@given(valid_specs)
+def test_valid_specs_parse_to_their_reward(spec):
+    (task, name), = parse_or_error(json.dumps([spec]))
+    assert name == "t[0]"
+    for obs in OBS[:4]:
+        assert float(tasks.reward(task, obs, ENV)) == pytest.approx(reward_by_hand(spec, obs), rel=1e-4, abs=1e-4)
+
+
+@PROPERTY
+@given(st.sampled_from(sorted(inputs.RANGES)), st.integers(-10**9, 10**9) | st.booleans())
+def test_counts_lie_in_their_range_or_are_refused(name, value):
+    lo, hi = inputs.RANGES[name]
+    try:
+        assert lo <= inputs.count(name, value) <= hi and not isinstance(value, bool)
+    except inputs.InputError as err:
+        assert f"--{name}" in str(err)
+
+
+@PROPERTY
+@given(st.lists(st.sampled_from(["representation", "reward", "attached", "no-aux", "dqn", ""]), max_size=5))
+def test_agent_lists_are_known_and_unique_or_refused(names):
+    try:
+        agents = inputs.agent_names(",".join(names))
+    except inputs.InputError as err:
+        assert "agent" in str(err)
+    else:
+        assert agents == names and len(set(agents)) == len(agents)
+
+
+def test_a_file_too_deep_for_the_json_reader_is_named(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" + '{"sum": [[1, ' * 3000 + '{"speed": [1, 0]}' + "]]}" * 3000 + "]")
+    with pytest.raises(inputs.InputError, match="deep.json nests too deep"):
+        inputs.tasks_from_file(deep)
+
+
+@pytest.mark.parametrize("content, message", [
+    ([{"speed": [1e308, 1e308]}], r"task 0 of .*task.speed\[0\] does not fit a float32"),
+    ([{"sum": [[1e3, {"speed": [2, 0]}]]}], "task 0 of .*effective coefficients.*within \\+-1000"),
+    ([{"goal": [0.1, 0.05]}, {"goal": ["0.1", "0.1"]}], r"task 1 of .*task.goal\[0\] must be a number"),
+    ([{"speed": [True, False]}], r"task.speed\[0\] must be a number"),
+    ("deep", "nests too deep"),
+])
+def test_cli_refuses_bad_task_files_before_compiling(tmp_path, capsys, content, message):
+    path = tmp_path / "tasks.json"
+    text = json.dumps(content) if content != "deep" else "[" + '{"sum": [[1, ' * 3000 + "]]}" * 3000 + "]"
+    path.write_text(text)
+    assert run.main(["transfer", "--tasks", str(path), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "tasks.json" in err
+    assert re.search(message, err), err
+
+
+def test_cli_refuses_an_agent_named_twice(tmp_path, capsys):
+    assert run.main(["library", "--agents", "representation,representation", "--out", str(tmp_path)]) == 2
+    assert "named more than once" in capsys.readouterr().err
+    assert not (tmp_path / "library-d32").exists()
+
+
+def test_custom_runs_are_named_after_their_tasks(tmp_path):
+    names = []
+    for i, spec in enumerate([{"speed": [1, 0]}, {"speed": [1, 0]}, {"speed": [0, 1]}]):
+        path = tmp_path / f"f{i}.json"
+        path.write_text(json.dumps([spec]))
+        names.append(run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(path)])).name)
+    assert names[0] == names[1] != names[2] and names[0].startswith("custom-")

@@ -93,6 +93,11 @@ def main(root: pathlib.Path) -> None:
             i, j = figs[agent]["most_distant_pair"]
             claim(f"largest action-feature distance, {agent} (d = 8, seed {figs['seed']})", paper,
                   f"distance_{agent}", f"{figs[agent]['action_distance'][i][j]:.3f}, actions {i} and {j}")
+            for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
+                pair, count = next(iter(r["most_distant_pairs"].items()))
+                claim(f"largest action-feature distance, {agent}, {reading} (d = 8, {r['seeds']} seeds)", paper,
+                      f"distance_{reading}_{agent}", f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, "
+                      f"most often {pair} ({count} of {r['seeds']} seeds)")
     (root / "summary.json").write_text(json.dumps(summary, indent=1))
     print("| claim | paper | measured (mean ± 95% CI over seeds) |\n| --- | --- | --- |")
     print("\n".join(rows))

@@ -55,10 +55,25 @@ def feature_sweep(agent: Agent, params: dict, n: int = 101) -> list[tuple[np.nda
     return out
 
 
-def action_distance(agent: Agent, params: dict, states: jax.Array) -> np.ndarray:
-    """(K, K) matrix of mean over states and features of |phi(s, a) - phi(s, a')|."""
-    phi = agent.features(params, states)  # (n, K, d)
-    return np.asarray(jnp.abs(phi[:, :, None] - phi[:, None, :]).mean(axis=(0, 3)))
+# Three readings of Section 5.5's "average difference between action features over 10K states",
+# each a (K, K) matrix averaged over states, from diff = phi(s, a) - phi(s, a'): (n, K, K, d).
+# MAIN_READING is the one Figure 6 draws; results/README.md says why.
+READINGS = {
+    "mean_abs": lambda diff: jnp.abs(diff).mean(axis=(0, 3)),  # mean over states and features of |diff|
+    "euclidean": lambda diff: jnp.linalg.norm(diff, axis=-1).mean(0),  # ||diff||_2 per state
+    "max_feature": lambda diff: jnp.abs(diff).max(-1).mean(0),  # largest feature's |diff| per state
+}
+MAIN_READING = "mean_abs"
+
+
+def distance_matrices(phi: jax.Array) -> dict[str, np.ndarray]:
+    """Every reading's (K, K) matrix for features phi: (n, K, d)."""
+    diff = phi[:, :, None] - phi[:, None, :]
+    return {name: np.asarray(reading(diff)) for name, reading in READINGS.items()}
+
+
+def action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, np.ndarray]:
+    return distance_matrices(agent.features(params, states))
 
 
 def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
@@ -89,7 +104,8 @@ def figure_data(agent: Agent, params: dict, key: jax.Array, distance_episodes: i
     obs, actions, next_obs = greedy_episode(agent, params, jnp.asarray(w), k_traj)
     traj = batch.replace(obs=obs, action=actions.astype(jnp.int32), next_obs=next_obs)
     phi_traj = np.asarray(agent.transition_features(params, traj))
-    dist = action_distance(agent, params, batch.obs)
+    distances = action_distances(agent, params, batch.obs)
+    dist = distances[MAIN_READING]
     pair = most_distant_pair(dist)
     return {
         "sweep": [{"variable": STATE_NAMES[v], "values": x, "phi_mean_over_actions": f}
@@ -101,6 +117,8 @@ def figure_data(agent: Agent, params: dict, key: jax.Array, distance_episodes: i
         "distance_states": int(batch.obs.shape[0]),
         "action_distance": dist,
         "most_distant_pair": pair,
+        "action_distances": distances,
+        "most_distant_pairs": {name: most_distant_pair(m) for name, m in distances.items()},
         "phi_s0_of_pair": np.asarray(agent.features(params, jnp.asarray(S0)))[list(pair)],
     }
 
@@ -166,19 +184,42 @@ def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
     plt.close(fig)
 
 
+def distances_over_seeds(library: Library, name: str, agent: Agent, distance_episodes: int) -> dict:
+    """For each reading, the largest action-feature distance over the library's seeds (mean and
+    95% CI) and how often each action pair is the most distant; seed s samples its states as
+    figure_data(key(s)) does."""
+    largest, pairs = {r: [] for r in READINGS}, {r: {} for r in READINGS}
+    for seed in range(library.seeds):
+        params = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
+        states = rollout.random_transitions(agent.env, jax.random.split(jax.random.key(seed))[0], distance_episodes).obs
+        for reading, dist in action_distances(agent, params, states).items():
+            i, j = most_distant_pair(dist)
+            largest[reading].append(dist[i, j])
+            pairs[reading][f"a{i}/a{j}"] = pairs[reading].get(f"a{i}/a{j}", 0) + 1
+    summary = {}
+    for reading in READINGS:
+        mean, half = metrics.mean_ci(np.asarray(largest[reading]))
+        summary[reading] = {"largest_mean": float(mean), "largest_ci95": float(half), "seeds": library.seeds,
+                            "most_distant_pairs": dict(sorted(pairs[reading].items(), key=lambda kv: -kv[1]))}
+    return summary
+
+
 def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
-    """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON."""
+    """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON (with
+    every distance reading over all seeds under "over_seeds")."""
     agents = {}  # one Agent per config: agents of one config share the compiled episode
-    data = {}
+    data, over_seeds = {}, {}
     for name in AGENTS:
         if name in library.params:
             cfg = library.configs[name]
             agent = agents.setdefault(cfg, make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks)))
             p = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
             data[name] = figure_data(agent, p, jax.random.key(seed), distance_episodes)
+            over_seeds[name] = distances_over_seeds(library, name, agent, distance_episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_figure5(data, out_dir / "figure5.png")
     plot_figure6(data, out_dir / "figure6.png")
-    metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, **data})
+    metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
+                                                  **data, "over_seeds": over_seeds})
     return data

@@ -1,3 +1,5 @@
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -30,15 +32,26 @@ def test_sweep_holds_other_variables_at_s0():
         assert states[0, var] == figures.SWEEP_RANGES[var][0] and states[-1, var] == figures.SWEEP_RANGES[var][1]
 
 
-def test_distance_matrix_is_symmetric_with_zero_diagonal():
+def test_distance_matrices_are_symmetric_with_zero_diagonal():
     params = AGENT.init_params(jax.random.PRNGKey(3))
     states = jax.random.normal(jax.random.PRNGKey(4), (50, 4))
-    dist = figures.action_distance(AGENT, params, states)
-    assert dist.shape == (reacher.NUM_ACTIONS, reacher.NUM_ACTIONS)
-    np.testing.assert_allclose(dist, dist.T, atol=1e-7)
-    np.testing.assert_array_equal(np.diag(dist), 0.0)
-    i, j = figures.most_distant_pair(dist)
-    assert i < j and dist[i, j] == dist.max()
+    for dist in figures.action_distances(AGENT, params, states).values():
+        assert dist.shape == (reacher.NUM_ACTIONS, reacher.NUM_ACTIONS)
+        np.testing.assert_allclose(dist, dist.T, atol=1e-7)
+        np.testing.assert_array_equal(np.diag(dist), 0.0)
+        i, j = figures.most_distant_pair(dist)
+        assert i < j and dist[i, j] == dist.max()
+
+
+def test_distance_readings_on_features_with_a_known_answer():
+    """Two states, two actions: phi(s, a1) - phi(s, a0) = (0.3, 0.4), then (0.6, 0.8)."""
+    phi = np.zeros((2, 2, 2), np.float32)
+    phi[0, 1], phi[1, 1] = [0.3, 0.4], [0.6, 0.8]
+    dist = figures.distance_matrices(phi)
+    expected = {"mean_abs": (0.35 + 0.7) / 2, "euclidean": (0.5 + 1.0) / 2, "max_feature": (0.4 + 0.8) / 2}
+    assert set(dist) == set(expected)
+    for reading, value in expected.items():
+        np.testing.assert_allclose(dist[reading], [[0.0, value], [value, 0.0]], rtol=1e-6, err_msg=reading)
 
 
 def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_library):
@@ -49,6 +62,11 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH
     assert len(data["no-aux"]["trajectory_reward_true"]) == reacher.EPISODE_LENGTH
     assert np.asarray(data["representation"]["task_vector"]).shape == (8,)
+    summary = json.loads((out / "figures.json").read_text())["over_seeds"]["no-aux"]
+    assert set(summary) == set(figures.READINGS)
+    for reading in summary.values():
+        assert reading["seeds"] == 2 and sum(reading["most_distant_pairs"].values()) == 2
+        assert reading["largest_mean"] > 0 and np.isfinite(reading["largest_ci95"])
 
 
 def test_figures_command_names_the_missing_library(tmp_path, capsys):

@@ -41,6 +41,18 @@ def plateau_step(m: dict, tolerance: float = 1.0) -> int:
     return int(m["eval_steps"][np.argmax(curve >= curve.max() - tolerance)])
 
 
+def plateau_step_95(m: dict) -> int:
+    """First evaluation step whose seed-mean return has made 95% of the way from the random agent's
+    return to the run's final one."""
+    curve = m["eval_return"].mean(axis=(0, 2))
+    floor = m["random_return"].mean()
+    return int(m["eval_steps"][np.argmax(curve - floor >= 0.95 * (curve[-1] - floor))])
+
+
+def plateaus(m: dict) -> str:
+    return f"{plateau_step_95(m)} (95% of final); {plateau_step(m)} (within 1 of best)"
+
+
 def fmt(pair, digits: int = 1) -> str:
     return f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
 
@@ -65,13 +77,13 @@ def main(root: pathlib.Path) -> None:
         claim(f"library return at 100K, {agent}", {"representation": "~95, like reward", "reward": "~95",
               "attached": "clearly lower (fails)", "no-aux": "not shown"}[agent], f"library_{agent}", fmt(final(lib[agent])))
     claim("random agent, library goals", "not given", "random_library", f"{lib['representation']['random_return'].mean():.1f}")
-    claim("library plateau step (representation)", "~20K", "library_plateau", str(plateau_step(lib["representation"])))
+    claim("library plateau step (representation)", "~20K", "library_plateau", plateaus(lib["representation"]))
     goal = phases["transfer-goal-d32"]
     for agent in ("representation", "reward", "attached", "no-aux", SCRATCH):
         claim(f"goal transfer return at 10K, {agent}", {"representation": "~90, like reward", "reward": "~90",
               SCRATCH: "not shown"}.get(agent, "not shown"), f"goal_{agent}", fmt(final(goal[agent])))
     for agent in ("representation", "reward"):
-        claim(f"goal transfer plateau step, {agent}", "~2K", f"goal_plateau_{agent}", str(plateau_step(goal[agent])))
+        claim(f"goal transfer plateau step, {agent}", "~2K", f"goal_plateau_{agent}", plateaus(goal[agent]))
     claim("random agent, goal tasks", "above the library's random agent", "random_goal", f"{goal['representation']['random_return'].mean():.1f}")
     for d in ("d32", "d8"):
         speed = phases[f"transfer-speed-{d}"]

@@ -4,11 +4,13 @@ Figure 5: the learnt features phi(s, .) (averaged over actions) as each state va
 from s0 = [0, 0, 0, 0]; the task vector w' of the speed task m = (1, 1); and phi^T w' against
 the true reward along a greedy GPI trajectory of that task.
 Figure 6: mean |phi(s, a) - phi(s, a')| over states of random interaction, and phi(s0, a) for
-the two most distant actions.
+the two most distant actions. figures.json also holds two other readings of that distance (the
+Euclidean distance and the largest per-feature difference, per state) and every reading's
+largest value and most distant pair over all of the library's seeds.
 
 w' here is the least-squares fit of phi^T w' ~ r' on held-out random transitions: the best any
 regression on these features can do, independent of a transfer run's optimiser.
-One seed is shown (``seed``, default 0), as the paper shows one.
+One seed is drawn (``seed``, default 0), as the paper shows one.
 """
 
 from __future__ import annotations

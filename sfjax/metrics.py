@@ -19,8 +19,11 @@ PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
 
 def commit() -> str:
     """The git commit of this source tree, or "unknown" (a copied tree may have no git metadata)."""
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=pathlib.Path(__file__).parent,
-                         capture_output=True, text=True)
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=pathlib.Path(__file__).parent,
+                             capture_output=True, text=True)
+    except OSError:  # no git on this machine
+        return "unknown"
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 

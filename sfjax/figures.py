@@ -215,7 +215,9 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
     for name in AGENTS:
         if name in library.params:
             cfg = library.configs[name]
-            agent = agents.setdefault(cfg, make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks)))
+            if cfg not in agents:
+                agents[cfg] = make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
+            agent = agents[cfg]
             p = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
             data[name] = figure_data(agent, p, jax.random.key(seed), distance_episodes)
             over_seeds[name] = distances_over_seeds(library, name, agent, distance_episodes)

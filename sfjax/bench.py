@@ -93,11 +93,12 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
     weights = runner.stack_weights([config.loss_weights("representation")])
-    init, chunk = runner.vmapped(phase)
-    state = init(runner.seed_keys(seeds, 1))
+    (init,), chunk = runner.compiled([runner.Group(["representation"], phase, weights)])
+    state = (init(runner.seed_keys(seeds, 1)),)
+    weights = (weights,)
     nbytes = lambda tree: sum(x.nbytes for x in jax.tree.leaves(tree)) // seeds
-    memory = {"buffer": nbytes(state.buffer), "params": nbytes(state.params) * 2,  # with the target copy
-              "optimizer": nbytes(state.opt_state)}
+    memory = {"buffer": nbytes(state[0].buffer), "params": nbytes(state[0].params) * 2,  # with the target copy
+              "optimizer": nbytes(state[0].opt_state)}
     t0 = time.perf_counter()
     compiled = chunk.lower(state, weights).compile()
     compile_s = time.perf_counter() - t0

@@ -69,7 +69,7 @@ def save_library(path: pathlib.Path, library: Library) -> None:
     params = library.params
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         ckpt.save(
-            pathlib.Path(path).absolute(),
+            pathlib.Path(path).absolute(), force=True,  # a resumed run writes its library again
             args=ocp.args.Composite(params=ocp.args.StandardSave(jax.device_get(params)),
                                     meta=ocp.args.JsonSave(meta)),
         )

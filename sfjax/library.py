@@ -10,20 +10,33 @@ from sfjax import tasks as tasks_lib
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
 
+LIBRARY = tasks_lib.named_family("library")
+
+
+def library_groups(cfg: config.Config, agents: list[str], suffix: str = "") -> tuple[dict, list[runner.Group]]:
+    """({agent: config}, the groups that train them); ``suffix`` is added to the groups' agent names."""
+    configs = config.agent_configs(cfg, agents)
+    make_phase = functools.partial(make_train, env=reacher.ENV, library=LIBRARY.tasks, family=LIBRARY.tasks,
+                                   skill_mask=identity_mask(len(LIBRARY.names)))
+    return configs, runner.groups_by_config(configs, make_phase, suffix=suffix)
+
+
+def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,
+                  command: list[str] | None = None) -> None:
+    """The library folder: orbax checkpoint, metrics.json, eval.csv and library.png."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    checkpoints.save_library(run_dir / "library", checkpoints.Library(params, configs, seeds, LIBRARY.name, LIBRARY.tasks))
+    metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, configs), **by_agent})
+    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
+    d = next(iter(configs.values())).d
+    plots.plot_curves(by_agent, f"Skill library (d = {d})", run_dir / "library.png")
+
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path,
                 progress: bool = True, command: list[str] | None = None) -> dict:
     """Resumes from run_dir/state when a killed run left checkpoints there. ``command``: the
     command-line arguments, recorded in metrics.json."""
-    library = tasks_lib.named_family("library")
-    configs = config.agent_configs(cfg, agents)
-    make_phase = functools.partial(make_train, env=reacher.ENV, library=library.tasks, family=library.tasks,
-                                   skill_mask=identity_mask(len(library.names)))
-    params, by_agent = runner.train_agents(configs, seeds, make_phase, desc="library", progress=progress,
-                                           state_dir=run_dir / "state")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    checkpoints.save_library(run_dir / "library", checkpoints.Library(params, configs, seeds, library.name, library.tasks))
-    metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, configs), **by_agent})
-    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, library.names)
-    plots.plot_curves(by_agent, f"Skill library (d = {cfg.d})", run_dir / "library.png")
+    configs, groups = library_groups(cfg, agents)
+    params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state")
+    write_library(run_dir, configs, seeds, params, by_agent, command)
     return by_agent

@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import importlib.metadata
 import json
+import os
 import pathlib
 import shlex
 import subprocess
@@ -18,7 +19,10 @@ PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
 
 
 def commit() -> str:
-    """The git commit of this source tree, or "unknown" (a copied tree may have no git metadata)."""
+    """The git commit of this source tree: $SFJAX_COMMIT where set (a copied tree may have no git
+    metadata, or stale metadata), else git's answer, else "unknown"."""
+    if os.environ.get("SFJAX_COMMIT"):
+        return os.environ["SFJAX_COMMIT"]
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=pathlib.Path(__file__).parent,
                              capture_output=True, text=True)

@@ -1,4 +1,4 @@
-"""Command line: ``python -m sfjax.run library|transfer ...``; ``--help`` on each lists its flags.
+"""Command line: ``python -m sfjax.run library|transfer|protocol|figures ...``; ``--help`` on each lists its flags.
 
 Every input is checked before anything compiles; a bad one ends the run with one line that
 names it and exit code 2.
@@ -17,6 +17,9 @@ from sfjax import config, inputs, tasks
 from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
+# XLA programs compiled once are kept here, so a second run of a command compiles nothing
+# (JAX_COMPILATION_CACHE_DIR, where set, wins)
+COMPILE_CACHE = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache") / "sfjax" / "xla"
 
 
 class UsageError(inputs.InputError):
@@ -92,6 +95,16 @@ def build_parser() -> argparse.ArgumentParser:
                          "and started as a library skill, so it starts from the GPI policy (jump-start)")
     common(tr, "transfer")
 
+    proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, transfers, figures, REPORT.md")
+    proto.add_argument("--preset", choices=["paper", "quick", "tiny"], default="quick",
+                       help="paper: 10 seeds, 100K library steps, 10K transfer steps; quick: 3 seeds, 20K and 5K "
+                            "(default); tiny: 2 seeds, 1K and 2K, a smoke test whose numbers mean nothing")
+    proto.add_argument("--out", type=pathlib.Path, help="output folder (default: runs/protocol-PRESET)")
+    proto.add_argument("--force", action="store_true", help="delete an existing protocol folder and start again")
+    proto.add_argument("--resume", action="store_true",
+                       help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
+    proto.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
     fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
@@ -119,7 +132,7 @@ def transfer_tasks(args) -> tasks.TaskSet:
 
 
 def _run_dir(args, name: str) -> pathlib.Path:
-    run_dir = args.out / name
+    run_dir = args.out / name if name else args.out
     if args.force and args.resume:
         raise UsageError("--force starts again and --resume continues: pass one of them")
     if run_dir.exists() and any(run_dir.iterdir()):
@@ -127,12 +140,13 @@ def _run_dir(args, name: str) -> pathlib.Path:
             shutil.rmtree(run_dir)
         elif not args.resume:
             raise UsageError(f"run folder {run_dir} exists; pass --resume to continue it or --force to start again")
+    parent = run_dir.parent if name else run_dir
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
+        parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise UsageError(f"cannot create output folder {args.out}: {err.strerror}")
-    if not os.access(args.out, os.W_OK):
-        raise UsageError(f"output folder {args.out} is not writable")
+        raise UsageError(f"cannot create output folder {parent}: {err.strerror}")
+    if not os.access(parent, os.W_OK):
+        raise UsageError(f"output folder {parent} is not writable")
     return run_dir
 
 
@@ -192,6 +206,16 @@ def transfer_command(args) -> None:
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
 
+def protocol_command(args) -> None:
+    args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
+    out = _run_dir(args, "")
+    from sfjax.protocol import run_protocol
+
+    start = time.perf_counter()
+    run_protocol(args.preset, out, progress=not args.no_progress, command=args.argv)
+    print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
+
+
 FIGURES_LIBRARY = "python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper"
 
 
@@ -221,11 +245,13 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(COMPILE_CACHE))  # read when JAX is imported
     from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
     try:
-        {"library": library_command, "transfer": transfer_command, "figures": figures_command}[args.command](args)
+        {"library": library_command, "transfer": transfer_command, "protocol": protocol_command,
+         "figures": figures_command}[args.command](args)
     except (inputs.InputError, LibraryError, CheckpointError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2

@@ -1,8 +1,8 @@
 """Run phases from Python: compiled chunks vmapped over (variant, seed), a progress bar between.
 
-``jax.jit(jax.vmap(jax.vmap(run_chunk)))`` puts every seed of every variant that shares one
-compiled program on the same batch axis; ``run_phase`` only loops over chunks, and
-``train_agents`` (the driver every phase uses) groups named agents by config into such programs.
+A Group is agents of one config, vmapped over (variant, seed); ``make_program`` runs several
+groups in lockstep with one batched env step. ``run_phase`` only loops over a program's chunks,
+and ``train_groups`` (the driver every phase uses) names what it returns by agent.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 from sfjax import config
 from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
-from sfjax.train import ChunkMetrics, Phase, TrainState
+from sfjax.train import ChunkMetrics, Phase, TrainState, make_program, over_agents
 
 
 def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
@@ -85,38 +85,71 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
                                  "(--resume would meet the same values)")
 
 
-def vmapped(phase: Phase):
-    """(init, run_chunk) of ``phase``, vmapped over (variant, seed) and jitted; a chunk's loss
-    weights vary by variant only, and its input state is donated."""
-    init = jax.jit(jax.vmap(jax.vmap(phase.init)))
-    chunk = jax.jit(jax.vmap(jax.vmap(phase.run_chunk, in_axes=(0, None)), in_axes=(0, 0)), donate_argnums=0)
-    return init, chunk
+@dataclasses.dataclass
+class Group:
+    """Agents that share one Phase (a config, its tasks and skills), on the vmapped variant axis;
+    they differ by their loss weights only."""
+
+    names: list[str]
+    phase: Phase
+    weights: LossWeights  # stacked: leading axis (variants,)
+    params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
+
+
+def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
+                     suffix: str = "") -> list[Group]:
+    """One Group per distinct config. configs maps agent -> config (the agent's name gives its
+    loss weights); params, if given, agent -> params with a leading seed axis; ``suffix`` is
+    appended to each name (say " fine-tuned")."""
+    by_cfg: dict[Config, list[str]] = {}
+    for name, cfg in configs.items():
+        by_cfg.setdefault(cfg, []).append(name)
+    stack = lambda names: None if params is None else jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
+    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(n) for n in names]),
+                  stack(names)) for cfg, names in by_cfg.items()]
+
+
+def compiled(groups: Sequence[Group]):
+    """(init per group, the program's chunk) jitted: init(keys[, params]) of each group, and
+    chunk(states, weights) of all groups at once, its input states donated."""
+    inits = [jax.jit(over_agents(g.phase.init)) for g in groups]
+    return inits, jax.jit(make_program([g.phase for g in groups]), donate_argnums=0)
+
+
+def precompile(groups: Sequence[Group], seeds: int) -> None:
+    """Compile the groups' program from shapes alone, into JAX's persistent compilation cache,
+    so that a later ``run_phase`` of the same groups loads it instead of compiling (say, in a
+    thread while another phase runs). Needs the cache enabled (``jax_compilation_cache_dir``)."""
+    inits, chunk = compiled(groups)
+    state = tuple(jax.eval_shape(init, seed_keys(seeds, len(g.names)), *(() if g.params is None else (g.params,)))
+                  for init, g in zip(inits, groups))
+    chunk.lower(state, tuple(g.weights for g in groups)).compile()
 
 
 def run_phase(
-    phase: Phase,
-    weights: LossWeights,
-    keys: jax.Array,
-    params: dict | None = None,
+    groups: Sequence[Group],
+    keys: Sequence[jax.Array],
     desc: str = "train",
     progress: bool = True,
     checkpoints: RunCheckpoints | None = None,
-    names: Sequence[str] = (),
-) -> tuple[TrainState, dict]:
-    """Run the phase's cfg.steps steps for typed PRNG keys of shape (variants, seeds).
+) -> tuple[tuple[TrainState, ...], list[dict]]:
+    """Run the groups' cfg.steps steps in one program, group g with typed PRNG keys keys[g] of
+    shape (variants, seeds) (every group the same seeds).
 
-    params, if given, has leading axes (variants, seeds). With ``checkpoints`` the whole state
-    is saved after every chunk and a run resumes from the latest one. Returns the final state
-    and the metrics as numpy arrays with leading axes (variants, seeds).
+    With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
+    latest one. Returns the final states and each group's metrics as numpy arrays with leading
+    axes (variants, seeds).
     """
-    cfg = phase.agent.cfg
-    variants, seeds = keys.shape[:2]
-    names = list(names) or [f"variant {v}" for v in range(variants)]
+    cfg = groups[0].phase.agent.cfg
+    if any(g.phase.agent.cfg.steps != cfg.steps for g in groups):
+        raise ValueError("groups of one program need the same number of steps")
+    seeds = keys[0].shape[1]
+    names = [n for g in groups for n in g.names]
     sharding = seed_sharding(seeds)
-    if sharding is not None:
-        keys, params = jax.device_put((keys, params), sharding)
-    init, chunk = vmapped(phase)
-    state = init(keys) if params is None else init(keys, params)
+    starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
+    inits, chunk = compiled(groups)
+    state = tuple(init(k) if p is None else init(k, p) for init, (k, p) in zip(inits, starts))
+    weights = tuple(g.weights for g in groups)
     n_chunks = cfg.steps // cfg.eval_every
     shapes = jax.eval_shape(chunk, state, weights)[1]
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
@@ -125,7 +158,7 @@ def run_phase(
         first = checkpoints.latest_chunk()
         state, history = checkpoints.restore(first, state, history)
         history = jax.tree.map(np.asarray, history)
-    agents = variants * seeds
+    agents = len(names) * seeds
     bar = tqdm(total=cfg.steps, initial=first * cfg.eval_every, desc=desc, unit="step",
                disable=not progress, dynamic_ncols=True)
     start = time.perf_counter()
@@ -138,15 +171,15 @@ def run_phase(
             if i == first:
                 compile_s = time.perf_counter() - t0  # the first call compiles, then runs one chunk
             done = (i + 1) * cfg.eval_every
-            check_finite(metrics, state.params, done, names)
-            for store, new in zip(history, metrics):
-                store[i] = new
+            for g, ts, m in zip(groups, state, metrics):
+                check_finite(m, ts.params, done, g.names)
+            jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
             if checkpoints is not None:
                 checkpoints.save(i + 1, state, history)
             bar.update(cfg.eval_every)
             bar.set_postfix(
                 agent_steps_s=f"{agents * (done - first * cfg.eval_every) / (time.perf_counter() - start):,.0f}",
-                eval=f"{float(np.mean(metrics.eval_return[:, :, 0])):.1f}",
+                eval=f"{np.mean([float(np.mean(m.eval_return[:, :, 0])) for m in metrics]):.1f}",
             )
             if stop and i + 1 < n_chunks:
                 bar.close()
@@ -154,53 +187,49 @@ def run_phase(
                 raise Interrupted(f"stopped by signal {stop[0]} at step {done}; state {saved}")
     bar.close()
     wall = time.perf_counter() - start
+    timing = {"wall_s": wall, "first_chunk_s": compile_s,
+              "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9)}
+    return state, [_as_metrics(h, cfg.eval_every, timing) for h in history]
+
+
+def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
+    n_chunks = history.eval_return.shape[0]
     seq = lambda x: np.moveaxis(x, 0, 2)  # (chunks, V, S, ...) -> (V, S, chunks, ...)
     merge = lambda x: seq(x).reshape(*x.shape[1:3], -1, *x.shape[4:])
-    out = {
+    return {
         "episode_return": merge(history.episode_return),
         "episode_task": merge(history.episode_task),
         "losses": merge(history.losses),
         "eval_return": seq(history.eval_return[:, :, :, 0]),
         "random_return": seq(history.eval_return[:, :, :, 1]),
-        "eval_steps": np.arange(1, n_chunks + 1) * cfg.eval_every,
-        "wall_s": wall,
-        "first_chunk_s": compile_s,
-        "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9),
+        "eval_steps": np.arange(1, n_chunks + 1) * eval_every,
+        **timing,
     }
-    return state, out
 
 
-def train_agents(configs: dict[str, Config], seeds: int, make_phase: Callable[[Config], Phase],
-                 params: dict | None = None, desc: str = "", progress: bool = True,
+def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool = True,
                  state_dir: pathlib.Path | None = None) -> tuple[dict, dict]:
-    """Train named agents, each with its config, agents of equal configs in one compiled program
-    (their loss weights on the vmapped variant axis).
+    """Train every group in one compiled program, seed s of every agent from the same key.
 
-    params, if given, maps agent -> params with a leading seed axis. With ``state_dir``, each
-    program's whole training state is checkpointed under state_dir/<feature kind> after every
+    With ``state_dir``, the program's whole training state is checkpointed there after every
     chunk, and a run that finds checkpoints there resumes from them.
-    Returns ({agent: final params (seeds, ...)}, {agent: metrics}).
+    Returns ({agent: final params (seeds, ...)}, {agent: metrics}), the timings shared.
     """
-    groups: dict[Config, list[str]] = {}
-    for name, cfg in configs.items():
-        groups.setdefault(cfg, []).append(name)
+    ckpt = None
+    if state_dir is not None:
+        meta = {"seeds": seeds, "groups": [
+            {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": g.names,
+             "family": task_to_json(g.phase.family), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
+        ckpt = RunCheckpoints(state_dir, meta)
+    try:
+        states, ms = run_phase(groups, [seed_keys(seeds, len(g.names)) for g in groups], desc=desc,
+                               progress=progress, checkpoints=ckpt)
+    finally:
+        if ckpt is not None:
+            ckpt.close()
     out_params, out_metrics = {}, {}
-    for cfg, names in groups.items():
-        phase = make_phase(cfg)
-        weights = stack_weights([config.loss_weights(n) for n in names])
-        start = None if params is None else jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
-        ckpt = None
-        if state_dir is not None:
-            meta = {"config": dataclasses.asdict(cfg), "agents": names, "seeds": seeds,
-                    "family": task_to_json(phase.family), "skills": task_to_json(phase.agent.library)}
-            ckpt = RunCheckpoints(state_dir / cfg.features, meta)
-        try:
-            state, m = run_phase(phase, weights, seed_keys(seeds, len(names)), start,
-                                 desc=f"{desc} [{', '.join(names)}]", progress=progress, checkpoints=ckpt, names=names)
-        finally:
-            if ckpt is not None:
-                ckpt.close()
-        for v, name in enumerate(names):
+    for g, state, m in zip(groups, states, ms):
+        for v, name in enumerate(g.names):
             out_params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
             out_metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val)
                                  for k, val in m.items()}

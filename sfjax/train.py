@@ -1,9 +1,10 @@
-"""The training loop, pure: ``make_train`` returns a Phase with ``init`` and ``run_chunk``.
+"""The training loop, pure: ``make_train`` returns one agent's Phase, ``make_program`` the chunk
+of several phases run in lockstep.
 
 One chunk is ``cfg.eval_every`` environment steps followed by a greedy evaluation: a scan over
-episodes, each a scan over T steps. A step is act (the agent), env step (the env value, outside
-the agent), learn (store, sample, update). The Python driver (``sfjax.runner``) calls the
-compiled chunk repeatedly, vmapped over seeds and loss-weight variants, and reports between.
+episodes, each a scan over T steps. A step is act (each agent), one env step batched over every
+agent of every phase, learn (store, sample, update). The Python driver (``sfjax.runner``) calls
+the compiled chunk repeatedly, vmapped over seeds and loss-weight variants, and reports between.
 
 One code path serves every phase, by configuration:
 - library: the family is the library, each task uses only its own skill (identity mask);
@@ -17,10 +18,11 @@ not per-seed conds, which vmap would turn into both branches.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -52,10 +54,18 @@ class ChunkMetrics(NamedTuple):
 
 
 class Phase(NamedTuple):
+    """One agent's training, as the pieces a program interleaves (``make_program``): per episode
+    ``begin_episode``, per step ``act``, the env step (batched over every agent of the program),
+    ``learn``, per chunk ``end_chunk``. Each piece is a function of one agent's state."""
+
     agent: Agent
+    env: Env
     family: tasks_lib.Task  # the tasks acted on
     init: Callable[..., TrainState]  # (key, params=None) -> TrainState
-    run_chunk: Callable[[TrainState, LossWeights], tuple[TrainState, ChunkMetrics]]
+    begin_episode: Callable[[TrainState], TrainState]
+    act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
+    learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
+    end_chunk: Callable[[TrainState], tuple[TrainState, jax.Array]]  # -> (state, eval returns (2, num_tasks))
 
 
 def identity_mask(n: int) -> jax.Array:
@@ -94,8 +104,22 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
             step=jnp.zeros((), jnp.int32),
         )
 
-    def learn(ts: TrainState, next_env, action, key, warmup, weights: LossWeights):
+    def act(ts: TrainState):
+        key, k_act, k_sample = jax.random.split(ts.key, 3)
+        warmup = ts.step < cfg.learning_starts  # act uniformly and do not learn yet
+        action = policy(ts.params, ts.task, jnp.where(warmup, 1.0, cfg.epsilon))(ts.env.obs, k_act)
+        return ts.replace(key=key), action, k_sample
+
+    def begin_episode(ts: TrainState) -> TrainState:
+        key, k_reset, k_task = jax.random.split(ts.key, 3)
+        copy = ts.step % cfg.target_period == 0
+        target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), ts.params, ts.target_params)
+        return ts.replace(env=env.reset(k_reset), task=jax.random.randint(k_task, (), 0, num_tasks),
+                          target_params=target, key=key)
+
+    def learn(ts: TrainState, next_env, action, key, weights: LossWeights):
         """Store the transition, sample a batch, update (kept only after warm-up)."""
+        warmup = ts.step < cfg.learning_starts
         reward = tasks_lib.reward(task_at(ts.task), next_env.obs, env)
         buf = buffer_lib.add(ts.buffer, buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward))
         batch = buffer_lib.sample(buf, key, cfg.batch_size)
@@ -104,25 +128,6 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
         ts = ts.replace(params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)
-
-    def train_step(ts: TrainState, weights: LossWeights):
-        key, k_act, k_sample = jax.random.split(ts.key, 3)
-        warmup = ts.step < cfg.learning_starts  # act uniformly and do not learn yet
-        action = policy(ts.params, ts.task, jnp.where(warmup, 1.0, cfg.epsilon))(ts.env.obs, k_act)
-        next_env = env.step(ts.env, action)
-        return learn(ts.replace(key=key), next_env, action, k_sample, warmup, weights)
-
-    def episode(ts: TrainState, weights: LossWeights):
-        key, k_reset, k_task = jax.random.split(ts.key, 3)
-        copy = ts.step % cfg.target_period == 0
-        target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), ts.params, ts.target_params)
-        ts = ts.replace(
-            env=env.reset(k_reset), task=jax.random.randint(k_task, (), 0, num_tasks),
-            target_params=target, key=key,
-        )
-        task = ts.task
-        ts, (rewards, parts) = jax.lax.scan(lambda s, _: train_step(s, weights), ts, None, T)
-        return ts, (rewards.sum(), task, parts.mean(0))
 
     def evaluate(params: dict, key: jax.Array) -> jax.Array:
         """Mean return per task over cfg.eval_episodes episodes: (2, num_tasks), greedy then random."""
@@ -138,12 +143,56 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
         returns = jax.vmap(run)(flat(keys), flat(task_ids), flat(eps))
         return returns.reshape(2, num_tasks, cfg.eval_episodes).mean(-1)
 
-    def run_chunk(ts: TrainState, weights: LossWeights):
-        ts, (returns, task_ids, parts) = jax.lax.scan(
-            lambda s, _: episode(s, weights), ts, None, cfg.eval_every // T
-        )
+    def end_chunk(ts: TrainState):
         key, k_eval = jax.random.split(ts.key)
-        ts = ts.replace(key=key)
-        return ts, ChunkMetrics(returns, task_ids, parts, evaluate(ts.params, k_eval))
+        return ts.replace(key=key), evaluate(ts.params, k_eval)
 
-    return Phase(agent=agent, family=family, init=init, run_chunk=run_chunk)
+    return Phase(agent=agent, env=env, family=family, init=init, begin_episode=begin_episode, act=act,
+                 learn=learn, end_chunk=end_chunk)
+
+
+def over_agents(f: Callable, weighted: bool = False) -> Callable:
+    """f of one agent's state, vmapped over (variant, seed). With ``weighted``, f's last argument
+    (the loss weights) has a variant axis only."""
+    if not weighted:
+        return jax.vmap(jax.vmap(f))
+    return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, args[-1]))(*args[:-1]))
+
+
+def make_program(phases: Sequence[Phase]) -> Callable:
+    """The chunk of every phase at once: (states, weights) -> (states, metrics), tuples with one
+    entry per phase, each with leading axes (variants, seeds). Every step, all agents act, one
+    batched env step moves them all, and all learn: the program pays the env's latency once per
+    step however many groups of agents it holds."""
+    env, cfg = phases[0].env, phases[0].agent.cfg
+    if any(p.env is not env or p.agent.cfg.eval_every != cfg.eval_every for p in phases):
+        raise ValueError("phases of one program need the same env value and eval_every")
+    T = env.episode_length
+
+    def step(states, weights):
+        acted = [over_agents(p.act)(s) for p, s in zip(phases, states)]
+        lead = [a[1].shape for a in acted]  # (variants, seeds) of each phase
+        flat = lambda x, shape: x.reshape(int(np.prod(shape)), *x.shape[len(shape):])  # leaves may be empty
+        envs = jax.tree.map(lambda *xs: jnp.concatenate([flat(x, s) for x, s in zip(xs, lead)]),
+                            *[ts.env for ts, _, _ in acted])
+        next_env = jax.vmap(env.step)(envs, jnp.concatenate([a.reshape(-1) for _, a, _ in acted]))
+        bounds = np.cumsum([0] + [int(np.prod(s)) for s in lead])
+        out = []
+        for p, (ts, action, key), w, s, lo, hi in zip(phases, acted, weights, lead, bounds, bounds[1:]):
+            mine = jax.tree.map(lambda x: x[lo:hi].reshape(*s, *x.shape[1:]), next_env)
+            out.append(over_agents(p.learn, weighted=True)(ts, mine, action, key, w))
+        return tuple(ts for ts, _ in out), tuple(o for _, o in out)
+
+    def episode(states, weights):
+        states = tuple(over_agents(p.begin_episode)(s) for p, s in zip(phases, states))
+        tasks = tuple(s.task for s in states)
+        states, outs = jax.lax.scan(lambda s, _: step(s, weights), states, None, T)
+        return states, tuple((r.sum(0), task, q.mean(0)) for (r, q), task in zip(outs, tasks))
+
+    def chunk(states, weights):
+        states, per_episode = jax.lax.scan(lambda s, _: episode(s, weights), states, None, cfg.eval_every // T)
+        ended = [over_agents(p.end_chunk)(s) for p, s in zip(phases, states)]
+        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e) for m, (_, e) in zip(per_episode, ended))
+        return tuple(s for s, _ in ended), metrics
+
+    return chunk

@@ -9,7 +9,6 @@ The agent gets only the task index and the reward: w' is fitted by L_r on its ow
 from __future__ import annotations
 
 import dataclasses
-import functools
 import pathlib
 
 import jax
@@ -28,7 +27,6 @@ FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
 HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
 ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 ENV = reacher.ENV
-LABELS = {"gpi": "GPI", "scratch": SCRATCH, "finetune": FINETUNED.strip()}
 
 
 @dataclasses.dataclass
@@ -56,37 +54,40 @@ def train_transfer(library: Library, family: tasks_lib.Task, steps: int, finetun
                    progress: bool = True, state_dir: pathlib.Path | None = None, desc: str = "") -> Transferred:
     """GPI transfer of every agent of ``library``, the learner from scratch and, with
     ``finetune``, every agent again with one new skill per task learnt beside w' (the jump-start
-    of the paper's Section 4.1), as "<agent> fine-tuned"."""
+    of the paper's Section 4.1), as "<agent> fine-tuned": all in one compiled program."""
+    groups, configs = transfer_groups(library, family, steps, finetune)
+    params, by_agent = runner.train_groups(groups, library.seeds, desc=f"{desc} transfer".strip(),
+                                           progress=progress, state_dir=state_dir)
+    params.pop(SCRATCH)
+    return Transferred(params, configs, by_agent)
+
+
+def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool):
+    """The transfer's groups of agents (GPI, the learner from scratch, fine-tuned) and the transfer
+    config of each GPI and fine-tuned agent."""
     n_tasks = tasks_lib.num_tasks(family)
-    state = lambda name: None if state_dir is None else state_dir / name
 
-    def run(configs, start, name, lib_tasks, mask):  # name: of the state folder and the progress bar
-        make_phase = functools.partial(make_train, env=ENV, library=lib_tasks, family=family, skill_mask=mask)
-        return runner.train_agents(configs, library.seeds, make_phase, start, desc=f"{desc} {LABELS[name]}".strip(),
-                                   progress=progress, state_dir=state(name))
-
-    def agents(configs):
-        return {a: make_agent(c, ENV, library.tasks, n_tasks) for a, c in configs.items()}
+    def phases(lib_tasks, mask_of):
+        return lambda cfg: make_train(cfg, ENV, lib_tasks, family, mask_of(make_agent(cfg, ENV, lib_tasks, n_tasks)))
 
     configs = {a: transfer_config(c, steps, "w") for a, c in library.configs.items()}
-    gpi = agents(configs)
-    start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, gpi[a].d), np.float32)} for a, p in library.params.items()}
-    params, by_agent = run(configs, start, "gpi", library.tasks, skill_mask(gpi[library.agents[0]]))
+    d = {a: make_agent(c, ENV, library.tasks, n_tasks).d for a, c in configs.items()}
+    start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
+    groups = runner.groups_by_config(configs, phases(library.tasks, skill_mask), start)
 
     base = library.configs[library.agents[0]]
     scratch_cfg = transfer_config(config.agent_configs(base, ["representation"])["representation"], steps, "all")
-    _, scratch = run({"representation": scratch_cfg}, None, "scratch", family, identity_mask(n_tasks))
-    by_agent[SCRATCH] = scratch["representation"]
+    scratch = runner.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
+    scratch[0].names[:] = [SCRATCH]
+    groups += scratch
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
-        ft = agents(ft_configs)
-        ft_start = {a: ft[a].new_skills(p) for a, p in start.items()}
-        ft_params, ft_metrics = run(ft_configs, ft_start, "finetune", library.tasks, skill_mask(ft[library.agents[0]]))
-        for a in ft_metrics:  # run under the agents' own names, which give their loss weights
-            params[a + FINETUNED], by_agent[a + FINETUNED] = ft_params[a], ft_metrics[a]
-            configs[a + FINETUNED] = ft_configs[a]
-    return Transferred(params, configs, by_agent)
+        ft_start = {a: make_agent(ft_configs[a], ENV, library.tasks, n_tasks).new_skills(p) for a, p in start.items()}
+        # run under the agents' own names, which give their loss weights, then renamed
+        groups += runner.groups_by_config(ft_configs, phases(library.tasks, skill_mask), ft_start, suffix=FINETUNED)
+        configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
+    return groups, configs
 
 
 def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch) -> jax.Array:
@@ -106,31 +107,34 @@ def policy_transitions(env, policy_of_task, key: jax.Array, num_tasks: int, epis
         jnp.arange(num_tasks), jax.random.split(key, num_tasks))
 
 
-def reward_prediction_errors(agent: Agent, family: tasks_lib.Task, held_out):
-    """Compiled (params, keys) -> (NMSE on ``held_out``, NMSE on fresh greedy episodes of the
-    agent's own policy for each task), both (seeds, num_tasks), vmapped over seeds."""
+def reward_prediction_errors(agent: Agent):
+    """Compiled (params, keys, family, held_out) -> (NMSE on ``held_out``, NMSE on fresh greedy
+    episodes of the agent's own policy for each task), both (seeds, num_tasks), vmapped over
+    seeds. The family and the transitions are arguments, so transfers to families of one size
+    share the compiled function."""
     mask = skill_mask(agent)
 
-    def errors(params, key):
+    def errors(params, key, family, held_out):
         own = policy_transitions(agent.env, lambda task: agent.policy(params, mask, task, 0.0), key,
                                  agent.num_tasks, ON_POLICY_EPISODES)
         on_policy = jax.vmap(lambda b: prediction_error(agent, params, family, b))(own)
         return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
 
-    return jax.jit(jax.vmap(errors))
+    return jax.jit(jax.vmap(errors, in_axes=(0, 0, None, None)))
 
 
-def add_reward_prediction_errors(result: Transferred, library: Library, family: tasks_lib.Task) -> None:
-    """Both NMSEs of every GPI and fine-tuned agent into its metrics, as (seeds, num_tasks)."""
+def add_reward_prediction_errors(result: Transferred, library: Library, family: tasks_lib.Task,
+                                 compiled: dict | None = None) -> None:
+    """Both NMSEs of every GPI and fine-tuned agent into its metrics, as (seeds, num_tasks).
+    ``compiled`` (config -> function), if given, is shared by calls for libraries of one kind."""
     held_out = rollout.random_transitions(ENV, jax.random.key(10_000), HELD_OUT_EPISODES)
     keys = jax.random.split(jax.random.key(10_001), library.seeds)
-    error_fns = {}  # agents of one config (say representation and no-aux) share one compiled function
+    compiled = {} if compiled is None else compiled  # agents of one config share one compiled function
     for agent, p in result.params.items():
         c = result.configs[agent]
-        if c not in error_fns:
-            error_fns[c] = reward_prediction_errors(make_agent(c, ENV, library.tasks, tasks_lib.num_tasks(family)),
-                                                    family, held_out)
-        off, on = error_fns[c](p, keys)
+        if c not in compiled:
+            compiled[c] = reward_prediction_errors(make_agent(c, ENV, library.tasks, tasks_lib.num_tasks(family)))
+        off, on = compiled[c](p, keys, family, held_out)
         result.metrics[agent]["reward_prediction_nmse"] = np.asarray(off)
         result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 

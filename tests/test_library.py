@@ -22,7 +22,7 @@ MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=
 
 @pytest.fixture(scope="module")
 def trained():
-    return runner.train_agents({"representation": CFG}, 2, MAKE_PHASE, progress=False)
+    return runner.train_groups(runner.groups_by_config({"representation": CFG}, MAKE_PHASE), 2, progress=False)
 
 
 def test_greedy_return_beats_random_agent(trained):
@@ -72,20 +72,18 @@ def test_missing_or_partial_library_is_named(tmp_path):
 
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
-    phase = MAKE_PHASE(dataclasses.replace(CFG, steps=CFG.eval_every))
-    weights = runner.stack_weights([config.loss_weights("representation")])
+    groups = runner.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = runner.seed_keys(2, 1)
-    _, batched = runner.run_phase(phase, weights, keys, progress=False)
-    _, alone = runner.run_phase(phase, weights, keys[:, 1:2], progress=False)
+    _, (batched,) = runner.run_phase(groups, [keys], progress=False)
+    _, (alone,) = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
     np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
     np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])
 
 
 def test_no_prng_key_is_reused():
-    phase = MAKE_PHASE(dataclasses.replace(CFG, steps=CFG.eval_every))
-    weights = runner.stack_weights([config.loss_weights("representation")])
+    groups = runner.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))
-        runner.run_phase(phase, weights, runner.seed_keys(2, 1), progress=False)
+        runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)

@@ -25,7 +25,7 @@ def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd,
     subprocess.run(library_cmd + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     child = subprocess.Popen(library_cmd + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
-    first_checkpoint = killed / "library-d32" / "state" / "learnt" / "1"
+    first_checkpoint = killed / "library-d32" / "state" / "1"
     deadline = time.time() + 300
     while not first_checkpoint.exists() and child.poll() is None and time.time() < deadline:
         time.sleep(0.1)
@@ -111,7 +111,7 @@ def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_en
     killed, ref = tmp_path / "killed", tmp_path / "ref"
     child = subprocess.Popen(three_chunks + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True)
-    state = killed / "library-d32" / "state" / "learnt"
+    state = killed / "library-d32" / "state"
     deadline = time.time() + 300
     while not (state / "1").exists() and child.poll() is None and time.time() < deadline:
         time.sleep(0.1)

@@ -1,12 +1,13 @@
 """The learner's seam: make_train runs on an env value of another shape (a stub, no MJX)."""
 
+import dataclasses
+
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from flax import struct
 
-from sfjax import config, runner, tasks
+from sfjax import runner, tasks
 from sfjax.config import Config
 from sfjax.envs.base import Env
 from sfjax.train import identity_mask, make_train
@@ -33,9 +34,8 @@ STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minva
 
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
-    phase = make_train(CFG, STUB, LIB, LIB, identity_mask(2))
-    state, out = runner.run_phase(phase, runner.stack_weights([config.loss_weights("representation")]),
-                                  runner.seed_keys(1, 1), progress=False)
+    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
     assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
@@ -53,3 +53,20 @@ def test_cadences_must_be_whole_episodes_of_the_env():
         make_train(Config(steps=55, eval_every=55), STUB, LIB, LIB, identity_mask(2))
     with pytest.raises(ValueError, match="skill_mask has shape"):
         make_train(CFG, STUB, LIB, LIB, identity_mask(3))
+
+
+def test_groups_in_one_program_learn_as_each_group_alone():
+    """Two groups of different configs in one program (one batched env step) give each agent what
+    its group gives run alone: the same episodes, the same losses."""
+    make_phase = lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2))
+    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
+    groups = runner.groups_by_config(configs, make_phase)
+    assert [g.names for g in groups] == [["representation", "no-aux"], ["reward"]]
+    keys = [runner.seed_keys(2, len(g.names)) for g in groups]
+    _, together = runner.run_phase(groups, keys, progress=False)
+    for g, k, both in zip(groups, keys, together):
+        _, (alone,) = runner.run_phase([g], [k], progress=False)
+        np.testing.assert_array_equal(both["episode_return"], alone["episode_return"])
+        np.testing.assert_array_equal(both["eval_return"], alone["eval_return"])
+        np.testing.assert_allclose(both["losses"], alone["losses"], rtol=1e-5)
+    assert not np.allclose(together[0]["losses"][0], together[0]["losses"][1])  # the weights differ by variant

@@ -1,0 +1,179 @@
+"""The paper's whole protocol as one run: ``python -m sfjax.run protocol --preset paper|quick``.
+
+Phases, each one compiled program, resumable after a kill (a finished phase is skipped, a phase
+in flight resumes from its last chunk):
+1. libraries: the d = 32 library of every agent and the d = 8 library with and without
+   auxiliary tasks, in one program (one batched env step for all of them);
+2. transfers: goal and speed transfer with fine-tuning from both libraries, in one program;
+3. figures: Figures 5 and 6 from the d = 8 library;
+then REPORT.md: the claims against the paper, every phase's command equivalent and timings.
+The run folders are those the single commands write, so each phase's output reads the same.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import threading
+import time
+
+import jax
+import numpy as np
+
+from sfjax import checkpoints, config, metrics, report, runner
+from sfjax import tasks as tasks_lib
+from sfjax.agent import make_agent
+from sfjax.envs import reacher
+from sfjax.library import LIBRARY, library_groups, write_library
+from sfjax.transfer import Transferred, add_reward_prediction_errors, transfer_groups, write_transfer
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    seeds: int
+    library: dict  # Config fields of the libraries
+    transfer_steps: int
+
+
+PRESETS = {
+    "paper": Preset(config.PRESET_SEEDS["paper"], config.PRESETS["paper"], config.TRANSFER_STEPS["paper"]),
+    "quick": Preset(config.PRESET_SEEDS["quick"], config.PRESETS["quick"], config.TRANSFER_STEPS["quick"]),
+    # every phase end to end in a few minutes of a 2-core CPU, for tests: numbers mean nothing
+    "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000), 2_000),
+}
+LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
+FAMILIES = ("goal", "speed")
+LOG = "protocol.json"  # the finished phases, with their timings
+
+
+def _separator(d: int) -> str:
+    return f" (d{d})"
+
+
+def libraries_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+    groups, configs = [], {}
+    for d, agents in LIBRARIES.items():
+        configs[d], mine = library_groups(config.Config(d=d, **preset.library), agents, suffix=_separator(d))
+        groups += mine
+    params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
+                                           state_dir=out / "state" / "libraries")
+    commands = []
+    for d, agents in LIBRARIES.items():
+        args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
+        pick = lambda tree: {a: tree[a + _separator(d)] for a in agents}
+        write_library(out / f"library-d{d}", configs[d], preset.seeds, pick(params), pick(by_agent), args)
+        commands.append(_command(args))
+    return commands
+
+
+def transfer_program(preset: Preset, libraries: dict[int, checkpoints.Library]):
+    """The transfers phase's groups (every transfer's agents, named "<family>-d<d>: <agent>") and
+    the runs they come from: [(library, task set, transfer configs, name prefix)]."""
+    runs, groups = [], []
+    for d, library in libraries.items():
+        for family in FAMILIES:
+            task_set = tasks_lib.named_family(family)
+            mine, configs = transfer_groups(library, task_set.tasks, preset.transfer_steps, finetune=True)
+            prefix = f"{family}-d{d}: "
+            groups += [dataclasses.replace(g, names=[prefix + n for n in g.names]) for g in mine]
+            runs.append((library, task_set, configs, prefix))
+    return groups, runs
+
+
+def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
+    """Stand-ins for the libraries the first phase trains: zero parameters of their shapes."""
+    out = {}
+    for d, agents in LIBRARIES.items():
+        configs = config.agent_configs(config.Config(d=d, **preset.library), agents)
+        params = {}
+        for a, c in configs.items():
+            shapes = jax.eval_shape(make_agent(c, reacher.ENV, LIBRARY.tasks, len(LIBRARY.names)).init_params, jax.random.key(0))
+            params[a] = jax.tree.map(lambda x: np.zeros((preset.seeds, *x.shape), x.dtype), shapes)
+        out[d] = checkpoints.Library(params, configs, preset.seeds, LIBRARY.name, LIBRARY.tasks)
+    return out
+
+
+def precompile_transfers(preset: Preset) -> threading.Thread:
+    """Compile the transfers phase's program in a thread (into the persistent compilation cache)
+    while the libraries train: its shapes follow from the configs alone."""
+    groups, _ = transfer_program(preset, library_shapes(preset))
+    thread = threading.Thread(target=runner.precompile, args=(groups, preset.seeds), daemon=True)
+    thread.start()
+    return thread
+
+
+def transfers_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+    libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
+    groups, runs = transfer_program(preset, libraries)
+    params, by_agent = runner.train_groups(groups, preset.seeds, desc="transfers", progress=progress,
+                                           state_dir=out / "state" / "transfers")
+    commands, nmse_fns = [], {}
+    for library, task_set, configs, prefix in runs:
+        mine = lambda tree: {n[len(prefix):]: v for n, v in tree.items() if n.startswith(prefix)}
+        result = Transferred({a: p for a, p in mine(params).items() if a in configs}, configs, mine(by_agent))
+        add_reward_prediction_errors(result, library, task_set.tasks, nmse_fns)
+        args = ["transfer", "--family", task_set.name, "--library", str(library.path.parent), "--finetune",
+                "--steps", str(preset.transfer_steps)]
+        write_transfer(out / f"transfer-{task_set.name}-d{library.d}-finetune", result, library, task_set, args)
+        commands.append(_command(args))
+    return commands
+
+
+def figures_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+    from sfjax.figures import make_figures
+
+    library = checkpoints.load_library(out / "library-d8" / "library")
+    make_figures(library, out / "library-d8" / "figures")
+    return [_command(["figures", "--library", str(out / "library-d8")])]
+
+
+PHASES = {"libraries": libraries_phase, "transfers": transfers_phase, "figures": figures_phase}
+
+
+def _preset_args(preset: Preset) -> list[str]:
+    name = next(n for n, p in PRESETS.items() if p == preset)
+    return ["--preset", name] if name != "tiny" else ["--seeds", str(preset.seeds), "--steps", str(preset.library["steps"])]
+
+
+def _command(args: list[str]) -> str:
+    return " ".join(["python -m sfjax.run", *args])
+
+
+def _compile_s(out: pathlib.Path, name: str) -> float:
+    """The first chunk's time (compile plus one chunk) of the phase's program, from its metrics."""
+    folders = {"libraries": ["library-d32"], "transfers": ["transfer-goal-d32-finetune"], "figures": []}[name]
+    for folder in folders:
+        m = report.load_phase(out / folder)
+        return float(next(iter(m.values()))["first_chunk_s"])
+    return 0.0
+
+
+def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None) -> str:
+    """Run every phase not yet finished under ``out``, then write out/REPORT.md; returns its text."""
+    preset = PRESETS[preset_name]
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / LOG
+    log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
+    if log["preset"] != preset_name:
+        raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
+    ahead = None
+    for i, (name, run) in enumerate(PHASES.items()):
+        if name in log["phases"]:
+            continue
+        if name == "libraries" and jax.default_backend() != "cpu" and jax.config.jax_compilation_cache_dir:
+            ahead = precompile_transfers(preset)  # on a 2-core CPU it would only take cores from training
+        if name == "transfers" and ahead is not None:
+            ahead.join()
+        print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
+        start = time.perf_counter()
+        commands = run(preset, out, progress)
+        log["phases"][name] = {"commands": commands, "wall_s": time.perf_counter() - start,
+                               "compile_s": _compile_s(out, name)}
+        log_path.write_text(json.dumps(log, indent=1))
+    prov = metrics.provenance(command, {})
+    header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"
+              f"Command: `{prov['command']}`; commit `{prov['commit']}`; device {prov['device']}; "
+              f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
+              f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
+    return report.write_report(out, log["phases"], header)

@@ -1,0 +1,169 @@
+"""The paper's claims against a protocol's metrics: rows of (claim, paper, measured), Figure 4.
+
+``claims(root)`` reads the run folders under ``root`` (``library-d32/``, ``library-d8/``,
+``transfer-{goal,speed}-d{32,8}[-finetune]/`` and ``library-d8/figures/figures.json`` (or
+``figures/figures.json``), each
+``metrics*.json`` written by ``python -m sfjax.run``); a phase that is absent gives no rows.
+``write_report`` writes REPORT.md and summary.json from them, with each phase's command, wall
+time and compile time, the commit and the device.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+
+from sfjax import metrics, plots
+
+SCRATCH = "from scratch"
+FINETUNED = plots.FINETUNED
+AGENTS = ("representation", "reward", "attached", "no-aux")
+PAPER_LIBRARY = {"representation": "~95, like reward", "reward": "~95", "attached": "clearly lower (fails)"}
+PAPER_GOAL = {"representation": "~90, like reward", "reward": "~90"}
+PAPER_SPEED = {"representation": "high (transfers)", "reward": "fails"}
+PAPER_NMSE = {"reward": "large (cannot fit)", "representation": "small"}
+PAPER_DISTANCE = {"representation": "0.3, actions 2 and 6", "no-aux": "0.15, actions 2 and 6"}
+TITLES = {"library": "Skill library", "goal": "Goal transfer", "speed": "Speed transfer"}
+
+
+def load_phase(folder: pathlib.Path) -> dict:
+    """{agent: metrics} merged from every metrics*.json of a run folder (the first file naming an
+    agent wins), or {} where the folder is absent."""
+    merged = {}
+    for path in sorted(folder.glob("metrics*.json")):
+        for agent, m in json.loads(path.read_text()).items():
+            if isinstance(m, dict) and agent != "provenance" and agent not in merged:
+                merged[agent] = {k: np.asarray(v) if isinstance(v, list) else v for k, v in m.items()}
+    return merged
+
+
+def final(m: dict) -> tuple[float, float]:
+    """Final greedy return, averaged over tasks: mean and 95% CI half-width over seeds."""
+    mean, half = metrics.mean_ci(m["eval_return"][:, -1, :].mean(-1))
+    return float(mean), float(half)
+
+
+def plateau_step(m: dict, tolerance: float = 1.0) -> int:
+    """First evaluation step whose seed-mean return is within ``tolerance`` of the run's best."""
+    curve = m["eval_return"].mean(axis=(0, 2))
+    return int(m["eval_steps"][np.argmax(curve >= curve.max() - tolerance)])
+
+
+def plateau_step_95(m: dict) -> int:
+    """First evaluation step whose seed-mean return has made 95% of the way from the random agent's
+    return to the run's final one."""
+    curve = m["eval_return"].mean(axis=(0, 2))
+    floor = m["random_return"].mean()
+    return int(m["eval_steps"][np.argmax(curve - floor >= 0.95 * (curve[-1] - floor))])
+
+
+def plateaus(m: dict) -> str:
+    return f"{plateau_step_95(m)} (95% of final); {plateau_step(m)} (within 1 of best)"
+
+
+def fmt(pair, digits: int = 1) -> str:
+    return f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
+
+
+def transfer_folder(root: pathlib.Path, family: str, d: int) -> pathlib.Path:
+    """The fine-tuned run where there is one (it holds the plain GPI agents too)."""
+    plain = root / f"transfer-{family}-d{d}"
+    return plain.with_name(plain.name + "-finetune") if plain.with_name(plain.name + "-finetune").exists() else plain
+
+
+def run_folders(root: pathlib.Path):
+    """(d, kind, folder) of every phase of the protocol, kind "library", "goal" or "speed"."""
+    for d in (32, 8):
+        yield d, "library", root / f"library-d{d}"
+        for family in ("goal", "speed"):
+            yield d, family, transfer_folder(root, family, d)
+
+
+def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
+    """(key, claim, paper, measured) rows from the phases present under root."""
+    rows = []
+    found = {folder.name: load_phase(folder) for _, _, folder in run_folders(root)}
+
+    def claim(key, text, paper, ours):
+        rows.append((key, text, paper, ours))
+
+    for d in (32, 8):
+        lib = found.get(f"library-d{d}", {})
+        steps = f"{lib[next(iter(lib))]['eval_steps'][-1] // 1000}K" if lib else ""
+        for agent in (a for a in AGENTS if a in lib):
+            claim(f"library_d{d}_{agent}", f"library return at {steps}, {agent} (d = {d})",
+                  PAPER_LIBRARY.get(agent, "not shown"), fmt(final(lib[agent])))
+        if "representation" in lib:
+            claim(f"random_library_d{d}", f"random agent, library goals (d = {d})", "not given",
+                  f"{lib['representation']['random_return'].mean():.1f}")
+            claim(f"library_plateau_d{d}", f"library plateau step, representation (d = {d})", "~20K",
+                  plateaus(lib["representation"]))
+        for family in ("goal", "speed"):
+            run = found[transfer_folder(root, family, d).name]
+            if not run:
+                continue
+            steps = f"{run[next(iter(run))]['eval_steps'][-1] // 1000}K"
+            paper = {"goal": PAPER_GOAL, "speed": PAPER_SPEED}[family]
+            for agent in [a for a in AGENTS if a in run] + [SCRATCH] + [a + FINETUNED for a in AGENTS]:
+                if agent in run:
+                    claim(f"{family}_d{d}_{agent}", f"{family} transfer return at {steps}, {agent} (d = {d})",
+                          paper.get(agent, "not shown"), fmt(final(run[agent])))
+            claim(f"random_{family}_d{d}", f"random agent, {family} tasks (d = {d})",
+                  "above the library's random agent" if family == "goal" else "not given",
+                  f"{run[SCRATCH]['random_return'].mean():.1f}")
+            for agent in ("representation", "reward"):
+                if family == "goal" and agent in run:
+                    claim(f"goal_plateau_d{d}_{agent}", f"goal transfer plateau step, {agent} (d = {d})", "~2K",
+                          plateaus(run[agent]))
+            for agent, m in run.items():
+                for key, policy in (("reward_prediction_nmse_on_policy", "on-policy"), ("reward_prediction_nmse", "random-policy")):
+                    if family == "speed" and key in m and FINETUNED not in agent:
+                        claim(f"nmse_{policy}_speed_d{d}_{agent}", f"{policy} reward-prediction NMSE of phi^T w', "
+                              f"speed tasks, {agent} (d = {d})", PAPER_NMSE.get(agent, "not given"),
+                              fmt(metrics.mean_ci(m[key].mean(-1)), 3))
+    fig_path = next((p for p in (root / "library-d8" / "figures" / "figures.json", root / "figures" / "figures.json")
+                     if p.exists()), None)
+    if fig_path is not None:
+        figs = json.loads(fig_path.read_text())
+        for agent, paper in PAPER_DISTANCE.items():
+            for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
+                pair, count = next(iter(r["most_distant_pairs"].items()))
+                claim(f"distance_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
+                      f"(d = 8, {r['seeds']} seeds)", paper, f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, "
+                      f"most often {pair} ({count} of {r['seeds']} seeds)")
+    return rows
+
+
+def plot_figure4(root: pathlib.Path) -> None:
+    """Figure 4's panels, one PNG per phase present: root/figure4_<run folder>.png."""
+    for d, kind, folder in run_folders(root):
+        by_agent = load_phase(folder)
+        if by_agent:
+            plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", root / f"figure4_{folder.name}.png")
+
+
+def claims_table(rows) -> str:
+    lines = ["| claim | paper | measured (mean ± 95% CI over seeds) |", "| --- | --- | --- |"]
+    return "\n".join(lines + [f"| {text} | {paper} | {ours} |" for _, text, paper, ours in rows])
+
+
+def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
+    """Figure 4's panels and summary.json ({claim key: measured}) under root; returns the claims."""
+    rows = claims(root)
+    plot_figure4(root)
+    (root / "summary.json").write_text(json.dumps({key: ours for key, _, _, ours in rows}, indent=1))
+    return rows
+
+
+def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
+    """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
+    rows = write_summary(root)
+    timing = ["| phase | command equivalent | wall time | compile time |", "| --- | --- | --- | --- |"]
+    for name, p in phase_log.items():
+        commands = "<br>".join(f"`{c}`" for c in p["commands"])
+        timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s |")
+    text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
+    (root / "REPORT.md").write_text(text)
+    return text

@@ -1,0 +1,86 @@
+"""The whole protocol as one command (tiny preset): every phase, REPORT.md from the metrics, resume."""
+
+import json
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from sfjax import metrics, report
+
+CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def protocol_runs(tmp_path_factory, child_env):
+    """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed."""
+    root = tmp_path_factory.mktemp("protocol")
+    ref, killed = root / "ref", root / "killed"
+    subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
+    child = subprocess.Popen(CMD + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    first = killed / "state" / "transfers" / "1"
+    deadline = time.time() + 900
+    while not first.exists() and child.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    assert child.poll() is None, "the protocol ended before it could be killed"
+    child.kill()
+    child.wait()
+    assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
+    subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
+    return ref, killed
+
+
+def claims_of(report_md: str) -> list[str]:
+    return report_md.split("## Claims against measurements")[1].strip().splitlines()
+
+
+def test_every_phase_writes_its_run_folder(protocol_runs):
+    ref, _ = protocol_runs
+    for folder in ("library-d32", "library-d8", "transfer-goal-d32-finetune", "transfer-speed-d32-finetune",
+                   "transfer-goal-d8-finetune", "transfer-speed-d8-finetune"):
+        assert (ref / folder / "metrics.json").exists(), folder
+    assert (ref / "library-d8" / "figures" / "figures.json").exists()
+    assert (ref / "library-d32" / "library").is_dir() and (ref / "figure4_library-d32.png").exists()
+    agents = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
+    assert {"representation", "no-aux", "from scratch", "representation fine-tuned"} <= set(agents)
+
+
+def test_report_rows_come_from_the_metrics(protocol_runs):
+    ref, _ = protocol_runs
+    text = (ref / "REPORT.md").read_text()
+    summary = json.loads((ref / "summary.json").read_text())
+    for phase in ("libraries", "transfers", "figures"):
+        assert re.search(rf"\| {phase} \| `python -m sfjax.run .*\| \d+ s \| \d+ s \|", text), phase
+    rows = claims_of(text)[2:]
+    assert len(rows) == len(summary) >= 40
+    assert all(row.count("|") == 4 and row.split("|")[3].strip() for row in rows)
+    # recompute some from the run folders, independently of sfjax.report
+    lib = json.loads((ref / "library-d32" / "metrics.json").read_text())
+    for agent in ("representation", "reward", "attached", "no-aux"):
+        per_seed = np.asarray(lib[agent]["eval_return"])[:, -1, :].mean(-1)
+        assert summary[f"library_d32_{agent}"] == report.fmt(metrics.mean_ci(per_seed))
+    speed = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
+    nmse = np.asarray(speed["representation"]["reward_prediction_nmse_on_policy"]).mean(-1)
+    assert summary["nmse_on-policy_speed_d8_representation"] == report.fmt(metrics.mean_ci(nmse), 3)
+    figs = json.loads((ref / "library-d8" / "figures" / "figures.json").read_text())
+    assert summary["distance_mean_abs_no-aux"].startswith(f"{figs['over_seeds']['no-aux']['mean_abs']['largest_mean']:.3f}")
+
+
+def test_killed_and_resumed_protocol_reports_the_same_numbers(protocol_runs):
+    ref, killed = protocol_runs
+    assert claims_of((killed / "REPORT.md").read_text()) == claims_of((ref / "REPORT.md").read_text())
+    assert json.loads((killed / "summary.json").read_text()) == json.loads((ref / "summary.json").read_text())
+
+
+def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys):
+    from sfjax import run
+
+    ref, _ = protocol_runs
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(ref)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert run.main(["protocol", "--preset", "quick", "--out", str(ref), "--resume"]) == 2
+    assert "preset tiny" in capsys.readouterr().err

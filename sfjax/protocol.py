@@ -26,7 +26,8 @@ from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Transferred, add_reward_prediction_errors, transfer_groups, write_transfer
+from sfjax.transfer import (Transferred, add_reward_prediction_errors, precompile_reward_prediction_errors,
+                            transfer_groups, write_transfer)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,7 +99,12 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     """Compile the transfers phase's program in a thread (into the persistent compilation cache)
     while the libraries train: its shapes follow from the configs alone."""
     groups, _ = transfer_program(preset, library_shapes(preset))
-    thread = threading.Thread(target=runner.precompile, args=(groups, preset.seeds), daemon=True)
+
+    def compile_all():
+        runner.precompile(groups, preset.seeds)
+        precompile_reward_prediction_errors(groups, preset.seeds)
+
+    thread = threading.Thread(target=compile_all, daemon=True)
     thread.start()
     return thread
 

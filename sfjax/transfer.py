@@ -139,6 +139,21 @@ def add_reward_prediction_errors(result: Transferred, library: Library, family: 
         result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 
 
+def precompile_reward_prediction_errors(groups, seeds: int) -> None:
+    """Compile add_reward_prediction_errors' functions for the GPI and fine-tuned groups of a
+    transfer (from shapes, into the persistent compilation cache), as ``runner.precompile``."""
+    rollout.random_transitions.lower(ENV, jax.random.key(0), HELD_OUT_EPISODES).compile()
+    held_out = jax.eval_shape(lambda k: rollout.random_transitions(ENV, k, HELD_OUT_EPISODES), jax.random.key(0))
+    keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), seeds))
+    done = set()
+    for g in groups:
+        cfg = g.phase.agent.cfg
+        if g.params is not None and cfg not in done:  # the learner from scratch starts fresh and gets none
+            done.add(cfg)
+            params = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), g.params)
+            reward_prediction_errors(g.phase.agent).lower(params, keys, g.phase.family, held_out).compile()
+
+
 def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,
                    command: list[str] | None = None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)

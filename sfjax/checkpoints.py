@@ -39,6 +39,7 @@ class Library:
     family: str  # the family's name ("library")
     tasks: tasks_lib.Task  # the skills' tasks
     path: pathlib.Path | None = None
+    first_seed: int = 0  # the library's seeds are first_seed, ..., first_seed + seeds - 1
 
     @property
     def agents(self) -> list[str]:
@@ -65,6 +66,7 @@ def save_library(path: pathlib.Path, library: Library) -> None:
         "family": library.family,
         "tasks": task_to_json(library.tasks),
         "seeds": library.seeds,
+        "first_seed": library.first_seed,
     }
     params = library.params
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
@@ -95,7 +97,8 @@ def load_library(path: pathlib.Path) -> Library:
     else:
         configs = {agent: Config(**c) for agent, c in meta["configs"].items()}
     return Library(params={a: params[a] for a in meta["agents"]}, configs=configs, seeds=meta["seeds"],
-                   family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path)
+                   family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path,
+                   first_seed=meta.get("first_seed", 0))
 
 
 def _is_key(x) -> bool:

@@ -11,6 +11,7 @@ line naming the file, the task index and the field.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -20,7 +21,9 @@ import numpy as np
 from sfjax import config
 from sfjax import tasks as tasks_lib
 
-RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000)}
+RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
+# Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
+NOT_SETTABLE = {"d": "--d", "steps": "--steps", "features": "--agents", "train": "the phase"}
 MAX_COEFFICIENT = 1e3
 MAX_DEPTH = 16
 MAX_TASKS = 1000
@@ -50,6 +53,31 @@ def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple
     while steps % eval_every:
         eval_every -= episode_length
     return steps, eval_every
+
+
+def config_overrides(pairs: list[str]) -> dict:
+    """``--set NAME=VALUE`` pairs as {field: value}, each a Config field typed as the field is;
+    Config's own validation then checks the values together."""
+    fields = {f.name: f.type for f in dataclasses.fields(config.Config)}
+    parse = {"int": int, "float": float, "str": str}
+    out = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError(f"--set needs NAME=VALUE, got {pair!r}")
+        if name in NOT_SETTABLE:
+            raise InputError(f"--set {name}: set it with {NOT_SETTABLE[name]}")
+        if name not in fields:
+            raise InputError(f"--set {name}: no such config field; fields: {', '.join(sorted(set(fields) - set(NOT_SETTABLE)))}")
+        try:
+            value = parse[fields[name]](text.strip())
+        except ValueError:
+            raise InputError(f"--set {name}={text}: {fields[name]} expected")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(f"--set {name}={text}: must be finite")
+        out[name] = value
+    return out
 
 
 def agent_names(text: str) -> list[str]:

@@ -22,10 +22,11 @@ def library_groups(cfg: config.Config, agents: list[str], suffix: str = "") -> t
 
 
 def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,
-                  command: list[str] | None = None) -> None:
+                  command: list[str] | None = None, first_seed: int = 0) -> None:
     """The library folder: orbax checkpoint, metrics.json, eval.csv and library.png."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    checkpoints.save_library(run_dir / "library", checkpoints.Library(params, configs, seeds, LIBRARY.name, LIBRARY.tasks))
+    checkpoints.save_library(run_dir / "library", checkpoints.Library(params, configs, seeds, LIBRARY.name, LIBRARY.tasks,
+                                                                   first_seed=first_seed))
     metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, configs), **by_agent})
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
     d = next(iter(configs.values())).d
@@ -33,10 +34,12 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
 
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path,
-                progress: bool = True, command: list[str] | None = None) -> dict:
-    """Resumes from run_dir/state when a killed run left checkpoints there. ``command``: the
-    command-line arguments, recorded in metrics.json."""
+                progress: bool = True, command: list[str] | None = None, first_seed: int = 0) -> dict:
+    """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
+    from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
+    arguments, recorded in metrics.json."""
     configs, groups = library_groups(cfg, agents)
-    params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state")
-    write_library(run_dir, configs, seeds, params, by_agent, command)
+    params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress,
+                                           state_dir=run_dir / "state", first_seed=first_seed)
+    write_library(run_dir, configs, seeds, params, by_agent, command, first_seed)
     return by_agent

@@ -77,6 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"number of seeds in {_range('seeds')} (default: the preset's: quick 3, paper 10)")
     lib.add_argument("--d", type=_count("d"), default=32,
                      help=f"feature dimension of learnt features in {_range('d')} (default: 32)")
+    lib.add_argument("--first-seed", type=_count("first-seed"), default=0,
+                     help="the first seed: seeds N, N+1, ... are those a larger run from 0 gives them (default: 0)")
+    lib.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                     help="any other config field, say --set hidden=128 --set batch_size=64 (repeatable; "
+                          "recorded with the run's configs in metrics.json)")
     common(lib, "library")
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
@@ -165,7 +170,8 @@ def library_command(args) -> None:
     steps, eval_every = _steps(args, preset.pop("steps", config.Config.steps),
                                preset.pop("eval_every", config.Config.eval_every))
     try:
-        cfg = config.Config(d=args.d, steps=steps, eval_every=eval_every, **preset)
+        cfg = config.Config(**{**preset, "d": args.d, "steps": steps, "eval_every": eval_every,
+                               **inputs.config_overrides(args.set)})
     except ValueError as err:
         raise UsageError(str(err))
     seeds = args.seeds or config.PRESET_SEEDS[args.preset]
@@ -174,7 +180,8 @@ def library_command(args) -> None:
     from sfjax.library import run_library  # imports JAX: after the checks
 
     start = time.perf_counter()
-    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv)
+    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv,
+                           first_seed=args.first_seed)
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")

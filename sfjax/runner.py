@@ -43,9 +43,10 @@ def seed_sharding(seeds: int) -> NamedSharding | None:
     return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec(None, "seed"))
 
 
-def seed_keys(seeds: int, variants: int, base_seed: int = 0) -> jax.Array:
-    """Seed s of every variant gets the same key, so variants differ only by their weights."""
-    keys = jax.random.split(jax.random.key(base_seed), seeds)
+def seed_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
+    """Keys of seeds first, ..., first + seeds - 1; seed s of every variant gets the same key, so
+    variants differ only by their weights. Seed s's key does not depend on how many seeds run."""
+    keys = jax.random.split(jax.random.key(0), first + seeds)[first:]
     return jnp.broadcast_to(keys, (variants, *keys.shape))
 
 
@@ -208,8 +209,9 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
 
 
 def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool = True,
-                 state_dir: pathlib.Path | None = None) -> tuple[dict, dict]:
-    """Train every group in one compiled program, seed s of every agent from the same key.
+                 state_dir: pathlib.Path | None = None, first_seed: int = 0) -> tuple[dict, dict]:
+    """Train every group in one compiled program, seed s of every agent from the same key; the
+    seeds are first_seed, ..., first_seed + seeds - 1.
 
     With ``state_dir``, the program's whole training state is checkpointed there after every
     chunk, and a run that finds checkpoints there resumes from them.
@@ -217,12 +219,12 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
     """
     ckpt = None
     if state_dir is not None:
-        meta = {"seeds": seeds, "groups": [
+        meta = {"seeds": seeds, "first_seed": first_seed, "groups": [
             {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": g.names,
              "family": task_to_json(g.phase.family), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta)
     try:
-        states, ms = run_phase(groups, [seed_keys(seeds, len(g.names)) for g in groups], desc=desc,
+        states, ms = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,
                                progress=progress, checkpoints=ckpt)
     finally:
         if ckpt is not None:

@@ -57,7 +57,7 @@ def train_transfer(library: Library, family: tasks_lib.Task, steps: int, finetun
     of the paper's Section 4.1), as "<agent> fine-tuned": all in one compiled program."""
     groups, configs = transfer_groups(library, family, steps, finetune)
     params, by_agent = runner.train_groups(groups, library.seeds, desc=f"{desc} transfer".strip(),
-                                           progress=progress, state_dir=state_dir)
+                                           progress=progress, state_dir=state_dir, first_seed=library.first_seed)
     params.pop(SCRATCH)
     return Transferred(params, configs, by_agent)
 
@@ -128,7 +128,7 @@ def add_reward_prediction_errors(result: Transferred, library: Library, family: 
     """Both NMSEs of every GPI and fine-tuned agent into its metrics, as (seeds, num_tasks).
     ``compiled`` (config -> function), if given, is shared by calls for libraries of one kind."""
     held_out = rollout.random_transitions(ENV, jax.random.key(10_000), HELD_OUT_EPISODES)
-    keys = jax.random.split(jax.random.key(10_001), library.seeds)
+    keys = jax.random.split(jax.random.key(10_001), library.first_seed + library.seeds)[library.first_seed:]
     compiled = {} if compiled is None else compiled  # agents of one config share one compiled function
     for agent, p in result.params.items():
         c = result.configs[agent]

@@ -147,3 +147,39 @@ def test_custom_runs_are_named_after_their_tasks(tmp_path):
         path.write_text(json.dumps([spec]))
         names.append(run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(path)])).name)
     assert names[0] == names[1] != names[2] and names[0].startswith("custom-")
+
+
+def test_set_reaches_the_config_and_changes_the_parameter_shapes():
+    from sfjax import config, tasks
+    from sfjax.agent import make_agent
+    from sfjax.envs import reacher
+
+    overrides = inputs.config_overrides(["hidden=128", "batch_size=64", "learning_rate=1e-3"])
+    assert overrides == {"hidden": 128, "batch_size": 64, "learning_rate": 1e-3}
+    lib = tasks.named_family("library").tasks
+    shapes = lambda cfg: jax.tree.map(lambda x: x.shape, jax.eval_shape(make_agent(cfg, reacher.ENV, lib, 5).init_params,
+                                                                         jax.random.key(0)))
+    wide, narrow = shapes(config.Config(**overrides)), shapes(config.Config())
+    assert wide["phi"]["params"]["MLP_0"]["Dense_0"]["kernel"] == (reacher.OBS_DIM, 128)
+    assert narrow["phi"]["params"]["MLP_0"]["Dense_0"]["kernel"] == (reacher.OBS_DIM, 64)
+
+
+@pytest.mark.parametrize("flag, message", [
+    ("hiden=128", "no such config field"), ("hidden=wide", "int expected"), ("hidden", "NAME=VALUE"),
+    ("d=8", "--d"), ("features=reward", "--agents"), ("gamma=1.5", "invalid config value for gamma"),
+    ("hidden=0", "invalid config value for hidden"), ("learning_rate=nan", "finite"),
+])
+def test_bad_set_exits_2_with_one_line(flag, message, capsys, tmp_path):
+    assert run.main(["library", "--set", flag, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_first_seed_gives_the_seeds_of_a_larger_run():
+    from sfjax import runner
+
+    larger = jax.random.key_data(runner.seed_keys(5, 2))
+    assert np.array_equal(jax.random.key_data(runner.seed_keys(2, 2, first=3)), larger[:, 3:])
+    with pytest.raises(SystemExit) as stop:  # argparse's own exit for a bad flag value
+        run.main(["library", "--first-seed", "-1"])
+    assert stop.value.code == 2

@@ -43,7 +43,9 @@ def provenance(command: list[str] | None, configs: dict) -> dict:
 
     return {"command": shlex.join(["python", "-m", "sfjax.run", *command]) if command is not None else "python API",
             "commit": commit(), "versions": {p: version(p) for p in PACKAGES},
-            "device": jax.devices()[0].device_kind, "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}
+            "device": jax.devices()[0].device_kind,
+            "matmul_precision": jax.config.jax_default_matmul_precision or "default",
+            "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}
 
 
 def mean_ci(x: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:

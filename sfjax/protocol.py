@@ -179,7 +179,8 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
         log_path.write_text(json.dumps(log, indent=1))
     prov = metrics.provenance(command, {})
     header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"
-              f"Command: `{prov['command']}`; commit `{prov['commit']}`; device {prov['device']}; "
+              f"Command: `{prov['command']}`; commit `{prov['commit']}`; device {prov['device']} "
+              f"(matmul precision {prov['matmul_precision']}); "
               f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
               f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
     return report.write_report(out, log["phases"], header)

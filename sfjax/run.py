@@ -155,6 +155,16 @@ def _run_dir(args, name: str) -> pathlib.Path:
     return run_dir
 
 
+def full_float32_matmuls() -> None:
+    """On a GPU, float32 matrix products in full float32 ("highest"), not TF32, unless the user
+    chose (JAX_DEFAULT_MATMUL_PRECISION): TF32 has broken MJX training elsewhere, and it would
+    make GPU runs disagree with CPU ones. Recorded in every run's provenance."""
+    import jax
+
+    if jax.default_backend() != "cpu" and jax.config.jax_default_matmul_precision is None:
+        jax.config.update("jax_default_matmul_precision", "highest")
+
+
 def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
     return inputs.steps_and_cadence(args.steps or default, eval_every, reacher.EPISODE_LENGTH)
 
@@ -177,7 +187,8 @@ def library_command(args) -> None:
     seeds = args.seeds or config.PRESET_SEEDS[args.preset]
     run_dir = _run_dir(args, f"library-d{args.d}")
 
-    from sfjax.library import run_library  # imports JAX: after the checks
+    full_float32_matmuls()  # imports JAX: after the checks
+    from sfjax.library import run_library
 
     start = time.perf_counter()
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv,
@@ -204,6 +215,8 @@ def transfer_command(args) -> None:
     from sfjax import checkpoints
     from sfjax.transfer import run_transfer
 
+    full_float32_matmuls()
+
     library = checkpoints.load_library(library_dir / "library")
     run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}")
     start = time.perf_counter()
@@ -216,6 +229,7 @@ def transfer_command(args) -> None:
 def protocol_command(args) -> None:
     args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
     out = _run_dir(args, "")
+    full_float32_matmuls()
     from sfjax.protocol import run_protocol
 
     start = time.perf_counter()

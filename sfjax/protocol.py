@@ -69,8 +69,9 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
 
 
 def transfer_program(preset: Preset, libraries: dict[int, checkpoints.Library]):
-    """The transfers phase's groups (every transfer's agents, named "<family>-d<d>: <agent>") and
-    the runs they come from: [(library, task set, transfer configs, name prefix)]."""
+    """The transfers phase's groups (every transfer's agents, named "<family>-d<d>: <agent>"; the
+    goal and speed transfers of one library share their groups) and the runs they come from:
+    [(library, task set, transfer configs, name prefix)]."""
     runs, groups = [], []
     for d, library in libraries.items():
         for family in FAMILIES:
@@ -79,7 +80,7 @@ def transfer_program(preset: Preset, libraries: dict[int, checkpoints.Library]):
             prefix = f"{family}-d{d}: "
             groups += [dataclasses.replace(g, names=[prefix + n for n in g.names]) for g in mine]
             runs.append((library, task_set, configs, prefix))
-    return groups, runs
+    return runner.merge_groups(groups), runs
 
 
 def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:

@@ -22,6 +22,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
 from sfjax import config
+from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
 from sfjax.train import ChunkMetrics, Phase, TrainState, make_program, over_agents
@@ -95,6 +96,11 @@ class Group:
     phase: Phase
     weights: LossWeights  # stacked: leading axis (variants,)
     params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
+    families: tasks_lib.Task | None = None  # each variant's tasks (leading axis variants), or None: the phase's
+
+    def __post_init__(self):
+        if self.families is None:
+            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.names), *np.shape(x))), self.phase.family)
 
 
 def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
@@ -110,10 +116,31 @@ def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], 
                   stack(names)) for cfg, names in by_cfg.items()]
 
 
+def merge_groups(groups: Sequence[Group]) -> list[Group]:
+    """Groups that differ by their tasks only (one config, the same skills, skill mask and start
+    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library."""
+    digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
+    by_key: dict = {}
+    for g in groups:
+        key = (g.phase.agent.cfg, digest(g.phase.agent.library), digest(g.phase.skill_mask), g.params is None,
+               jax.tree.map(np.shape, g.phase.family))
+        by_key.setdefault(key, []).append(g)
+    cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
+    return [gs[0] if len(gs) == 1 else
+            Group([n for g in gs for n in g.names], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
+                  cat([g.families for g in gs])) for gs in by_key.values()]
+
+
+def _init(g: Group):
+    """g's init over (variant, seed): (keys, params or None) -> states, each variant on its tasks."""
+    init = jax.jit(over_agents(lambda key, params, tasks: g.phase.init(key, params, tasks), weighted=True))
+    return lambda keys, params=None: init(keys, params, g.families)
+
+
 def compiled(groups: Sequence[Group]):
     """(init per group, the program's chunk) jitted: init(keys[, params]) of each group, and
     chunk(states, weights) of all groups at once, its input states donated."""
-    inits = [jax.jit(over_agents(g.phase.init)) for g in groups]
+    inits = [_init(g) for g in groups]
     return inits, jax.jit(make_program([g.phase for g in groups]), donate_argnums=0)
 
 
@@ -221,7 +248,7 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
     if state_dir is not None:
         meta = {"seeds": seeds, "first_seed": first_seed, "groups": [
             {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": g.names,
-             "family": task_to_json(g.phase.family), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
+             "families": task_to_json(g.families), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta)
     try:
         states, ms = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,

@@ -42,6 +42,7 @@ class TrainState:
     buffer: buffer_lib.Buffer
     env: Any  # the env value's state
     task: jax.Array  # index of the current episode's task
+    family: tasks_lib.Task  # the tasks acted on: data, so that groups on other tasks of one shape share a program
     key: jax.Array
     step: jax.Array
 
@@ -60,8 +61,9 @@ class Phase(NamedTuple):
 
     agent: Agent
     env: Env
-    family: tasks_lib.Task  # the tasks acted on
-    init: Callable[..., TrainState]  # (key, params=None) -> TrainState
+    family: tasks_lib.Task  # the tasks acted on, unless init is given others of the same shape
+    skill_mask: jax.Array
+    init: Callable[..., TrainState]  # (key, params=None, family=None) -> TrainState
     begin_episode: Callable[[TrainState], TrainState]
     act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
     learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
@@ -85,11 +87,11 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
     agent = make_agent(cfg, env, library, num_tasks)
     if skill_mask.shape != (num_tasks, agent.num_heads):
         raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, agent.num_heads)}")
-    task_at = lambda i: jax.tree.map(lambda x: x[i], family)
+    task_at = lambda tasks, i: jax.tree.map(lambda x: x[i], tasks)
 
     policy = lambda params, task, epsilon: agent.policy(params, skill_mask, task, epsilon)
 
-    def init(key: jax.Array, params: dict | None = None) -> TrainState:
+    def init(key: jax.Array, params: dict | None = None, tasks: tasks_lib.Task | None = None) -> TrainState:
         k_params, k_env, k_state = jax.random.split(key, 3)
         if params is None:
             params = agent.init_params(k_params)
@@ -100,6 +102,7 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
             buffer=buffer_lib.init(cfg.buffer_size, env.obs_dim),
             env=env.reset(k_env),  # replaced at the first episode start
             task=jnp.zeros((), jnp.int32),
+            family=jax.tree.map(jnp.asarray, family if tasks is None else tasks),
             key=k_state,
             step=jnp.zeros((), jnp.int32),
         )
@@ -120,7 +123,7 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
     def learn(ts: TrainState, next_env, action, key, weights: LossWeights):
         """Store the transition, sample a batch, update (kept only after warm-up)."""
         warmup = ts.step < cfg.learning_starts
-        reward = tasks_lib.reward(task_at(ts.task), next_env.obs, env)
+        reward = tasks_lib.reward(task_at(ts.family, ts.task), next_env.obs, env)
         buf = buffer_lib.add(ts.buffer, buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward))
         batch = buffer_lib.sample(buf, key, cfg.batch_size)
         params, opt_state, parts = agent.update(ts.params, ts.target_params, ts.opt_state, batch, weights)
@@ -129,11 +132,11 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)
 
-    def evaluate(params: dict, key: jax.Array) -> jax.Array:
+    def evaluate(params: dict, tasks: tasks_lib.Task, key: jax.Array) -> jax.Array:
         """Mean return per task over cfg.eval_episodes episodes: (2, num_tasks), greedy then random."""
 
         def run(key, task, epsilon):
-            reward = lambda obs, action, next_obs: tasks_lib.reward(task_at(task), next_obs, env)
+            reward = lambda obs, action, next_obs: tasks_lib.reward(task_at(tasks, task), next_obs, env)
             return rollout(env, key, policy(params, task, epsilon), T, record=reward).sum()
 
         keys = jax.random.split(key, (2, num_tasks, cfg.eval_episodes))
@@ -145,9 +148,9 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
 
     def end_chunk(ts: TrainState):
         key, k_eval = jax.random.split(ts.key)
-        return ts.replace(key=key), evaluate(ts.params, k_eval)
+        return ts.replace(key=key), evaluate(ts.params, ts.family, k_eval)
 
-    return Phase(agent=agent, env=env, family=family, init=init, begin_episode=begin_episode, act=act,
+    return Phase(agent=agent, env=env, family=family, skill_mask=skill_mask, init=init, begin_episode=begin_episode, act=act,
                  learn=learn, end_chunk=end_chunk)
 
 

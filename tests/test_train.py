@@ -70,3 +70,20 @@ def test_groups_in_one_program_learn_as_each_group_alone():
         np.testing.assert_array_equal(both["eval_return"], alone["eval_return"])
         np.testing.assert_allclose(both["losses"], alone["losses"], rtol=1e-5)
     assert not np.allclose(together[0]["losses"][0], together[0]["losses"][1])  # the weights differ by variant
+
+
+def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
+    """Two groups of one config on two task families of one shape, merged into one group (the
+    tasks become data of each variant), give what each gives apart."""
+    other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
+    apart = [runner.groups_by_config({"representation": CFG}, lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)),
+                                     suffix=suffix)[0] for f, suffix in ((LIB, ""), (other, " (other)"))]
+    (merged,) = runner.merge_groups(apart)
+    assert merged.names == ["representation", "representation (other)"]
+    _, (both,) = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
+    for v, g in enumerate(apart):
+        _, (alone,) = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
+        np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
+        np.testing.assert_array_equal(both["eval_return"][v], alone["eval_return"][0])
+        np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
+    assert not np.allclose(both["episode_return"][0], both["episode_return"][1])  # other rewards, other returns

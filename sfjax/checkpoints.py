@@ -13,6 +13,7 @@ import json
 import pathlib
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
@@ -140,6 +141,10 @@ class RunCheckpoints:
             saved = flat.get(jax.tree_util.keystr(path))
             if saved is None:
                 return x
+            # placed as the fresh state is (orbax commits what it restores, and a committed
+            # input is another program to jit: a resumed run would compile its phase again)
+            saved = np.asarray(saved)
+            saved = jax.device_put(saved, x.sharding) if getattr(x, "committed", False) else jnp.asarray(saved)
             return jax.random.wrap_key_data(saved, impl=jax.random.key_impl(x)) if _is_key(x) else saved
 
         return jax.tree_util.tree_unflatten(treedef, [leaf(p, x) for p, x in paths])

@@ -1,6 +1,8 @@
 import os
+import subprocess
 import sys
 import tempfile
+import time
 
 import jax
 import pytest
@@ -25,3 +27,19 @@ def library_cmd() -> list[str]:
     at 3000 steps (2 chunks of 1500; learning starts at 2000, so the second chunk learns)."""
     return [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
             "--steps", "3000", "--no-progress"]
+
+
+@pytest.fixture(scope="session")
+def killed_once(child_env):
+    """killed_once(cmd, path): run cmd as a child and SIGKILL it as soon as ``path`` exists (a
+    checkpoint it writes); fails if the child ended first. Generous deadline: CI shares 2 cores."""
+    def run(cmd, path, deadline_s=900):
+        child = subprocess.Popen(cmd, env=child_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + deadline_s
+        while not path.exists() and child.poll() is None and time.time() < deadline:
+            time.sleep(0.1)
+        assert child.poll() is None, "the run ended before it could be killed"
+        child.kill()
+        child.wait()
+
+    return run

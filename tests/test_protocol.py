@@ -4,7 +4,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -15,20 +14,12 @@ CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-
 
 
 @pytest.fixture(scope="module")
-def protocol_runs(tmp_path_factory, child_env):
+def protocol_runs(tmp_path_factory, child_env, killed_once):
     """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed."""
     root = tmp_path_factory.mktemp("protocol")
     ref, killed = root / "ref", root / "killed"
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
-    child = subprocess.Popen(CMD + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
-    first = killed / "state" / "transfers" / "1"
-    deadline = time.time() + 900
-    while not first.exists() and child.poll() is None and time.time() < deadline:
-        time.sleep(0.1)
-    assert child.poll() is None, "the protocol ended before it could be killed"
-    child.kill()
-    child.wait()
+    killed_once(CMD + ["--out", str(killed)], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
     return ref, killed

@@ -20,18 +20,10 @@ def library_result(out):
     return metrics, checkpoints.load_library(out / "library-d32" / "library").params
 
 
-def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env):
+def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env, killed_once):
     ref, again, killed = tmp_path / "ref", tmp_path / "again", tmp_path / "killed"
     subprocess.run(library_cmd + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
-    child = subprocess.Popen(library_cmd + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
-    first_checkpoint = killed / "library-d32" / "state" / "1"
-    deadline = time.time() + 300
-    while not first_checkpoint.exists() and child.poll() is None and time.time() < deadline:
-        time.sleep(0.1)
-    assert child.poll() is None, "the run ended before it could be killed"
-    child.kill()
-    child.wait()
+    killed_once(library_cmd + ["--out", str(killed)], killed / "library-d32" / "state" / "1", deadline_s=300)
     assert not (killed / "library-d32" / "library").exists()
     subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
     subprocess.run(library_cmd + ["--out", str(again)], check=True, env=child_env, capture_output=True)

@@ -7,6 +7,7 @@ in flight resumes from its last chunk):
 2. transfers: goal and speed transfer with fine-tuning from both libraries, in one program;
 3. figures: Figures 5 and 6 from the d = 8 library;
 then REPORT.md: the claims against the paper, every phase's command equivalent and timings.
+One progress bar covers the whole protocol (phase, steps, ETA).
 The run folders are those the single commands write, so each phase's output reads the same.
 """
 
@@ -20,6 +21,7 @@ import time
 
 import jax
 import numpy as np
+from tqdm.auto import tqdm
 
 from sfjax import checkpoints, config, metrics, report, runner
 from sfjax import tasks as tasks_lib
@@ -52,7 +54,7 @@ def _separator(d: int) -> str:
     return f" (d{d})"
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
     groups, configs = [], {}
     for d, agents in LIBRARIES.items():
         configs[d], mine = library_groups(config.Config(d=d, **preset.library), agents, suffix=_separator(d))
@@ -110,7 +112,7 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     return thread
 
 
-def transfers_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
     libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
     groups, runs = transfer_program(preset, libraries)
     params, by_agent = runner.train_groups(groups, preset.seeds, desc="transfers", progress=progress,
@@ -127,7 +129,7 @@ def transfers_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
     return commands
 
 
-def figures_phase(preset: Preset, out: pathlib.Path, progress) -> list[str]:
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
     from sfjax.figures import make_figures
 
     library = checkpoints.load_library(out / "library-d8" / "library")
@@ -164,6 +166,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
+    steps = {"libraries": preset.library["steps"], "transfers": preset.transfer_steps, "figures": 0}
+    bar = tqdm(total=sum(steps.values()), desc="protocol", unit="step", disable=not progress, dynamic_ncols=True,
+               initial=sum(steps[name] for name in log["phases"]))
     ahead = None
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"]:
@@ -172,12 +177,15 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
             ahead = precompile_transfers(preset)  # on a 2-core CPU it would only take cores from training
         if name == "transfers" and ahead is not None:
             ahead.join()
-        print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
+        bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
+        if not progress:
+            print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
-        commands = run(preset, out, progress)
+        commands = run(preset, out, bar if progress else False)
         log["phases"][name] = {"commands": commands, "wall_s": time.perf_counter() - start,
                                "compile_s": _compile_s(out, name)}
         log_path.write_text(json.dumps(log, indent=1))
+    bar.close()
     prov = metrics.provenance(command, {})
     header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"
               f"Command: `{prov['command']}`; commit `{prov['commit']}`; device {prov['device']} "

@@ -158,14 +158,15 @@ def run_phase(
     groups: Sequence[Group],
     keys: Sequence[jax.Array],
     desc: str = "train",
-    progress: bool = True,
+    progress: bool | tqdm = True,
     checkpoints: RunCheckpoints | None = None,
 ) -> tuple[tuple[TrainState, ...], list[dict]]:
     """Run the groups' cfg.steps steps in one program, group g with typed PRNG keys keys[g] of
     shape (variants, seeds) (every group the same seeds).
 
     With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
-    latest one. Returns the final states and each group's metrics as numpy arrays with leading
+    latest one. ``progress``: a bar of its own (True), none (False), or a caller's tqdm bar that
+    this phase advances by its steps. Returns the final states and each group's metrics as numpy arrays with leading
     axes (variants, seeds).
     """
     cfg = groups[0].phase.agent.cfg
@@ -187,8 +188,11 @@ def run_phase(
         state, history = checkpoints.restore(first, state, history)
         history = jax.tree.map(np.asarray, history)
     agents = len(names) * seeds
-    bar = tqdm(total=cfg.steps, initial=first * cfg.eval_every, desc=desc, unit="step",
-               disable=not progress, dynamic_ncols=True)
+    shared = not isinstance(progress, bool)  # a caller's bar over several phases (the protocol's)
+    bar = progress if shared else tqdm(total=cfg.steps, initial=first * cfg.eval_every, desc=desc, unit="step",
+                                       disable=not progress, dynamic_ncols=True)
+    if shared:
+        bar.update(first * cfg.eval_every)
     start = time.perf_counter()
     compile_s = 0.0
     with stop_requests() as stop:
@@ -210,10 +214,12 @@ def run_phase(
                 eval=f"{np.mean([float(np.mean(m.eval_return[:, :, 0])) for m in metrics]):.1f}",
             )
             if stop and i + 1 < n_chunks:
-                bar.close()
+                if not shared:
+                    bar.close()
                 saved = "saved" if checkpoints is not None else "not saved (no checkpoints)"
                 raise Interrupted(f"stopped by signal {stop[0]} at step {done}; state {saved}")
-    bar.close()
+    if not shared:
+        bar.close()
     wall = time.perf_counter() - start
     timing = {"wall_s": wall, "first_chunk_s": compile_s,
               "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9)}
@@ -235,7 +241,7 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
     }
 
 
-def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool = True,
+def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | tqdm = True,
                  state_dir: pathlib.Path | None = None, first_seed: int = 0) -> tuple[dict, dict]:
     """Train every group in one compiled program, seed s of every agent from the same key; the
     seeds are first_seed, ..., first_seed + seeds - 1.

@@ -87,3 +87,15 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
         np.testing.assert_array_equal(both["eval_return"][v], alone["eval_return"][0])
         np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
     assert not np.allclose(both["episode_return"][0], both["episode_return"][1])  # other rewards, other returns
+
+
+def test_a_shared_progress_bar_advances_by_each_phase():
+    import io
+
+    from tqdm import tqdm
+
+    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
+        for _ in range(2):
+            runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+        assert bar.n == 2 * CFG.steps

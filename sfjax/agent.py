@@ -45,6 +45,7 @@ class Agent:
     transition_features: Callable[[dict, Transition], jax.Array]  # (params, batch) -> phi(s, a): (B, d)
     sf_input: Callable[..., jax.Array]  # (params, obs, detach) -> what Psi reads
     optimizer: optax.GradientTransformation
+    fits_w_by_lstsq: bool = False  # cfg.w_fit == "lstsq": w from running sums, not the optimiser
 
     @property
     def num_skills(self) -> int:
@@ -95,6 +96,22 @@ class Agent:
         """The policy of task ``task``: w = params["w"][task], over the skills skill_mask[task] allows."""
         return lambda obs, key: self.gpi_action(params, obs, params["w"][task], skill_mask[task], key, epsilon)
 
+    def init_w_stats(self):
+        """The running sums of the lstsq fit of w: (sum phi phi^T, sum phi r) per task, or None."""
+        if not self.fits_w_by_lstsq:
+            return None
+        return jnp.zeros((self.num_tasks, self.d, self.d)), jnp.zeros((self.num_tasks, self.d))
+
+    def fit_w(self, params: dict, stats, transition: Transition) -> tuple[dict, tuple]:
+        """Add one transition (of task transition.task) to the sums and solve that task's ridge
+        regression: w_task = (sum phi phi^T + ridge I)^-1 sum phi r, a d x d system."""
+        phi = self.transition_features(params, jax.tree.map(lambda x: x[None], transition))[0]
+        task = transition.task
+        a, b = stats
+        a, b = a.at[task].add(jnp.outer(phi, phi)), b.at[task].add(phi * transition.reward)
+        w_task = jnp.linalg.solve(a[task] + self.cfg.ridge * jnp.eye(self.d), b[task])
+        return {**params, "w": params["w"].at[task].set(w_task)}, (a, b)
+
     def update(self, params: dict, target: dict, opt_state: optax.OptState, batch: Transition,
                weights: LossWeights) -> tuple[dict, optax.OptState, jax.Array]:
         """One gradient step: (params, opt_state, [L_r, L_aux, L_SF])."""
@@ -138,10 +155,20 @@ def make_agent(cfg: Config, env: Env, library: tasks_lib.Task, num_tasks: int) -
             phi = detach * jax.lax.stop_gradient(phi) + (1.0 - detach) * phi
             return phi.reshape(*obs.shape[:-1], -1)
 
-    labels = lambda params: {g: jax.tree.map(lambda _: "train" if g in learns else "frozen", p) for g, p in params.items()}
-    optimizer = optax.multi_transform({"train": optax.adam(cfg.learning_rate), "frozen": optax.set_to_zero()}, labels)
+    w_rate = cfg.w_learning_rate or cfg.learning_rate
+    transforms = {"train": optax.adam(cfg.learning_rate), "frozen": optax.set_to_zero()}
+    if w_rate != cfg.learning_rate:
+        transforms["train w"] = optax.adam(w_rate)
+
+    def label(group):
+        if group not in learns or (group == "w" and cfg.w_fit == "lstsq"):
+            return "frozen"
+        return "train w" if group == "w" and w_rate != cfg.learning_rate else "train"
+
+    labels = lambda params: {g: jax.tree.map(lambda _: label(g), p) for g, p in params.items()}
+    optimizer = optax.multi_transform(transforms, labels)
     return Agent(cfg=cfg, env=env, library=library, num_tasks=num_tasks, d=d, learns=frozenset(learns),
                  sf_net=networks.SFNet(num_skills, d, cfg.hidden, k), new_sf_net=networks.SFNet(num_tasks, d, cfg.hidden, k),
                  feature_net=feature_net, aux_net=aux_net, init_features=init_features,
                  transition_features=transition_features,
-                 sf_input=sf_input, optimizer=optimizer)
+                 sf_input=sf_input, optimizer=optimizer, fits_w_by_lstsq=cfg.w_fit == "lstsq" and "w" in learns)

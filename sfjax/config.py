@@ -66,11 +66,20 @@ class Config:
     # which parts learn: "all" (library phase, or a learner from scratch), "w" (transfer), or
     # "finetune" (transfer that also trains one new skill per task: Agent.new_skills)
     train: str = "all"
+    # how w is fitted: "adam" on L_r at w_learning_rate (None: learning_rate), or "lstsq": ridge
+    # regression of r on phi(s, a) over all the agent's transitions of each task, kept as running
+    # sums phi phi^T and phi r, w = (sum phi phi^T + ridge I)^-1 sum phi r after every step
+    w_fit: str = "adam"
+    w_learning_rate: float | None = None
+    ridge: float = 1e-3
 
     def __post_init__(self):
         checks = {
             "features": self.features in ("learnt", "reward"),
             "train": self.train in ("all", "w", "finetune"),
+            "w_fit": self.w_fit in ("adam", "lstsq"),
+            "w_learning_rate": self.w_learning_rate is None or self.w_learning_rate > 0,
+            "ridge": self.ridge > 0,
             "d": self.d > 0,
             "hidden": self.hidden > 0,
             "aux_hidden": self.aux_hidden > 0,

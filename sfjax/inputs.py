@@ -70,10 +70,11 @@ def config_overrides(pairs: list[str]) -> dict:
             raise InputError(f"--set {name}: set it with {NOT_SETTABLE[name]}")
         if name not in fields:
             raise InputError(f"--set {name}: no such config field; fields: {', '.join(sorted(set(fields) - set(NOT_SETTABLE)))}")
+        kind = fields[name].removesuffix(" | None")
         try:
-            value = parse[fields[name]](text.strip())
+            value = parse[kind](text.strip())
         except ValueError:
-            raise InputError(f"--set {name}={text}: {fields[name]} expected")
+            raise InputError(f"--set {name}={text}: {kind} expected")
         if isinstance(value, float) and not math.isfinite(value):
             raise InputError(f"--set {name}={text}: must be finite")
         out[name] = value

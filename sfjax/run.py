@@ -37,6 +37,19 @@ def _count(name: str):
     return parse
 
 
+def _positive(flag: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number")
+        if not (value > 0 and value < float("inf")):
+            raise argparse.ArgumentTypeError(f"{flag} must be a positive finite number, got {text}")
+        return value
+
+    return parse
+
+
 def _range(name: str) -> str:
     return "[{}, {}]".format(*inputs.RANGES[name])
 
@@ -98,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--finetune", action="store_true",
                     help="also fine-tune: each agent again with one new skill per task, learnt beside w' "
                          "and started as a library skill, so it starts from the GPI policy (jump-start)")
+    tr.add_argument("--w-fit", choices=["adam", "lstsq"], default="adam",
+                    help="how w' is fitted: adam on L_r (the paper's), or lstsq: ridge regression of r on phi "
+                         "over the agent's transitions, from running sums (default: adam)")
+    tr.add_argument("--w-lr", type=_positive("--w-lr"),
+                    help="Adam's learning rate of w' (default: the library's, the paper's 5e-4); the fine-tuned "
+                         "skills and the learner from scratch keep theirs")
     common(tr, "transfer")
 
     proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, transfers, figures, REPORT.md")
@@ -218,10 +237,13 @@ def transfer_command(args) -> None:
     full_float32_matmuls()
 
     library = checkpoints.load_library(library_dir / "library")
-    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}")
+    if args.w_fit == "lstsq" and args.w_lr is not None:
+        raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
+    fit = ("-lstsq" if args.w_fit == "lstsq" else "") + (f"-wlr{args.w_lr:g}" if args.w_lr is not None else "")
+    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}")
     start = time.perf_counter()
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
-                            command=args.argv)
+                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 

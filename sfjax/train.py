@@ -45,6 +45,7 @@ class TrainState:
     family: tasks_lib.Task  # the tasks acted on: data, so that groups on other tasks of one shape share a program
     key: jax.Array
     step: jax.Array
+    w_stats: Any = None  # the running sums of an lstsq fit of w (Agent.fit_w), or None
 
 
 class ChunkMetrics(NamedTuple):
@@ -105,6 +106,7 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
             family=jax.tree.map(jnp.asarray, family if tasks is None else tasks),
             key=k_state,
             step=jnp.zeros((), jnp.int32),
+            w_stats=agent.init_w_stats(),
         )
 
     def act(ts: TrainState):
@@ -124,11 +126,15 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
         """Store the transition, sample a batch, update (kept only after warm-up)."""
         warmup = ts.step < cfg.learning_starts
         reward = tasks_lib.reward(task_at(ts.family, ts.task), next_env.obs, env)
-        buf = buffer_lib.add(ts.buffer, buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward))
+        transition = buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward)
+        buf = buffer_lib.add(ts.buffer, transition)
         batch = buffer_lib.sample(buf, key, cfg.batch_size)
         params, opt_state, parts = agent.update(ts.params, ts.target_params, ts.opt_state, batch, weights)
         keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(warmup, o, n), new, old)
-        ts = ts.replace(params=keep(params, ts.params), opt_state=keep(opt_state, ts.opt_state),
+        params, stats = keep(params, ts.params), ts.w_stats
+        if agent.fits_w_by_lstsq:  # every transition counts, the random warm-up's too
+            params, stats = agent.fit_w(params, stats, transition)
+        ts = ts.replace(params=params, opt_state=keep(opt_state, ts.opt_state), w_stats=stats,
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)
 

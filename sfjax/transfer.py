@@ -36,10 +36,14 @@ class Transferred:
     metrics: dict  # agent -> metrics, the learner from scratch included
 
 
-def transfer_config(lib_cfg: config.Config, steps: int, train: str) -> config.Config:
-    """The paper's transfer protocol: 1K random steps fill the buffer, then learning."""
+def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = "adam",
+                    w_lr: float | None = None) -> config.Config:
+    """The paper's transfer protocol: 1K random steps fill the buffer, then learning. w_fit and
+    w_lr (how w' is fitted) apply where w' is all that learns or w' and the new skills; a learner
+    from scratch keeps the library's settings."""
+    fit = {} if train == "all" else {"w_fit": w_fit, "w_learning_rate": w_lr}
     return dataclasses.replace(lib_cfg, train=train, steps=steps, learning_starts=1_000,
-                               eval_every=1_000, buffer_size=steps)
+                               eval_every=1_000, buffer_size=steps, **fit)
 
 
 def skill_mask(agent: Agent) -> jax.Array:
@@ -51,18 +55,20 @@ def skill_mask(agent: Agent) -> jax.Array:
 
 
 def train_transfer(library: Library, family: tasks_lib.Task, steps: int, finetune: bool = False,
-                   progress: bool = True, state_dir: pathlib.Path | None = None, desc: str = "") -> Transferred:
+                   progress: bool = True, state_dir: pathlib.Path | None = None, desc: str = "",
+                   w_fit: str = "adam", w_lr: float | None = None) -> Transferred:
     """GPI transfer of every agent of ``library``, the learner from scratch and, with
     ``finetune``, every agent again with one new skill per task learnt beside w' (the jump-start
     of the paper's Section 4.1), as "<agent> fine-tuned": all in one compiled program."""
-    groups, configs = transfer_groups(library, family, steps, finetune)
+    groups, configs = transfer_groups(library, family, steps, finetune, w_fit, w_lr)
     params, by_agent = runner.train_groups(groups, library.seeds, desc=f"{desc} transfer".strip(),
                                            progress=progress, state_dir=state_dir, first_seed=library.first_seed)
     params.pop(SCRATCH)
     return Transferred(params, configs, by_agent)
 
 
-def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool):
+def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
+                    w_lr: float | None = None):
     """The transfer's groups of agents (GPI, the learner from scratch, fine-tuned) and the transfer
     config of each GPI and fine-tuned agent."""
     n_tasks = tasks_lib.num_tasks(family)
@@ -70,7 +76,7 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     def phases(lib_tasks, mask_of):
         return lambda cfg: make_train(cfg, ENV, lib_tasks, family, mask_of(make_agent(cfg, ENV, lib_tasks, n_tasks)))
 
-    configs = {a: transfer_config(c, steps, "w") for a, c in library.configs.items()}
+    configs = {a: transfer_config(c, steps, "w", w_fit, w_lr) for a, c in library.configs.items()}
     d = {a: make_agent(c, ENV, library.tasks, n_tasks).d for a, c in configs.items()}
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
     groups = runner.groups_by_config(configs, phases(library.tasks, skill_mask), start)
@@ -167,9 +173,11 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
-                 progress: bool = True, finetune: bool = False, command: list[str] | None = None) -> dict:
+                 progress: bool = True, finetune: bool = False, command: list[str] | None = None,
+                 w_fit: str = "adam", w_lr: float | None = None) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
-    result = train_transfer(library, tasks.tasks, steps, finetune, progress, run_dir / "state", desc=tasks.name)
+    result = train_transfer(library, tasks.tasks, steps, finetune, progress, run_dir / "state", desc=tasks.name,
+                            w_fit=w_fit, w_lr=w_lr)
     add_reward_prediction_errors(result, library, tasks.tasks)
     write_transfer(run_dir, result, library, tasks, command)
     return result.metrics

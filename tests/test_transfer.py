@@ -1,11 +1,12 @@
 import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import networks, run, tasks, transfer
+from sfjax import checkpoints, networks, run, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -41,6 +42,65 @@ def test_w_regression_recovers_known_w():
     np.testing.assert_allclose(p["w"], w_true, atol=0.05)
     jax.tree.map(np.testing.assert_array_equal, p["phi"], params["phi"])  # frozen
     jax.tree.map(np.testing.assert_array_equal, p["psi"], params["psi"])
+
+
+RIDGE = 1e-6
+
+
+@pytest.mark.parametrize("features", ["learnt", "reward"])
+def test_lstsq_recovers_a_planted_w(features):
+    """--w-fit lstsq: running sums over transitions of two tasks with rewards phi^T w_true (no
+    noise), ridge 1e-6: w within 1e-4 of w_true (learnt features), reward-prediction NMSE below 1e-6."""
+    cfg = Config(features=features, d=6, hidden=16, aux_hidden=8, train="w", w_fit="lstsq", ridge=RIDGE)
+    agent = make_agent(cfg, ENV, LIB, 2)
+    params = agent.init_params(jax.random.PRNGKey(0))
+    b = random_batch(4, 400)
+    b = b.replace(task=jnp.arange(400, dtype=jnp.int32) % 2)
+    w_true = jax.random.uniform(jax.random.PRNGKey(1), (2, agent.d), minval=-1, maxval=1)
+    phi = agent.transition_features(params, b)
+    b = b.replace(reward=jnp.sum(phi * w_true[b.task], -1))
+
+    def add(carry, transition):
+        return agent.fit_w(*carry, transition), None
+
+    fitted, _ = jax.jit(lambda p: jax.lax.scan(add, (p, agent.init_w_stats()), b)[0])(params)
+    if features == "learnt":  # the five goal rewards are nearly collinear: w ill-determined in float32, r not
+        np.testing.assert_allclose(fitted["w"], w_true, atol=1e-4)
+    pred = jnp.sum(phi * fitted["w"][b.task], -1)
+    assert float(jnp.mean((pred - b.reward) ** 2) / jnp.var(b.reward)) < 1e-6
+    jax.tree.map(np.testing.assert_array_equal, fitted["phi"], params["phi"])
+    assert agent.fits_w_by_lstsq and jax.tree.leaves(agent.optimizer.update(  # the optimiser leaves w alone
+        {**jax.tree.map(jnp.ones_like, params)}, agent.optimizer.init(params), params)[0]["w"])[0].sum() == 0
+
+
+def test_w_learning_rate_is_adams_step_of_w_alone():
+    """Adam's first step moves each weight by about its learning rate: w' by --w-lr, the new
+    skills of fine-tuning by the library's rate."""
+    agent = make_agent(Config(d=6, hidden=16, aux_hidden=8, train="finetune", w_learning_rate=5e-2), ENV, LIB, 2)
+    params = agent.new_skills({**agent.init_params(jax.random.PRNGKey(0)), "w": jnp.full((2, 6), 0.1)})
+    b = random_batch(5, 64).replace(task=jnp.arange(64, dtype=jnp.int32) % 2, reward=jnp.ones(64))
+    new, _, _ = agent.update(params, params, agent.optimizer.init(params), b, LossWeights())
+    step = lambda group: np.max(np.abs(np.concatenate([(n - o).ravel() for n, o in zip(
+        jax.tree.leaves(new[group]), jax.tree.leaves(params[group]))])))
+    np.testing.assert_allclose(step("w"), 5e-2, rtol=1e-3)
+    np.testing.assert_allclose(step("psi_new"), 5e-4, rtol=1e-3)
+
+
+def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
+    library_dir = str(pathlib.Path(__file__).parents[1] / "results" / "library-d8")
+    lib = checkpoints.load_library(pathlib.Path(library_dir) / "library")
+    groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
+    by_name = {n: g.phase.agent.cfg for g in groups for n in g.names}
+    assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
+    assert by_name[transfer.SCRATCH].w_learning_rate is None and configs["representation"].w_fit == "adam"
+    groups, _ = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=False, w_fit="lstsq")
+    assert {g.phase.agent.fits_w_by_lstsq for g in groups} == {True, False}  # GPI: lstsq; from scratch: Adam
+    for bad in (["--w-lr", "-1"], ["--w-lr", "nan"], ["--w-fit", "ridge"]):
+        with pytest.raises(SystemExit) as stop:
+            run.main(["transfer", "--family", "speed", "--library", library_dir, *bad])
+        assert stop.value.code == 2
+    assert run.main(["transfer", "--family", "speed", "--library", library_dir, "--w-fit", "lstsq", "--w-lr", "1e-3"]) == 2
+    assert "pass one of them" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("features", ["learnt", "reward"])

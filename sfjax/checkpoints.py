@@ -143,8 +143,10 @@ class RunCheckpoints:
                 return x
             # placed as the fresh state is (orbax commits what it restores, and a committed
             # input is another program to jit: a resumed run would compile its phase again)
+            if not isinstance(x, jax.Array):  # host arrays (metrics so far), written into later
+                return np.array(saved)
             saved = np.asarray(saved)
-            saved = jax.device_put(saved, x.sharding) if getattr(x, "committed", False) else jnp.asarray(saved)
+            saved = jax.device_put(saved, x.sharding) if x.committed else jnp.asarray(saved)
             return jax.random.wrap_key_data(saved, impl=jax.random.key_impl(x)) if _is_key(x) else saved
 
         return jax.tree_util.tree_unflatten(treedef, [leaf(p, x) for p, x in paths])

@@ -31,6 +31,11 @@ def commit() -> str:
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 
+def command_line(args: list[str]) -> str:
+    """``python -m sfjax.run ARGS`` as a shell would take it."""
+    return shlex.join(["python", "-m", "sfjax.run", *args])
+
+
 def provenance(command: list[str] | None, configs: dict) -> dict:
     """What produced a run: the command line, the commit, package versions, the device, the configs."""
     import jax
@@ -41,7 +46,7 @@ def provenance(command: list[str] | None, configs: dict) -> dict:
         except importlib.metadata.PackageNotFoundError:
             return "unknown"
 
-    return {"command": shlex.join(["python", "-m", "sfjax.run", *command]) if command is not None else "python API",
+    return {"command": command_line(command) if command is not None else "python API",
             "commit": commit(), "versions": {p: version(p) for p in PACKAGES},
             "device": jax.devices()[0].device_kind,
             "matmul_precision": jax.config.jax_default_matmul_precision or "default",

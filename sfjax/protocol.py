@@ -146,16 +146,16 @@ def _preset_args(preset: Preset) -> list[str]:
 
 
 def _command(args: list[str]) -> str:
-    return " ".join(["python -m sfjax.run", *args])
+    return metrics.command_line(args)
 
 
 def _compile_s(out: pathlib.Path, name: str) -> float:
-    """The first chunk's time (compile plus one chunk) of the phase's program, from its metrics."""
-    folders = {"libraries": ["library-d32"], "transfers": ["transfer-goal-d32-finetune"], "figures": []}[name]
-    for folder in folders:
-        m = report.load_phase(out / folder)
-        return float(next(iter(m.values()))["first_chunk_s"])
-    return 0.0
+    """The first chunk's time (compile plus one chunk) of the phase's program, from its metrics
+    (every agent of a program records the same); 0 for the figures, which train nothing."""
+    folder = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}.get(name)
+    if folder is None:
+        return 0.0
+    return float(next(iter(report.load_phase(out / folder).values()))["first_chunk_s"])
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None) -> str:

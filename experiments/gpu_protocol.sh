@@ -2,6 +2,9 @@
 # One device call: the paper protocol on a GPU, resumed where an earlier call on the same warm
 # machine stopped, then the MJX step's kernel count. Wheels for mujoco/MJX come in .whl/.
 # Usage (on the GPU machine): SFJAX_COMMIT=<hash> experiments/gpu_protocol.sh OUT_DIR [SECONDS]
+# A carried runs/protocol-paper (an earlier call's archive, unpacked) resumes after its finished
+# phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the
+# cache it leaves, so a later call on a fresh machine of the same card compiles nothing again.
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
 # the call needs a minute beyond it. Run folders come back as one archive (orbax folders nest
 # deeper than the device tool returns).
@@ -12,6 +15,8 @@ mkdir -p "$OUT"
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 RUN=runs/protocol-paper  # ignored by git, so kept between calls on a warm machine
+CACHE=$HOME/.cache/sfjax/xla
+[ -f runs/xla-cache.tgz ] && mkdir -p "$CACHE" && tar -C "$CACHE" -xzf runs/xla-cache.tgz
 start=$(date +%s)
 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress \
   > "$OUT/protocol.log" 2>&1
@@ -19,6 +24,7 @@ echo "protocol: exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/protocol.l
 grep --line-buffered -v -i warp "$OUT/protocol.log" | tail -n 5
 ls "$RUN"/state/* 2>/dev/null | tail -n 4
 tar -C "$RUN" --exclude=./state -czf "$OUT/protocol-paper.tgz" .
+tar -C "$CACHE" -czf "$OUT/xla-cache.tgz" . && ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
 if [ "$left" -gt 40 ]; then
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"

@@ -31,7 +31,6 @@ from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.config import Config, LossWeights
 from sfjax.envs.base import Env
-from sfjax.rollout import rollout
 
 
 @struct.dataclass
@@ -58,7 +57,8 @@ class ChunkMetrics(NamedTuple):
 class Phase(NamedTuple):
     """One agent's training, as the pieces a program interleaves (``make_program``): per episode
     ``begin_episode``, per step ``act``, the env step (batched over every agent of the program),
-    ``learn``, per chunk ``end_chunk``. Each piece is a function of one agent's state."""
+    ``learn``; per chunk an evaluation, whose episodes step in lockstep too. Each piece is a
+    function of one agent's state."""
 
     agent: Agent
     env: Env
@@ -68,7 +68,11 @@ class Phase(NamedTuple):
     begin_episode: Callable[[TrainState], TrainState]
     act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
     learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
-    end_chunk: Callable[[TrainState], tuple[TrainState, jax.Array]]  # -> (state, eval returns (2, num_tasks))
+    # the greedy evaluation after each chunk, stepped in lockstep as training is:
+    begin_eval: Callable[[TrainState], tuple[TrainState, tuple]]  # -> (state, (key, task, epsilon) per episode)
+    eval_act: Callable[..., jax.Array]  # (state, obs, key, task, epsilon) -> action, for one episode
+    eval_reward: Callable[..., jax.Array]  # (state, next obs, task) -> reward, for one episode
+    end_eval: Callable[[jax.Array], jax.Array]  # episode returns -> mean per task (2, num_tasks)
 
 
 def identity_mask(n: int) -> jax.Array:
@@ -138,26 +142,27 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)
 
-    def evaluate(params: dict, tasks: tasks_lib.Task, key: jax.Array) -> jax.Array:
-        """Mean return per task over cfg.eval_episodes episodes: (2, num_tasks), greedy then random."""
-
-        def run(key, task, epsilon):
-            reward = lambda obs, action, next_obs: tasks_lib.reward(task_at(tasks, task), next_obs, env)
-            return rollout(env, key, policy(params, task, epsilon), T, record=reward).sum()
-
-        keys = jax.random.split(key, (2, num_tasks, cfg.eval_episodes))
+    def begin_eval(ts: TrainState):
+        """The evaluation's episodes, cfg.eval_episodes per task, greedy then uniformly random:
+        each one's key, task and epsilon, flat (2 * num_tasks * eval_episodes,)."""
+        key, k_eval = jax.random.split(ts.key)
+        keys = jax.random.split(k_eval, (2, num_tasks, cfg.eval_episodes))
         task_ids = jnp.broadcast_to(jnp.arange(num_tasks)[None, :, None], keys.shape[:3])
         eps = jnp.broadcast_to(jnp.array([0.0, 1.0])[:, None, None], keys.shape[:3])
-        flat = lambda x: x.reshape(-1, *x.shape[3:])
-        returns = jax.vmap(run)(flat(keys), flat(task_ids), flat(eps))
+        return ts.replace(key=key), (keys.reshape(-1), task_ids.reshape(-1), eps.reshape(-1))
+
+    def eval_act(ts: TrainState, obs, key, task, epsilon):
+        return policy(ts.params, task, epsilon)(obs, key)
+
+    def eval_reward(ts: TrainState, next_obs, task):
+        return tasks_lib.reward(task_at(ts.family, task), next_obs, env)
+
+    def end_eval(returns):
+        """Episode returns (2 * num_tasks * eval_episodes,) -> mean per task (2, num_tasks)."""
         return returns.reshape(2, num_tasks, cfg.eval_episodes).mean(-1)
 
-    def end_chunk(ts: TrainState):
-        key, k_eval = jax.random.split(ts.key)
-        return ts.replace(key=key), evaluate(ts.params, ts.family, k_eval)
-
     return Phase(agent=agent, env=env, family=family, skill_mask=skill_mask, init=init, begin_episode=begin_episode, act=act,
-                 learn=learn, end_chunk=end_chunk)
+                 learn=learn, begin_eval=begin_eval, eval_act=eval_act, eval_reward=eval_reward, end_eval=end_eval)
 
 
 def over_agents(f: Callable, weighted: bool = False) -> Callable:
@@ -178,18 +183,22 @@ def make_program(phases: Sequence[Phase]) -> Callable:
         raise ValueError("phases of one program need the same env value and eval_every")
     T = env.episode_length
 
+    flat = lambda x, lead: x.reshape(int(np.prod(lead)), *x.shape[len(lead):])  # leaves may be empty
+    unflat = lambda x, lead: x.reshape(*lead, *x.shape[1:])
+
+    def step_all(envs, actions):
+        """One batched env step for every phase's envs: leaves with leading axes ``lead`` each."""
+        leads = [a.shape for a in actions]
+        stacked = jax.tree.map(lambda *xs: jnp.concatenate([flat(x, l) for x, l in zip(xs, leads)]), *envs)
+        nxt = jax.vmap(env.step)(stacked, jnp.concatenate([a.reshape(-1) for a in actions]))
+        bounds = np.cumsum([0] + [int(np.prod(l)) for l in leads])
+        return [jax.tree.map(lambda x: unflat(x[lo:hi], l), nxt) for l, lo, hi in zip(leads, bounds, bounds[1:])]
+
     def step(states, weights):
         acted = [over_agents(p.act)(s) for p, s in zip(phases, states)]
-        lead = [a[1].shape for a in acted]  # (variants, seeds) of each phase
-        flat = lambda x, shape: x.reshape(int(np.prod(shape)), *x.shape[len(shape):])  # leaves may be empty
-        envs = jax.tree.map(lambda *xs: jnp.concatenate([flat(x, s) for x, s in zip(xs, lead)]),
-                            *[ts.env for ts, _, _ in acted])
-        next_env = jax.vmap(env.step)(envs, jnp.concatenate([a.reshape(-1) for _, a, _ in acted]))
-        bounds = np.cumsum([0] + [int(np.prod(s)) for s in lead])
-        out = []
-        for p, (ts, action, key), w, s, lo, hi in zip(phases, acted, weights, lead, bounds, bounds[1:]):
-            mine = jax.tree.map(lambda x: x[lo:hi].reshape(*s, *x.shape[1:]), next_env)
-            out.append(over_agents(p.learn, weighted=True)(ts, mine, action, key, w))
+        next_envs = step_all([ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
+        out = [over_agents(p.learn, weighted=True)(ts, nxt, action, key, w)
+               for p, (ts, action, key), nxt, w in zip(phases, acted, next_envs, weights)]
         return tuple(ts for ts, _ in out), tuple(o for _, o in out)
 
     def episode(states, weights):
@@ -198,10 +207,37 @@ def make_program(phases: Sequence[Phase]) -> Callable:
         states, outs = jax.lax.scan(lambda s, _: step(s, weights), states, None, T)
         return states, tuple((r.sum(0), task, q.mean(0)) for (r, q), task in zip(outs, tasks))
 
+    def evaluate(states):
+        """Every phase's evaluation episodes, one batched env step for all of them per action;
+        each episode is rollout.rollout's, key for key."""
+        begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
+        states = tuple(ts for ts, _ in begun)
+        keys = [k for _, (k, _, _) in begun]  # (variants, seeds, episodes) each
+        split = lambda k: tuple(jnp.moveaxis(jax.vmap(jax.random.split)(k.reshape(-1)), 1, 0).reshape(2, *k.shape))
+        resets, keys = zip(*[split(k) for k in keys])
+        envs = [jax.vmap(env.reset)(r.reshape(-1)) for r in resets]
+        envs = [jax.tree.map(lambda x, r=r: unflat(x, r.shape), e) for e, r in zip(envs, resets)]
+        # f(state, *per-episode args) over (variant, seed, episode), the state shared by its episodes
+        per_episode = lambda f, n: jax.vmap(jax.vmap(jax.vmap(f, in_axes=(None,) + (0,) * n)))
+
+        def body(carry, _):
+            envs, keys = carry
+            keys, k_act = zip(*[split(k) for k in keys])
+            actions = [per_episode(p.eval_act, 4)(ts, e.obs, k, task, eps)
+                       for p, ts, e, k, (_, (_, task, eps)) in zip(phases, states, envs, k_act, begun)]
+            nxt = step_all(envs, actions)
+            rewards = [per_episode(p.eval_reward, 2)(ts, e.obs, task)
+                       for p, ts, e, (_, (_, task, _)) in zip(phases, states, nxt, begun)]
+            return (nxt, keys), rewards
+
+        _, rewards = jax.lax.scan(body, (envs, keys), None, T)
+        returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, r in zip(phases, rewards)]
+        return states, returns
+
     def chunk(states, weights):
         states, per_episode = jax.lax.scan(lambda s, _: episode(s, weights), states, None, cfg.eval_every // T)
-        ended = [over_agents(p.end_chunk)(s) for p, s in zip(phases, states)]
-        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e) for m, (_, e) in zip(per_episode, ended))
-        return tuple(s for s, _ in ended), metrics
+        states, returns = evaluate(states)
+        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e) for m, e in zip(per_episode, returns))
+        return states, metrics
 
     return chunk

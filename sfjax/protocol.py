@@ -23,13 +23,12 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from sfjax import checkpoints, config, metrics, report, runner
+from sfjax import checkpoints, config, metrics, oracle, report, runner
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import (Transferred, add_reward_prediction_errors, precompile_reward_prediction_errors,
-                            transfer_groups, write_transfer)
+from sfjax.transfer import Spec, precompile_reward_prediction_errors, program_groups, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,19 +69,12 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) ->
     return commands
 
 
-def transfer_program(preset: Preset, libraries: dict[int, checkpoints.Library]):
-    """The transfers phase's groups (every transfer's agents, named "<family>-d<d>: <agent>"; the
-    goal and speed transfers of one library share their groups) and the runs they come from:
-    [(library, task set, transfer configs, name prefix)]."""
-    runs, groups = [], []
-    for d, library in libraries.items():
-        for family in FAMILIES:
-            task_set = tasks_lib.named_family(family)
-            mine, configs = transfer_groups(library, task_set.tasks, preset.transfer_steps, finetune=True)
-            prefix = f"{family}-d{d}: "
-            groups += [dataclasses.replace(g, names=[prefix + n for n in g.names]) for g in mine]
-            runs.append((library, task_set, configs, prefix))
-    return runner.merge_groups(groups), runs
+def transfer_specs(preset: Preset, libraries: dict[int, checkpoints.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
+    """The transfers phase: goal and speed transfer with fine-tuning from each library, its
+    agents named "<family>-d<d>: <agent>" (the two families of a library share their groups)."""
+    return [(Spec(f"{family}-d{d}: ", library, tasks_lib.named_family(family).tasks,
+                  dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family))
+            for d, library in libraries.items() for family in FAMILIES]
 
 
 def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
@@ -101,11 +93,14 @@ def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
 def precompile_transfers(preset: Preset) -> threading.Thread:
     """Compile the transfers phase's program in a thread (into the persistent compilation cache)
     while the libraries train: its shapes follow from the configs alone."""
-    groups, _ = transfer_program(preset, library_shapes(preset))
+    libraries = library_shapes(preset)
+    groups, _ = program_groups([spec for spec, _ in transfer_specs(preset, libraries)])
 
     def compile_all():
         runner.precompile(groups, preset.seeds)
         precompile_reward_prediction_errors(groups, preset.seeds)
+        for library in libraries.values():
+            oracle.precompile(library, tasks_lib.family(FAMILIES[0]))
 
     thread = threading.Thread(target=compile_all, daemon=True)
     thread.start()
@@ -114,17 +109,13 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
 
 def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
     libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
-    groups, runs = transfer_program(preset, libraries)
-    params, by_agent = runner.train_groups(groups, preset.seeds, desc="transfers", progress=progress,
-                                           state_dir=out / "state" / "transfers")
-    commands, nmse_fns = [], {}
-    for library, task_set, configs, prefix in runs:
-        mine = lambda tree: {n[len(prefix):]: v for n, v in tree.items() if n.startswith(prefix)}
-        result = Transferred({a: p for a, p in mine(params).items() if a in configs}, configs, mine(by_agent))
-        add_reward_prediction_errors(result, library, task_set.tasks, nmse_fns)
-        args = ["transfer", "--family", task_set.name, "--library", str(library.path.parent), "--finetune",
+    specs = transfer_specs(preset, libraries)
+    results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers")
+    commands = []
+    for (spec, task_set), result in zip(specs, results):
+        args = ["transfer", "--family", task_set.name, "--library", str(spec.library.path.parent), "--finetune",
                 "--steps", str(preset.transfer_steps)]
-        write_transfer(out / f"transfer-{task_set.name}-d{library.d}-finetune", result, library, task_set, args)
+        write_transfer(out / f"transfer-{task_set.name}-d{spec.library.d}-finetune", result, spec.library, task_set, args)
         commands.append(_command(args))
     return commands
 

@@ -110,6 +110,10 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
                 if agent in run:
                     claim(f"{family}_d{d}_{agent}", f"{family} transfer return at {steps}, {agent} (d = {d})",
                           paper.get(agent, "not shown"), fmt(final(run[agent])))
+            for agent in (a for a in AGENTS if "best_skill_return" in run.get(a, {})):
+                claim(f"{family}_d{d}_{agent}_best_skill", f"{family} tasks, best single library skill per task "
+                      f"(oracle choice), {agent} (d = {d})", "not given",
+                      fmt(metrics.mean_ci(run[agent]["best_skill_return"].mean(-1))))
             claim(f"random_{family}_d{d}", f"random agent, {family} tasks (d = {d})",
                   "above the library's random agent" if family == "goal" else "not given",
                   f"{run[SCRATCH]['random_return'].mean():.1f}")
@@ -157,6 +161,17 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+W_STUDY = pathlib.Path("w-study") / "w_study.json"  # experiments/w_study.py's output, under a results root
+
+
+def w_study_table(rows: list[dict]) -> str:
+    """The w' study (experiments/w_study.py) as Markdown: one row per d, family, setting, agent."""
+    lines = ["| d | family | w' fit | agent | final return | step to 95% of final | on-policy NMSE |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    return "\n".join(lines + [f"| {r['d']} | {r['family']} | {r['setting']} | {r['agent']} | {fmt(r['final_return'])} | "
+                              f"{r['step_to_95']} | {fmt(r['nmse_on_policy'], 3)} |" for r in rows])
+
+
 def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
     rows = write_summary(root)
@@ -165,5 +180,9 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
         commands = "<br>".join(f"`{c}`" for c in p["commands"])
         timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s |")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
+    if (root / W_STUDY).exists():
+        study = json.loads((root / W_STUDY).read_text())
+        text += (f"\n## How w' is fitted ({study['steps']} steps, evaluated every {study['eval_every']})\n\n"
+                 + w_study_table(study["rows"]) + "\n")
     (root / "REPORT.md").write_text(text)
     return text

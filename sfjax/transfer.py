@@ -3,7 +3,8 @@
 Every agent of a library transfers, all seeds and tasks in one compiled program per config.
 The agent gets only the task index and the reward: w' is fitted by L_r on its own transitions
 (Adam, the library's learning rate), and it acts by argmax_a max_j Psi_j(s, a)^T w'.
-``train_transfer`` trains; ``add_reward_prediction_errors`` and ``write_transfer`` report.
+``train_transfers`` trains any number of transfers in one program and measures their
+reward-prediction errors; ``write_transfer`` writes a run folder.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import config, metrics, plots, runner, rollout
+from sfjax import config, metrics, oracle, plots, runner, rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.checkpoints import Library
@@ -37,13 +38,13 @@ class Transferred:
 
 
 def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = "adam",
-                    w_lr: float | None = None) -> config.Config:
+                    w_lr: float | None = None, eval_every: int = 1_000) -> config.Config:
     """The paper's transfer protocol: 1K random steps fill the buffer, then learning. w_fit and
     w_lr (how w' is fitted) apply where w' is all that learns or w' and the new skills; a learner
     from scratch keeps the library's settings."""
     fit = {} if train == "all" else {"w_fit": w_fit, "w_learning_rate": w_lr}
     return dataclasses.replace(lib_cfg, train=train, steps=steps, learning_starts=1_000,
-                               eval_every=1_000, buffer_size=steps, **fit)
+                               eval_every=eval_every, buffer_size=steps, **fit)
 
 
 def skill_mask(agent: Agent) -> jax.Array:
@@ -54,38 +55,70 @@ def skill_mask(agent: Agent) -> jax.Array:
     return mask
 
 
-def train_transfer(library: Library, family: tasks_lib.Task, steps: int, finetune: bool = False,
-                   progress: bool = True, state_dir: pathlib.Path | None = None, desc: str = "",
-                   w_fit: str = "adam", w_lr: float | None = None) -> Transferred:
-    """GPI transfer of every agent of ``library``, the learner from scratch and, with
-    ``finetune``, every agent again with one new skill per task learnt beside w' (the jump-start
-    of the paper's Section 4.1), as "<agent> fine-tuned": all in one compiled program."""
-    groups, configs = transfer_groups(library, family, steps, finetune, w_fit, w_lr)
-    params, by_agent = runner.train_groups(groups, library.seeds, desc=f"{desc} transfer".strip(),
-                                           progress=progress, state_dir=state_dir, first_seed=library.first_seed)
-    params.pop(SCRATCH)
-    return Transferred(params, configs, by_agent)
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """One transfer of a program that may hold many: its agents run as ``prefix + agent``, and
+    ``options`` are transfer_groups' keywords (steps, finetune, w_fit, w_lr, eval_every, scratch)."""
+    prefix: str
+    library: Library
+    family: tasks_lib.Task
+    options: dict
+
+
+def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict]]:
+    """Every spec's groups in one program (transfers that differ by their tasks only share a
+    group) and each spec's transfer configs."""
+    groups, configs = [], []
+    for spec in specs:
+        mine, cfgs = transfer_groups(spec.library, spec.family, **spec.options)
+        groups += [dataclasses.replace(g, names=[spec.prefix + n for n in g.names]) for g in mine]
+        configs.append(cfgs)
+    return runner.merge_groups(groups), configs
+
+
+def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
+                    desc: str = "transfer") -> list[Transferred]:
+    """Train every spec's transfer in one compiled program, then measure both reward-prediction
+    errors of its GPI and fine-tuned agents and the best single skill's return on each task
+    (``sfjax.oracle``); one Transferred per spec, named without its prefix.
+    Every library must hold the same seeds."""
+    first = specs[0].library
+    if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
+        raise ValueError("transfers in one program need libraries of the same seeds")
+    groups, configs = program_groups(specs)
+    params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
+                                           first_seed=first.first_seed)
+    results, nmse_fns, oracle_fns = [], {}, {}
+    for spec, cfgs in zip(specs, configs):
+        mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
+        result = Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent))
+        add_reward_prediction_errors(result, spec.library, spec.family, nmse_fns)
+        oracle.add_best_skill_returns(result.metrics, spec.library, spec.family, oracle_fns)
+        results.append(result)
+    return results
 
 
 def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
-                    w_lr: float | None = None):
-    """The transfer's groups of agents (GPI, the learner from scratch, fine-tuned) and the transfer
-    config of each GPI and fine-tuned agent."""
+                    w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True):
+    """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
+    fine-tuned) and the transfer config of each GPI and fine-tuned agent."""
     n_tasks = tasks_lib.num_tasks(family)
 
     def phases(lib_tasks, mask_of):
         return lambda cfg: make_train(cfg, ENV, lib_tasks, family, mask_of(make_agent(cfg, ENV, lib_tasks, n_tasks)))
 
-    configs = {a: transfer_config(c, steps, "w", w_fit, w_lr) for a, c in library.configs.items()}
+    configs = {a: transfer_config(c, steps, "w", w_fit, w_lr, eval_every) for a, c in library.configs.items()}
     d = {a: make_agent(c, ENV, library.tasks, n_tasks).d for a, c in configs.items()}
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
     groups = runner.groups_by_config(configs, phases(library.tasks, skill_mask), start)
 
-    base = library.configs[library.agents[0]]
-    scratch_cfg = transfer_config(config.agent_configs(base, ["representation"])["representation"], steps, "all")
-    scratch = runner.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
-    scratch[0].names[:] = [SCRATCH]
-    groups += scratch
+    if scratch:
+        base = library.configs[library.agents[0]]
+        scratch_cfg = transfer_config(config.agent_configs(base, ["representation"])["representation"], steps, "all",
+                                      eval_every=eval_every)
+        learner = runner.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
+        learner[0].names[:] = [SCRATCH]
+        groups += learner
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
@@ -176,8 +209,8 @@ def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir
                  progress: bool = True, finetune: bool = False, command: list[str] | None = None,
                  w_fit: str = "adam", w_lr: float | None = None) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
-    result = train_transfer(library, tasks.tasks, steps, finetune, progress, run_dir / "state", desc=tasks.name,
-                            w_fit=w_fit, w_lr=w_lr)
-    add_reward_prediction_errors(result, library, tasks.tasks)
+    options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr)
+    result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
+                              desc=f"{tasks.name} transfer")
     write_transfer(run_dir, result, library, tasks, command)
     return result.metrics

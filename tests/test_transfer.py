@@ -233,3 +233,29 @@ def test_task_file(tmp_path):
     bad.write_text(json.dumps([{"speed": [1, 0, 1]}]))
     with pytest.raises(run.UsageError, match="task 0 of .*2 entries"):
         run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(bad)]))
+
+
+def test_best_skill_returns_follow_each_skill_on_each_task():
+    """One skill's return on one new task, recomputed from its own Psi and w on episodes from the
+    same keys, equals sfjax.oracle's; the best skill's return is the max over skills."""
+    from sfjax import oracle, rollout
+
+    cfg = Config(d=6, hidden=16, aux_hidden=8)
+    agent = make_agent(cfg, ENV, LIB, 5)
+    params = {**agent.init_params(jax.random.key(3)), "w": jax.random.normal(jax.random.key(4), (5, 6))}
+    params = jax.tree.map(lambda x: x[None], params)  # one seed
+    speed = tasks.family("speed")
+    lib = checkpoints.Library({"representation": params}, {"representation": cfg}, 1, "library", LIB)
+    by_agent = {"representation": {}}
+    oracle.add_best_skill_returns(by_agent, lib, speed)
+    got = by_agent["representation"]
+    assert got["skill_returns"].shape == (1, 5, 8)
+    np.testing.assert_array_equal(got["best_skill_return"], got["skill_returns"].max(1))
+
+    skill, task, one = 2, 3, jax.tree.map(lambda x: x[0], params)
+    greedy = lambda obs, key: jnp.argmax(agent.successor_features(one, obs)[skill] @ one["w"][skill])
+    reward = lambda obs, action, next_obs: tasks.reward(jax.tree.map(lambda x: x[task], speed), next_obs, ENV)
+    episode_keys = jax.random.split(oracle._keys(lib)[0], (5, oracle.EPISODES))[skill]
+    expected = np.mean([rollout.rollout(ENV, k, greedy, ENV.episode_length, record=reward).sum() for k in episode_keys])
+    np.testing.assert_allclose(got["skill_returns"][0, skill, task], expected, rtol=1e-5)
+    assert len(np.unique(got["skill_returns"][0, :, task])) > 1  # the skills differ

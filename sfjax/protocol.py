@@ -157,7 +157,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
-    steps = {"libraries": preset.library["steps"], "transfers": preset.transfer_steps, "figures": 0}
+    steps = {"libraries": config.Config(**preset.library).steps, "transfers": preset.transfer_steps, "figures": 0}
     bar = tqdm(total=sum(steps.values()), desc="protocol", unit="step", disable=not progress, dynamic_ncols=True,
                initial=sum(steps[name] for name in log["phases"]))
     ahead = None

@@ -131,6 +131,11 @@ def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> l
 PHASES = {"libraries": libraries_phase, "transfers": transfers_phase, "figures": figures_phase}
 
 
+def phase_steps(preset: Preset) -> dict[str, int]:
+    """Each phase's training steps (its share of the progress bar)."""
+    return {"libraries": config.Config(**preset.library).steps, "transfers": preset.transfer_steps, "figures": 0}
+
+
 def _preset_args(preset: Preset) -> list[str]:
     name = next(n for n, p in PRESETS.items() if p == preset)
     return ["--preset", name] if name != "tiny" else ["--seeds", str(preset.seeds), "--steps", str(preset.library["steps"])]
@@ -157,7 +162,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
-    steps = {"libraries": config.Config(**preset.library).steps, "transfers": preset.transfer_steps, "figures": 0}
+    steps = phase_steps(preset)
     bar = tqdm(total=sum(steps.values()), desc="protocol", unit="step", disable=not progress, dynamic_ncols=True,
                initial=sum(steps[name] for name in log["phases"]))
     ahead = None

@@ -75,3 +75,21 @@ def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys
     assert "--resume" in capsys.readouterr().err
     assert run.main(["protocol", "--preset", "quick", "--out", str(ref), "--resume"]) == 2
     assert "preset tiny" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("preset", ["paper", "quick", "tiny"])
+def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatch):
+    """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
+    sets no step count of its own, which once broke the progress bar before any phase ran."""
+    from sfjax import protocol
+
+    ran = []
+    stub = lambda name: lambda p, out, progress: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
+    monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
+    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
+    protocol.run_protocol(preset, tmp_path, progress=True)
+    assert [name for name, _ in ran] == ["libraries", "transfers", "figures"]
+    assert all(p is protocol.PRESETS[preset] for _, p in ran)
+    assert protocol.phase_steps(protocol.PRESETS[preset])["libraries"] > 0
+    assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
+    assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()

@@ -129,6 +129,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
     proto.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")
+    show.add_argument("--library", type=pathlib.Path,
+                      help="library run folder (default: the transfer's library, else the newest library-* under --out)")
+    show.add_argument("--transfer", type=pathlib.Path, help="a transfer run folder: act on its tasks by GPI with its w'")
+    show.add_argument("--agent", action="append", default=[], help="an agent to draw, one row each (repeatable; default: all)")
+    show.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
+    show.add_argument("--family", choices=["library", "goal", "speed"],
+                      help="the tasks drawn: the library's own (default), or a transfer's family")
+    show.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
+                      help="draw only this task of the transfer (repeatable), as --speed and --tasks")
+    show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2")
+    show.add_argument("--tasks", type=pathlib.Path, metavar="FILE")
+    show.add_argument("--out", type=pathlib.Path, metavar="FILE",
+                      help="the GIF (default: show.gif in the transfer's or library's run folder)")
+
     fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
     fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
@@ -259,6 +274,42 @@ def protocol_command(args) -> None:
     print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 
+def show_command(args) -> None:
+    from sfjax import checkpoints
+    from sfjax.show import show
+    from sfjax.transfer import load_transferred
+
+    transfer, names, picked = None, None, None
+    if args.transfer is not None:
+        transfer, names, library_path = load_transferred(args.transfer)
+        library_dir = args.library or library_path.parent
+        if args.family or args.goal or args.speed or args.tasks:
+            picked = _tasks_of(transfer.tasks, transfer_tasks(args).tasks, args.transfer)
+    else:
+        if args.family not in (None, "library") or args.goal or args.speed or args.tasks:
+            raise UsageError("tasks other than the library's need --transfer DIR, the run that learnt their w'")
+        library_dir = args.library or _latest_library(DEFAULT_OUT)
+    library = checkpoints.load_library(library_dir / "library")
+    path = args.out or (args.transfer or library_dir) / "show.gif"
+    try:
+        drawn = show(library, path, args.agent or None, args.seed, transfer, picked, names)
+    except ValueError as err:
+        raise UsageError(str(err))
+    print(f"show: {drawn['panels']} panels x {drawn['frames']} frames written to {path}")
+
+
+def _tasks_of(stored, wanted, where) -> list[int]:
+    """Indices in ``stored`` of every task of ``wanted``; UsageError for one it lacks."""
+    import jax
+
+    rows = lambda fam: [tasks.digest(jax.tree.map(lambda x: x[i], fam)) for i in range(tasks.num_tasks(fam))]
+    have = rows(stored)
+    missing = [d for d in rows(wanted) if d not in have]
+    if missing:
+        raise UsageError(f"the transfer at {where} learnt no w' for {len(missing)} of the tasks asked for")
+    return [have.index(d) for d in rows(wanted)]
+
+
 FIGURES_LIBRARY = "python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper"
 
 
@@ -294,7 +345,7 @@ def main(argv=None) -> int:
 
     try:
         {"library": library_command, "transfer": transfer_command, "protocol": protocol_command,
-         "figures": figures_command}[args.command](args)
+         "figures": figures_command, "show": show_command}[args.command](args)
     except (inputs.InputError, LibraryError, CheckpointError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2

@@ -10,13 +10,14 @@ reward-prediction errors; ``write_transfer`` writes a run folder.
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import config, metrics, oracle, plots, runner, rollout
+from sfjax import checkpoints, config, metrics, oracle, plots, runner, rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.checkpoints import Library
@@ -28,6 +29,7 @@ FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
 HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
 ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 ENV = reacher.ENV
+PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
 
 @dataclasses.dataclass
@@ -196,6 +198,10 @@ def precompile_reward_prediction_errors(groups, seeds: int) -> None:
 def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,
                    command: list[str] | None = None) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
+    # w' and the fine-tuned skills, stored as a Library whose tasks are the transfer's (the skills'
+    # own tasks stay in the library), for ``sfjax.show`` and the Python API
+    checkpoints.save_library(run_dir / PARAMS, Library(result.params, result.configs, library.seeds, tasks.name,
+                                                       tasks.tasks, first_seed=library.first_seed))
     by_agent = result.metrics
     metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, result.configs),
                                                   "library": str(library.path), "tasks": tasks.names, **by_agent})
@@ -214,3 +220,12 @@ def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir
                               desc=f"{tasks.name} transfer")
     write_transfer(run_dir, result, library, tasks, command)
     return result.metrics
+
+
+def load_transferred(run_dir: pathlib.Path) -> tuple[Library, list[str], pathlib.Path]:
+    """A transfer run folder's stored agents (a Library of the transfer's tasks, w' as each agent's
+    "w"), its task names, and the path of the library it transferred from. Raises LibraryError."""
+    run_dir = pathlib.Path(run_dir)
+    stored = checkpoints.load_library(run_dir / PARAMS)
+    meta = json.loads((run_dir / "metrics.json").read_text())
+    return stored, meta["tasks"], pathlib.Path(meta["library"])

@@ -1,0 +1,181 @@
+"""Watch the skills move: greedy episodes of stored agents drawn as an animated GIF.
+
+``greedy_episodes`` runs one greedy episode per task of one agent and seed and keeps, per step,
+the state, the task's reward, the prediction phi^T w and the skill GPI acted by;
+``draw`` animates any number of them as panels (one per agent and task) with matplotlib, so it
+needs no OpenGL. ``python -m sfjax.run show`` is the command line of ``show``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib import animation  # noqa: E402
+
+from sfjax import rollout  # noqa: E402
+from sfjax import tasks as tasks_lib  # noqa: E402
+from sfjax.agent import Agent, make_agent  # noqa: E402
+from sfjax.buffer import Transition  # noqa: E402
+from sfjax.checkpoints import Library  # noqa: E402
+from sfjax.envs import reacher  # noqa: E402
+from sfjax.train import identity_mask  # noqa: E402
+
+MAX_PANELS = 16
+FPS = 20
+
+
+@dataclasses.dataclass
+class Episode:
+    """One greedy episode of one agent on one task."""
+
+    title: str
+    task: tasks_lib.Task  # the task's own (unstacked) fields, for drawing its goals
+    obs: np.ndarray  # (T + 1, obs_dim): the states, the first one the reset
+    reward: np.ndarray  # (T,)
+    predicted: np.ndarray  # (T,): phi(s, a, s')^T w, the agent's own reward prediction
+    skill: np.ndarray | None  # (T,): the skill GPI acted by (index; >= num_skills: a new one), or None
+
+
+def skill_labels(agent: Agent, params: dict, obs: jax.Array, actions: jax.Array, w: jax.Array,
+                 skill_mask: jax.Array) -> jax.Array:
+    """For each state and the action taken there, the allowed skill whose value Psi_j(s, a)^T w
+    is highest: the skill GPI's argmax went through. (T,) indices."""
+    q = jnp.einsum("tjkd,d->tjk", agent.successor_features(params, obs), w)
+    q = jnp.where(skill_mask[None, :, None], q, -jnp.inf)
+    return jnp.argmax(jnp.take_along_axis(q, actions[:, None, None], axis=2)[..., 0], axis=1)
+
+
+def greedy_episodes(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, key: jax.Array):
+    """One greedy episode for each task of ``family`` (params of one seed; params["w"] one row a
+    task): obs (tasks, T + 1, obs_dim), reward, predicted and skill (tasks, T)."""
+    env = agent.env
+
+    def episodes(params, skill_mask, family, key):
+        def one(task, key):
+            policy = agent.policy(params, skill_mask, task, 0.0)
+            obs, actions, next_obs = rollout.rollout(env, key, policy, env.episode_length)
+            w = params["w"][task]
+            batch = Transition(obs, actions, next_obs, jnp.full(actions.shape, task), jnp.zeros(actions.shape))
+            reward = jax.vmap(lambda o: tasks_lib.reward(jax.tree.map(lambda x: x[task], family), o, env))(next_obs)
+            return (jnp.concatenate([obs, next_obs[-1:]]), reward, agent.transition_features(params, batch) @ w,
+                    skill_labels(agent, params, obs, actions, w, skill_mask[task]))
+
+        n = tasks_lib.num_tasks(family)
+        return jax.vmap(one)(jnp.arange(n), jax.random.split(key, n))
+
+    return jax.jit(episodes)(params, skill_mask, family, key)
+
+
+def episodes_of(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, names: list[str],
+                key: jax.Array, prefix: str = "") -> list[Episode]:
+    """Episode records, titled ``prefix + task name``; no skill labels where each task may use
+    only one skill."""
+    obs, reward, predicted, skill = map(np.asarray, greedy_episodes(agent, params, skill_mask, family, key))
+    labelled = bool(np.any(np.asarray(skill_mask).sum(1) > 1))
+    return [Episode(f"{prefix}{name}", jax.tree.map(lambda x: np.asarray(x[i]), family), obs[i], reward[i],
+                    predicted[i], skill[i] if labelled else None) for i, name in enumerate(names)]
+
+
+def _arm(env, obs: np.ndarray) -> np.ndarray:
+    """The arm's three points (base, elbow, fingertip) at each state: (..., 3, 2)."""
+    l1 = env.link_lengths[0]
+    elbow = np.stack([l1 * np.cos(obs[..., 0]), l1 * np.sin(obs[..., 0])], -1)
+    tip = np.asarray(env.fingertip(jnp.asarray(obs)))
+    return np.stack([np.zeros_like(elbow), elbow, tip], -2)
+
+
+def _label(skill: int, num_skills: int) -> str:
+    return f"skill {skill}" if skill < num_skills else "new skill"
+
+
+def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, columns: int | None = None,
+         fps: int = FPS) -> dict:
+    """Animate the episodes side by side, one frame per step; writes a GIF (Pillow) at ``path``
+    and, where ffmpeg is on the PATH, an MP4 beside it. Returns {"frames", "panels", "size"}."""
+    if not episodes or len(episodes) > MAX_PANELS:
+        raise ValueError(f"a GIF holds 1 to {MAX_PANELS} panels, got {len(episodes)}: pick agents or tasks")
+    columns = columns or min(len(episodes), 4)
+    rows = -(-len(episodes) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(2.6 * columns, 2.9 * rows), squeeze=False)
+    reach = sum(env.link_lengths) * 1.15
+    arms = [_arm(env, e.obs) for e in episodes]
+    artists = []
+    for ax, e in zip(axes.flat, episodes):
+        ax.set(xlim=(-reach, reach), ylim=(-reach, reach), aspect="equal", xticks=[], yticks=[])
+        ax.set_title(e.title, fontsize=8)
+        for g, weight in zip(np.asarray(e.task.goal), np.asarray(e.task.goal_weight)):
+            if weight > 0:
+                ax.plot(*g, marker="*", color="tab:orange", markersize=6 + 6 * weight / np.max(e.task.goal_weight))
+        if np.any(np.asarray(e.task.speed)):
+            ax.text(0.03, 0.9, "speed ({:g}, {:g})".format(*np.asarray(e.task.speed)), transform=ax.transAxes, fontsize=6)
+        trail, = ax.plot([], [], color="tab:blue", alpha=0.4, linewidth=0.8)
+        arm, = ax.plot([], [], color="black", marker="o", markersize=3, linewidth=2)
+        text = ax.text(0.03, 0.03, "", transform=ax.transAxes, fontsize=6, family="monospace")
+        artists.append((trail, arm, text))
+    for ax in list(axes.flat)[len(episodes):]:
+        ax.axis("off")
+    fig.tight_layout()
+    frames = len(episodes[0].reward)
+
+    def update(t):
+        for (trail, arm, text), e, points in zip(artists, episodes, arms):
+            trail.set_data(points[: t + 2, 2, 0], points[: t + 2, 2, 1])
+            arm.set_data(points[t + 1, :, 0], points[t + 1, :, 1])
+            label = "" if e.skill is None else f"  {_label(int(e.skill[t]), num_skills)}"
+            text.set_text(f"t {t + 1:3d}  r {e.reward[t]:+.2f}  phi'w {e.predicted[t]:+.2f}{label}")
+        return [a for group in artists for a in group]
+
+    anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(path, writer=animation.PillowWriter(fps=fps))
+    if animation.writers.is_available("ffmpeg"):
+        anim.save(path.with_suffix(".mp4"), writer=animation.FFMpegWriter(fps=fps))
+    size = tuple(int(x) for x in fig.get_size_inches() * fig.dpi)
+    plt.close(fig)
+    return {"frames": frames, "panels": len(episodes), "size": size}
+
+
+def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, seed: int = 0,
+         transfer: Library | None = None, tasks: list[int] | None = None, task_names: list[str] | None = None) -> dict:
+    """Greedy episodes of ``agents`` (default: every stored agent) of ``seed`` as a GIF at ``out``,
+    a row of panels per agent and a panel per task. Without ``transfer`` each agent acts on the
+    library's own tasks, each task by its own skill; with ``transfer`` (a transfer's stored
+    agents, ``sfjax.transfer.load_transferred``) on the transfer's tasks by GPI with its w'.
+    ``tasks``: indices of the tasks to draw (default: all). Raises ValueError naming bad input."""
+    from sfjax.transfer import skill_mask
+
+    stored = transfer or library
+    agents = agents or stored.agents
+    unknown = [a for a in agents if a not in stored.params]
+    if unknown:
+        raise ValueError(f"unknown agent {', '.join(unknown)}; {stored.path or 'the library'} holds {', '.join(stored.agents)}")
+    if not 0 <= seed < stored.seeds:
+        raise ValueError(f"seed {seed} out of range: the run holds seeds 0 to {stored.seeds - 1}")
+    n = tasks_lib.num_tasks(stored.tasks)
+    tasks = list(range(n)) if tasks is None else tasks
+    if any(not 0 <= i < n for i in tasks):
+        raise ValueError(f"task indices must lie in [0, {n - 1}], got {tasks}")
+    names = task_names or [f"{stored.family}{i}" for i in range(n)]
+    if len(agents) * len(tasks) > MAX_PANELS:
+        raise ValueError(f"{len(agents)} agents x {len(tasks)} tasks make more than {MAX_PANELS} panels: "
+                         "pick agents or tasks")
+    pick = lambda x: x[np.asarray(tasks)]
+    episodes = []
+    for i, name in enumerate(agents):
+        agent = make_agent(stored.configs[name], reacher.ENV, library.tasks, n)
+        mask = skill_mask(agent) if transfer is not None else identity_mask(n)
+        params = jax.tree.map(lambda x: x[seed], stored.params[name])
+        params = {**params, "w": pick(params["w"])}
+        key = jax.random.fold_in(jax.random.key(20_000 + stored.first_seed + seed), i)
+        episodes += episodes_of(agent, params, pick(mask), jax.tree.map(pick, stored.tasks),
+                                [names[t] for t in tasks], key, prefix=f"{name}: ")
+    return draw(episodes, reacher.ENV, out, tasks_lib.num_tasks(library.tasks), columns=len(tasks))

@@ -82,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--resume", action="store_true",
                        help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        p.add_argument("--no-video", action="store_true",
+                       help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
 
     lib = sub.add_parser("library", help="train the skill library of each agent and seed")
     lib.add_argument("--agents", default="all",
@@ -227,6 +229,8 @@ def library_command(args) -> None:
     start = time.perf_counter()
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv,
                            first_seed=args.first_seed)
+    if not args.no_video:
+        _video(run_dir)
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
@@ -259,6 +263,8 @@ def transfer_command(args) -> None:
     start = time.perf_counter()
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
                             command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr)
+    if not args.no_video:
+        _video(library_dir, run_dir)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
@@ -274,20 +280,35 @@ def protocol_command(args) -> None:
     print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 
+def _video(library_dir: pathlib.Path, transfer_dir: pathlib.Path | None = None) -> None:
+    """show.gif of a run just finished: seed 0, as many agents (rows) as fit 16 panels."""
+    from sfjax import checkpoints, show
+    from sfjax.transfer import load_transferred
+
+    library = checkpoints.load_library(library_dir / "library")
+    transfer, names = (None, None) if transfer_dir is None else load_transferred(transfer_dir)[:2]
+    stored = transfer or library
+    n = tasks.num_tasks(stored.tasks)
+    agents = stored.agents[: max(1, show.MAX_PANELS // n)]
+    show.show(library, (transfer_dir or library_dir) / "show.gif", agents, 0, transfer,
+              list(range(min(n, show.MAX_PANELS))), names)
+
+
 def show_command(args) -> None:
     from sfjax import checkpoints
     from sfjax.show import show
     from sfjax.transfer import load_transferred
 
     transfer, names, picked = None, None, None
+    asked = args.family not in (None, "library") or args.goal or args.speed or args.tasks
+    if asked and args.transfer is None:
+        raise UsageError("tasks other than the library's need --transfer DIR, the run that learnt their w'")
+    wanted = transfer_tasks(args).tasks if asked else None  # checked before anything loads
     if args.transfer is not None:
         transfer, names, library_path = load_transferred(args.transfer)
         library_dir = args.library or library_path.parent
-        if args.family or args.goal or args.speed or args.tasks:
-            picked = _tasks_of(transfer.tasks, transfer_tasks(args).tasks, args.transfer)
+        picked = None if wanted is None else _tasks_of(transfer.tasks, wanted, args.transfer)
     else:
-        if args.family not in (None, "library") or args.goal or args.speed or args.tasks:
-            raise UsageError("tasks other than the library's need --transfer DIR, the run that learnt their w'")
         library_dir = args.library or _latest_library(DEFAULT_OUT)
     library = checkpoints.load_library(library_dir / "library")
     path = args.out or (args.transfer or library_dir) / "show.gif"

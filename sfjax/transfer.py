@@ -79,10 +79,10 @@ def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict]]:
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
-                    desc: str = "transfer") -> list[Transferred]:
+                    desc: str = "transfer", measure: bool = True) -> list[Transferred]:
     """Train every spec's transfer in one compiled program, then measure both reward-prediction
     errors of its GPI and fine-tuned agents and the best single skill's return on each task
-    (``sfjax.oracle``); one Transferred per spec, named without its prefix.
+    (``sfjax.oracle``), unless not ``measure``; one Transferred per spec, named without its prefix.
     Every library must hold the same seeds."""
     first = specs[0].library
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
@@ -94,8 +94,9 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     for spec, cfgs in zip(specs, configs):
         mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
         result = Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent))
-        add_reward_prediction_errors(result, spec.library, spec.family, nmse_fns)
-        oracle.add_best_skill_returns(result.metrics, spec.library, spec.family, oracle_fns)
+        if measure:
+            add_reward_prediction_errors(result, spec.library, spec.family, nmse_fns)
+            oracle.add_best_skill_returns(result.metrics, spec.library, spec.family, oracle_fns)
         results.append(result)
     return results
 

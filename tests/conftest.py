@@ -26,7 +26,7 @@ def library_cmd() -> list[str]:
     """A short library run as a child process: the representation agent, 2 seeds, the quick preset
     at 3000 steps (2 chunks of 1500; learning starts at 2000, so the second chunk learns)."""
     return [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
-            "--steps", "3000", "--no-progress"]
+            "--steps", "3000", "--no-progress", "--no-video"]
 
 
 @pytest.fixture(scope="session")

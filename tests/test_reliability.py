@@ -99,7 +99,7 @@ def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_en
     """SIGTERM finishes and saves the chunk in flight. Whenever it lands (in a chunk, or between a
     save and the loop's next check of the stop flag): exit 130 with a complete newest checkpoint,
     or exit 0 if the run had already finished; either way --resume ends as an uninterrupted run."""
-    three_chunks = library_cmd[:-2] + ["4500", "--no-progress"]  # the same compiled chunk, one more of it
+    three_chunks = [{"3000": "4500"}.get(a, a) for a in library_cmd]  # the same compiled chunk, one more of it
     killed, ref = tmp_path / "killed", tmp_path / "ref"
     child = subprocess.Popen(three_chunks + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True)

@@ -171,7 +171,8 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
 def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
     out = str(tmp_path)
     assert run.main(["library", "--agents", "representation,reward", "--seeds", "2", "--steps", "1000",
-                     "--out", out, "--no-progress"]) == 0
+                     "--out", out, "--no-progress", "--no-video"]) == 0
+    assert not (tmp_path / "library-d32" / "show.gif").exists()
     assert (tmp_path / "library-d32" / "library.png").exists()
     assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--finetune", "--out", out,
                      "--no-progress"]) == 0
@@ -190,6 +191,12 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
     assert provenance["configs"]["reward"]["features"] == "reward"
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
     assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
+    # the default GIF: seed 0 of as many agents as fit 16 panels of the 8 tasks, one frame a step
+    from PIL import Image
+    assert Image.open(tmp_path / "transfer-speed-d32" / "show.gif").n_frames == 100
+    stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32")
+    assert names == tasks.named_family("speed").names and stored.tasks.speed.shape == (8, 2)
+    assert set(stored.agents) == {"representation", "reward", "representation fine-tuned", "reward fine-tuned"}
 
 
 @pytest.mark.parametrize(

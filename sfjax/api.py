@@ -1,0 +1,83 @@
+"""sfjax from Python (notebooks, scripts): train a library, transfer it, read the returns, watch it.
+
+    from sfjax import api, tasks
+    library = api.train_library(["representation"], seeds=2, steps=3_000, out="runs/api")
+    new_tasks = tasks.stack([tasks.goal_task(0.1, 0.08), tasks.speed_task(1.0, 1.0)])
+    result = api.transfer(library, new_tasks, steps=2_000)
+    print(result.returns())  # {agent: final greedy return per task, mean over seeds}
+    api.show(library, "runs/api/transfer.gif", transfer=result)
+
+The command line (``python -m sfjax.run``) is a layer over the same functions; configs are
+checked by ``sfjax.config.Config``, tasks by ``sfjax.tasks``, both raising ValueError.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from sfjax import checkpoints, config, inputs
+from sfjax.envs import reacher
+from sfjax import show as show_lib
+from sfjax import tasks as tasks_lib
+from sfjax.checkpoints import Library
+
+
+@dataclasses.dataclass
+class TransferResult:
+    stored: Library  # the transferred agents: w' as each agent's "w", on the transfer's tasks
+    metrics: dict  # agent -> metrics (eval_return (seeds, evaluations, tasks), ...)
+
+    def returns(self) -> dict[str, np.ndarray]:
+        """Each agent's final greedy return per task, averaged over seeds."""
+        return {a: np.asarray(m["eval_return"])[:, -1].mean(0) for a, m in self.metrics.items()}
+
+
+def load_library(path: str | pathlib.Path) -> Library:
+    """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder."""
+    path = pathlib.Path(path)
+    return checkpoints.load_library(path / "library" if (path / "library").is_dir() else path)
+
+
+def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 20_000, d: int = 32,
+                  out: str | pathlib.Path = "runs", progress: bool = True, **fields) -> Library:
+    """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
+    ``out/library-d<d>`` (resumed if a killed run left checkpoints there) and return it loaded.
+    ``fields``: any other Config field, say hidden=128 (the quick preset's buffer by default)."""
+    from sfjax.library import run_library
+
+    names = inputs.agent_names(agents if isinstance(agents, str) else ",".join(agents))
+    preset = {**config.PRESETS["quick"], **fields}
+    steps, eval_every = inputs.steps_and_cadence(steps, preset.pop("eval_every"), reacher.EPISODE_LENGTH)
+    preset.pop("steps", None)
+    cfg = config.Config(d=d, steps=steps, eval_every=eval_every, **preset)
+    run_dir = pathlib.Path(out) / f"library-d{d}"
+    run_library(cfg, names, inputs.count("seeds", seeds), run_dir, progress=progress)
+    return load_library(run_dir)
+
+
+def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, finetune: bool = False,
+             baselines: bool = False, progress: bool = True) -> TransferResult:
+    """GPI transfer of every agent of ``library`` to ``new_tasks`` (a family: sfjax.tasks.stack),
+    only w' learnt (and, with ``finetune``, one new skill per task). ``baselines`` adds the
+    learner from scratch, the reward-prediction errors and the best single skill's returns."""
+    from sfjax.transfer import Spec, train_transfers
+
+    if steps <= 1_000 or steps % 1_000:
+        raise ValueError(f"transfer steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
+    spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines))
+    result, = train_transfers([spec], progress, measure=baselines)
+    stored = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed)
+    return TransferResult(stored, result.metrics)
+
+
+def show(library: Library, out: str | pathlib.Path, transfer: TransferResult | None = None,
+         agents: list[str] | None = None, seed: int = 0) -> dict:
+    """Greedy episodes as an animated GIF at ``out``: the library's skills on their own tasks, or
+    with ``transfer`` its agents on its tasks by GPI. Returns {"frames", "panels", "size"}."""
+    return show_lib.show(library, pathlib.Path(out), agents, seed, None if transfer is None else transfer.stored)
+
+
+__all__ = ["Library", "TransferResult", "load_library", "show", "train_library", "transfer"]

@@ -1,0 +1,65 @@
+"""show: greedy episodes as a GIF, the GPI skill labels, and the command's errors."""
+
+import dataclasses
+import pathlib
+
+import jax
+import numpy as np
+import pytest
+from PIL import Image
+
+from sfjax import checkpoints, run, show, tasks, transfer
+from sfjax.agent import make_agent
+from sfjax.envs import reacher
+
+LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "library-d8"  # the committed d = 8 library
+
+
+@pytest.fixture(scope="module")
+def library():
+    return checkpoints.load_library(LIBRARY_DIR / "library")
+
+
+def test_gif_has_a_frame_per_step_and_a_panel_per_task(library, tmp_path):
+    drawn = show.show(library, tmp_path / "lib.gif", agents=["representation"], seed=1, tasks=[0, 3])
+    gif = Image.open(tmp_path / "lib.gif")
+    assert gif.n_frames == drawn["frames"] == reacher.ENV.episode_length
+    assert gif.size == drawn["size"] and drawn["panels"] == 2
+    first, last = np.asarray(gif.convert("RGB")), (gif.seek(gif.n_frames - 1), np.asarray(gif.convert("RGB")))[1]
+    assert not np.array_equal(first, last)  # the arm moved
+
+
+def test_skill_labels_are_the_argmax_of_the_gpi_values(library):
+    """A fine-tuned agent (5 library skills + one new skill per task) on the goal tasks with a
+    random w': each step's label is the skill of the largest allowed Psi_j(s, a)^T w, computed
+    here from the successor features at the action GPI took."""
+    goal = tasks.family("goal")
+    cfg = dataclasses.replace(library.configs["representation"], train="finetune")
+    agent = make_agent(cfg, reacher.ENV, library.tasks, tasks.num_tasks(goal))
+    params = agent.new_skills(jax.tree.map(lambda x: x[0], library.params["representation"]))
+    noise = lambda x, k: x + 0.05 * jax.random.normal(k, x.shape)  # the new skills no longer copies of skill 0
+    leaves, tree = jax.tree.flatten(params["psi_new"])
+    psi_new = tree.unflatten([noise(x, k) for x, k in zip(leaves, jax.random.split(jax.random.key(3), len(leaves)))])
+    params = {**params, "psi_new": psi_new, "w": jax.random.normal(jax.random.key(1), (8, agent.d))}
+    mask = transfer.skill_mask(agent)
+    obs, _, _, skill = map(np.asarray, show.greedy_episodes(agent, params, mask, goal, jax.random.key(2)))
+    for task in range(8):
+        psi = np.asarray(agent.successor_features(params, obs[task, :-1]))  # (T, heads, K, d)
+        q = np.where(np.asarray(mask[task])[None, :, None], psi @ np.asarray(params["w"][task]), -np.inf)
+        action = q.max(1).argmax(1)
+        np.testing.assert_array_equal(skill[task], q[np.arange(len(action)), :, action].argmax(1))
+    assert len(np.unique(skill)) > 1 and skill.max() >= agent.num_skills  # library and new skills both act
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["show", "--library", "{tmp}/nowhere"], "no skill library"),
+    (["show", "--library", str(LIBRARY_DIR), "--agent", "dqn"], "unknown agent dqn"),
+    (["show", "--library", str(LIBRARY_DIR), "--seed", "10"], "seed 10 out of range"),
+    (["show", "--library", str(LIBRARY_DIR), "--family", "speed"], "need --transfer"),
+    (["show", "--transfer", "{tmp}/nowhere", "--goal", "0.5,0"], "out of reach"),
+    (["show", "--transfer", "{tmp}/nowhere"], "no skill library"),
+])
+def test_show_errors_exit_2_with_one_line(argv, message, tmp_path, capsys):
+    assert run.main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err

@@ -56,7 +56,10 @@ def task_to_json(family: tasks_lib.Task) -> dict:
 
 
 def task_from_json(data: dict) -> tasks_lib.Task:
-    return tasks_lib.Task(**{k: np.asarray(v, np.float32) for k, v in data.items()})
+    fields = {k: np.asarray(v, np.float32) for k, v in data.items()}
+    # JSON keeps no shape of an empty list: tasks without goal terms come back as (..., 0)
+    fields["goal"] = fields["goal"].reshape(*fields["goal_weight"].shape, 2)
+    return tasks_lib.Task(**fields)
 
 
 def save_library(path: pathlib.Path, library: Library) -> None:

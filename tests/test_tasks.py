@@ -1,3 +1,4 @@
+import json
 import math
 
 import jax
@@ -97,3 +98,16 @@ def test_stack_pads_goal_terms():
 def test_bad_input_names_the_problem(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+@pytest.mark.parametrize("name", ["library", "goal", "speed"])
+def test_task_json_round_trip_keeps_every_shape(name):
+    """A family stored in a checkpoint's JSON comes back with its shapes, also the speed family,
+    whose goal terms are empty ((8, 0, 2) would come back (8, 0) from the bare list)."""
+    from sfjax import checkpoints
+
+    fam = tasks.family(name)
+    back = checkpoints.task_from_json(json.loads(json.dumps(checkpoints.task_to_json(fam))))
+    for a, b in zip(jax.tree.leaves(fam), jax.tree.leaves(back)):
+        assert np.shape(a) == np.shape(b)
+        np.testing.assert_array_equal(a, b)

@@ -59,15 +59,16 @@ def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 
 
 
 def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, finetune: bool = False,
-             baselines: bool = False, progress: bool = True) -> TransferResult:
+             baselines: bool = False, progress: bool = True, **fields) -> TransferResult:
     """GPI transfer of every agent of ``library`` to ``new_tasks`` (a family: sfjax.tasks.stack),
     only w' learnt (and, with ``finetune``, one new skill per task). ``baselines`` adds the
-    learner from scratch, the reward-prediction errors and the best single skill's returns."""
+    learner from scratch, the reward-prediction errors and the best single skill's returns.
+    ``fields``: Config fields of every transferring agent, say batch_size=64."""
     from sfjax.transfer import Spec, train_transfers
 
     if steps <= 1_000 or steps % 1_000:
         raise ValueError(f"transfer steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
-    spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines))
+    spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
     result, = train_transfers([spec], progress, measure=baselines)
     stored = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed)
     return TransferResult(stored, result.metrics)

@@ -24,6 +24,9 @@ from sfjax import tasks as tasks_lib
 RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
 # Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
 NOT_SETTABLE = {"d": "--d", "steps": "--steps", "features": "--agents", "train": "the phase"}
+# a transfer keeps its library's networks, and sets w's fit with its own flags
+TRANSFER_NOT_SETTABLE = {**NOT_SETTABLE, "d": "the library", "hidden": "the library", "aux_hidden": "the library",
+                         "w_fit": "--w-fit", "w_learning_rate": "--w-lr"}
 MAX_COEFFICIENT = 1e3
 MAX_DEPTH = 16
 MAX_TASKS = 1000
@@ -55,7 +58,7 @@ def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple
     return steps, eval_every
 
 
-def config_overrides(pairs: list[str]) -> dict:
+def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dict:
     """``--set NAME=VALUE`` pairs as {field: value}, each a Config field typed as the field is;
     Config's own validation then checks the values together."""
     fields = {f.name: f.type for f in dataclasses.fields(config.Config)}
@@ -66,10 +69,10 @@ def config_overrides(pairs: list[str]) -> dict:
         name = name.strip()
         if not sep:
             raise InputError(f"--set needs NAME=VALUE, got {pair!r}")
-        if name in NOT_SETTABLE:
-            raise InputError(f"--set {name}: set it with {NOT_SETTABLE[name]}")
+        if name in not_settable:
+            raise InputError(f"--set {name}: set it with {not_settable[name]}")
         if name not in fields:
-            raise InputError(f"--set {name}: no such config field; fields: {', '.join(sorted(set(fields) - set(NOT_SETTABLE)))}")
+            raise InputError(f"--set {name}: no such config field; fields: {', '.join(sorted(set(fields) - set(not_settable)))}")
         kind = fields[name].removesuffix(" | None")
         try:
             value = parse[kind](text.strip())

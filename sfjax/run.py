@@ -7,6 +7,7 @@ names it and exit code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import pathlib
@@ -119,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--w-lr", type=_positive("--w-lr"),
                     help="Adam's learning rate of w' (default: the library's, the paper's 5e-4); the fine-tuned "
                          "skills and the learner from scratch keep theirs")
+    tr.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a config field of every transferring agent, say --set batch_size=64 (repeatable; "
+                         "not the networks, which the library fixes)")
     common(tr, "transfer")
 
     proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, transfers, figures, REPORT.md")
@@ -255,14 +259,21 @@ def transfer_command(args) -> None:
 
     full_float32_matmuls()
 
+    overrides = inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE)
     library = checkpoints.load_library(library_dir / "library")
     if args.w_fit == "lstsq" and args.w_lr is not None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
+    try:
+        for cfg in library.configs.values():
+            dataclasses.replace(cfg, **overrides)  # Config checks the values
+    except ValueError as err:
+        raise UsageError(str(err))
     fit = ("-lstsq" if args.w_fit == "lstsq" else "") + (f"-wlr{args.w_lr:g}" if args.w_lr is not None else "")
+    fit += "".join(f"-{name}{value}" for name, value in sorted(overrides.items()))
     run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}")
     start = time.perf_counter()
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
-                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr)
+                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides)
     if not args.no_video:
         _video(library_dir, run_dir)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "

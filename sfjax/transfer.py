@@ -102,23 +102,27 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
 
 
 def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
-                    w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True):
+                    w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
+                    overrides: dict | None = None):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
-    fine-tuned) and the transfer config of each GPI and fine-tuned agent."""
+    fine-tuned) and the transfer config of each GPI and fine-tuned agent. ``overrides``: Config
+    fields set on every agent's transfer config (say batch_size), checked by Config."""
+    overrides = overrides or {}
     n_tasks = tasks_lib.num_tasks(family)
 
     def phases(lib_tasks, mask_of):
         return lambda cfg: make_train(cfg, ENV, lib_tasks, family, mask_of(make_agent(cfg, ENV, lib_tasks, n_tasks)))
 
-    configs = {a: transfer_config(c, steps, "w", w_fit, w_lr, eval_every) for a, c in library.configs.items()}
+    configs = {a: dataclasses.replace(transfer_config(c, steps, "w", w_fit, w_lr, eval_every), **overrides)
+               for a, c in library.configs.items()}
     d = {a: make_agent(c, ENV, library.tasks, n_tasks).d for a, c in configs.items()}
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
     groups = runner.groups_by_config(configs, phases(library.tasks, skill_mask), start)
 
     if scratch:
         base = library.configs[library.agents[0]]
-        scratch_cfg = transfer_config(config.agent_configs(base, ["representation"])["representation"], steps, "all",
-                                      eval_every=eval_every)
+        scratch_cfg = dataclasses.replace(transfer_config(config.agent_configs(base, ["representation"])["representation"],
+                                                          steps, "all", eval_every=eval_every), **overrides)
         learner = runner.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
         learner[0].names[:] = [SCRATCH]
         groups += learner
@@ -214,9 +218,9 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
                  progress: bool = True, finetune: bool = False, command: list[str] | None = None,
-                 w_fit: str = "adam", w_lr: float | None = None) -> dict:
+                 w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
-    options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr)
+    options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)
     result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
                               desc=f"{tasks.name} transfer")
     write_transfer(run_dir, result, library, tasks, command)

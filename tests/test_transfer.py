@@ -266,3 +266,15 @@ def test_best_skill_returns_follow_each_skill_on_each_task():
     expected = np.mean([rollout.rollout(ENV, k, greedy, ENV.episode_length, record=reward).sum() for k in episode_keys])
     np.testing.assert_allclose(got["skill_returns"][0, skill, task], expected, rtol=1e-5)
     assert len(np.unique(got["skill_returns"][0, :, task])) > 1  # the skills differ
+
+
+def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
+    library_dir = str(pathlib.Path(__file__).parents[1] / "results" / "library-d8")
+    lib = checkpoints.load_library(pathlib.Path(library_dir) / "library")
+    groups, _ = transfer.transfer_groups(lib, tasks.family("goal"), 2_000, finetune=True,
+                                         overrides={"batch_size": 64, "epsilon": 0.05})
+    assert {(g.phase.agent.cfg.batch_size, g.phase.agent.cfg.epsilon) for g in groups} == {(64, 0.05)}
+    for bad, message in ((["--set", "hidden=128"], "set it with the library"), (["--set", "batch_size=0"], "batch_size"),
+                         (["--set", "w_fit=lstsq"], "--w-fit"), (["--set", "colour=red"], "no such config field")):
+        assert run.main(["transfer", "--family", "goal", "--library", library_dir, *bad]) == 2
+        assert message in capsys.readouterr().err

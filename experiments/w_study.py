@@ -8,7 +8,8 @@ return (from the random agent's), on-policy reward-prediction NMSE, each mean an
 seeds, with the run's provenance; ``sfjax.report`` reads it into the claims' w' table.
 
 Usage: python experiments/w_study.py --library results/library-d8 [--library DIR ...]
-       [--out results/w-study/w_study.json] [--steps 10000] [--eval-every 200] [--agents representation]
+       [--out results/w-study/w_study.json] [--steps 10000] [--eval-every 200] [--eval-episodes 4]
+       [--agents representation]
 """
 
 from __future__ import annotations
@@ -34,11 +35,13 @@ def settings(w_lrs) -> dict[str, dict]:
     return {**{f"adam {lr:g}": dict(w_fit="adam", w_lr=lr) for lr in w_lrs}, "lstsq": dict(w_fit="lstsq")}
 
 
-def study_specs(libraries: list[checkpoints.Library], steps: int, eval_every: int, w_lrs) -> list[tuple[dict, Spec]]:
+def study_specs(libraries: list[checkpoints.Library], steps: int, eval_every: int, w_lrs,
+                eval_episodes: int) -> list[tuple[dict, Spec]]:
     """(labels of the row, transfer spec) of every library, family and setting: GPI only."""
     return [(dict(d=lib.d, family=family, setting=name),
              Spec(f"d{lib.d} {family} {name}: ", lib, tasks_lib.named_family(family).tasks,
-                  dict(steps=steps, finetune=False, eval_every=eval_every, scratch=False, **fit)))
+                  dict(steps=steps, finetune=False, eval_every=eval_every, scratch=False,
+                       overrides={"eval_episodes": eval_episodes}, **fit)))
             for lib in libraries for family in FAMILIES for name, fit in settings(w_lrs).items()]
 
 
@@ -60,6 +63,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/w-study/w_study.json"))
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--eval-every", type=int, default=200)
+    parser.add_argument("--eval-episodes", type=int, default=4, help="greedy episodes per task an evaluation")
     parser.add_argument("--agents", default="all", help="comma-separated library agents (each library keeps "
                         "those it holds), or all")
     parser.add_argument("--w-lrs", default=",".join(f"{lr:g}" for lr in W_LRS), help="Adam rates of w'")
@@ -75,7 +79,7 @@ def main(argv=None) -> int:
             if not all(lib.params for lib in libraries):
                 raise ValueError(f"a library holds none of the agents {args.agents}")
         w_lrs = [float(x) for x in args.w_lrs.split(",")]
-        specs = study_specs(libraries, args.steps, args.eval_every, w_lrs)
+        specs = study_specs(libraries, args.steps, args.eval_every, w_lrs, args.eval_episodes)
     except (checkpoints.LibraryError, KeyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -84,7 +88,8 @@ def main(argv=None) -> int:
     table = [row for (labels, _), result in zip(specs, results) for row in rows(labels, result.metrics)]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     metrics.write_json(args.out, {"provenance": metrics.provenance(sys.argv, {}), "wall_s": time.perf_counter() - start,
-                                  "steps": args.steps, "eval_every": args.eval_every, "rows": table})
+                                  "steps": args.steps, "eval_every": args.eval_every,
+                                  "eval_episodes": args.eval_episodes, "rows": table})
     print(report.w_study_table(table))
     return 0
 

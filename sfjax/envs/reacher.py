@@ -130,5 +130,8 @@ def step(state: State, action: jax.Array, model: mjx.Model | None = None, unroll
     return State(data=data, obs=observe(data.qpos, data.qvel))
 
 
-ENV = Env(reset=reset, step=step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
+# The env value's step is jitted: traced inside a program it is one call whose jaxpr, and its
+# batching under vmap, JAX caches, so the many programs and rollouts that step the Reacher trace
+# MJX once per batching pattern, not once each (a rollout's trace: ~7 s -> 0.1 s on the CPU).
+ENV = Env(reset=reset, step=jax.jit(step), num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
           fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS)

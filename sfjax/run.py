@@ -292,7 +292,7 @@ def protocol_command(args) -> None:
 
 
 def _video(library_dir: pathlib.Path, transfer_dir: pathlib.Path | None = None) -> None:
-    """show.gif of a run just finished: seed 0, as many agents (rows) as fit 16 panels."""
+    """show.gif of a run just finished: seed 0, as many agents (rows) as fit MAX_PANELS."""
     from sfjax import checkpoints, show
     from sfjax.transfer import load_transferred
 
@@ -367,11 +367,21 @@ def figures_command(args) -> None:
     print(f"figures written to {library_dir / 'figures'}; largest action-feature distance {pairs}")
 
 
+def use_compilation_cache() -> None:
+    """JAX's persistent compilation cache in COMPILE_CACHE unless the user chose a folder. JAX reads
+    JAX_COMPILATION_CACHE_DIR when it is imported, which this module's imports already did, so
+    the default goes through its config."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir is None:
+        jax.config.update("jax_compilation_cache_dir", str(COMPILE_CACHE))
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(COMPILE_CACHE))  # read when JAX is imported
+    use_compilation_cache()
     from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 

@@ -28,7 +28,7 @@ from sfjax.checkpoints import Library  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
 from sfjax.train import identity_mask  # noqa: E402
 
-MAX_PANELS = 16
+MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
 FPS = 20
 
 

@@ -183,3 +183,18 @@ def test_first_seed_gives_the_seeds_of_a_larger_run():
     with pytest.raises(SystemExit) as stop:  # argparse's own exit for a bad flag value
         run.main(["library", "--first-seed", "-1"])
     assert stop.value.code == 2
+
+
+def test_commands_keep_compiled_programs_in_a_persistent_cache(tmp_path):
+    """Without JAX_COMPILATION_CACHE_DIR a command caches in XDG_CACHE_HOME/sfjax/xla (JAX is
+    imported before main runs, so setting the variable there would come too late)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    code = ("from sfjax import run; run.main(['show', '--library', 'nowhere']); import jax; "
+            "print(jax.config.jax_compilation_cache_dir)")
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "XDG_CACHE_HOME": str(tmp_path)},
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == str(tmp_path / "sfjax" / "xla")

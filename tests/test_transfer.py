@@ -191,7 +191,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
     assert provenance["configs"]["reward"]["features"] == "reward"
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
     assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
-    # the default GIF: seed 0 of as many agents as fit 16 panels of the 8 tasks, one frame a step
+    # the default GIF: seed 0 of as many agents as fit 20 panels of the 8 tasks, one frame a step
     from PIL import Image
     assert Image.open(tmp_path / "transfer-speed-d32" / "show.gif").n_frames == 100
     stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32")

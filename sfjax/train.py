@@ -213,7 +213,9 @@ def make_program(phases: Sequence[Phase]) -> Callable:
         begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
         states = tuple(ts for ts, _ in begun)
         keys = [k for _, (k, _, _) in begun]  # (variants, seeds, episodes) each
-        split = lambda k: tuple(jnp.moveaxis(jax.vmap(jax.random.split)(k.reshape(-1)), 1, 0).reshape(2, *k.shape))
+        # each key split in two, as rollout.rollout splits it (unpacked per key: the key-reuse
+        # checker reads two slices of one moved split array as a reuse)
+        split = lambda k: tuple(x.reshape(k.shape) for x in jax.vmap(lambda key: tuple(jax.random.split(key)))(k.reshape(-1)))
         resets, keys = zip(*[split(k) for k in keys])
         envs = [jax.vmap(env.reset)(r.reshape(-1)) for r in resets]
         envs = [jax.tree.map(lambda x, r=r: unflat(x, r.shape), e) for e, r in zip(envs, resets)]

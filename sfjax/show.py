@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from sfjax import rollout  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
@@ -30,6 +31,7 @@ from sfjax.train import identity_mask  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
 FPS = 20
+DPI = 90
 
 
 @dataclasses.dataclass
@@ -133,15 +135,25 @@ def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, colu
             text.set_text(f"t {t + 1:3d}  r {e.reward[t]:+.2f}  phi'w {e.predicted[t]:+.2f}{label}")
         return [a for group in artists for a in group]
 
-    anim = animation.FuncAnimation(fig, update, frames=frames, blit=False)
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(path, writer=animation.PillowWriter(fps=fps))
+    fig.set_dpi(DPI)
+    # the axes, goals and titles drawn once; each frame redraws only the arm, trail and text
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for t in range(frames):
+        canvas.restore_region(background)
+        for artist in update(t):
+            artist.axes.draw_artist(artist)
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+    images[0].save(path, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
     if animation.writers.is_available("ffmpeg"):
-        anim.save(path.with_suffix(".mp4"), writer=animation.FFMpegWriter(fps=fps))
-    size = tuple(int(x) for x in fig.get_size_inches() * fig.dpi)
+        animation.FuncAnimation(fig, update, frames=frames).save(path.with_suffix(".mp4"),
+                                                                  writer=animation.FFMpegWriter(fps=fps), dpi=DPI)
     plt.close(fig)
-    return {"frames": frames, "panels": len(episodes), "size": size}
+    return {"frames": frames, "panels": len(episodes), "size": images[0].size}
 
 
 def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, seed: int = 0,

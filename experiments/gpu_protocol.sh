@@ -6,7 +6,7 @@
 # phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the
 # cache it leaves, so a later call on a fresh machine of the same card compiles nothing again.
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
-# the call needs a minute beyond it. Run folders come back as one archive (orbax folders nest
+# the call needs a minute beyond it. Run folders come back as one archive in 15 MB parts (orbax folders nest
 # deeper than the device tool returns).
 set -uo pipefail
 OUT=${1:?output folder}; BUDGET=${2:-480}
@@ -18,13 +18,16 @@ RUN=runs/protocol-paper  # ignored by git, so kept between calls on a warm machi
 CACHE=$HOME/.cache/sfjax/xla
 [ -f runs/xla-cache.tgz ] && mkdir -p "$CACHE" && tar -C "$CACHE" -xzf runs/xla-cache.tgz
 start=$(date +%s)
-timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress \
+# JAX_LOG_COMPILES: every compile and persistent-cache hit in the log (what the precompile saved)
+JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress \
   > "$OUT/protocol.log" 2>&1
 echo "protocol: exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/protocol.log"
 grep --line-buffered -v -i warp "$OUT/protocol.log" | tail -n 5
 ls "$RUN"/state/* 2>/dev/null | tail -n 4
-tar -C "$RUN" --exclude=./state -czf "$OUT/protocol-paper.tgz" .
-tar -C "$CACHE" -czf "$OUT/xla-cache.tgz" . && ls -la "$OUT"
+# the device tool returns files of at most 16 MiB: the archive in parts (cat them to unpack)
+tar -C "$RUN" --exclude=./state -czf - . | split -b 15M - "$OUT/protocol-paper.tgz."
+tar -C "$CACHE" -czf /tmp/xla-cache.tgz . && [ "$(stat -c %s /tmp/xla-cache.tgz)" -lt 15000000 ] && cp /tmp/xla-cache.tgz "$OUT/"
+ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
 if [ "$left" -gt 40 ]; then
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"

@@ -92,6 +92,18 @@ class Agent:
         explore = jax.random.uniform(k_eps) < epsilon
         return jnp.where(explore, jax.random.randint(k_rand, (), 0, self.env.num_actions), greedy)
 
+    def annotate(self, params: dict, skill_mask: jax.Array, task: jax.Array, obs: jax.Array, actions: jax.Array,
+                 next_obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """One episode of task ``task`` explained step by step, obs and next_obs (T, obs_dim), actions
+        (T,): the reward prediction phi(s, a)^T w and the skill GPI's argmax went through (the
+        allowed j of highest Psi_j(s, a)^T w at the action taken), -1 where the task may use one
+        skill only. Both (T,)."""
+        w = params["w"][task]
+        batch = Transition(obs, actions, next_obs, jnp.full(actions.shape, task), jnp.zeros(actions.shape))
+        q = networks.skill_values(self.successor_features(params, obs), w, skill_mask[task])  # (T, heads, K)
+        skill = jnp.argmax(jnp.take_along_axis(q, actions[:, None, None], axis=2)[..., 0], axis=1)
+        return self.transition_features(params, batch) @ w, jnp.where(skill_mask[task].sum() > 1, skill, -1)
+
     def policy(self, params: dict, skill_mask: jax.Array, task: jax.Array, epsilon: jax.Array) -> Policy:
         """The policy of task ``task``: w = params["w"][task], over the skills skill_mask[task] allows."""
         return lambda obs, key: self.gpi_action(params, obs, params["w"][task], skill_mask[task], key, epsilon)

@@ -80,8 +80,12 @@ def to_jsonable(obj):
     return obj
 
 
+FINAL_EPISODES = "final_episodes"  # an agent's train.Trace of its last evaluation: drawn, not written
+
+
 def write_json(path: pathlib.Path, data: dict) -> None:
-    path.write_text(json.dumps(to_jsonable(data), indent=1))
+    drop = lambda v: {k: x for k, x in v.items() if k != FINAL_EPISODES} if isinstance(v, dict) else v
+    path.write_text(json.dumps(to_jsonable({k: drop(v) for k, v in data.items()}), indent=1))
 
 
 def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: list[str]) -> None:

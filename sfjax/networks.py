@@ -96,12 +96,16 @@ def reward_features(library: tasks_lib.Task, next_obs: jax.Array, env: Env) -> j
     return fn(next_obs)
 
 
-def gpi_values(psi: jax.Array, w: jax.Array, skill_mask: jax.Array) -> jax.Array:
-    """Q(s, a) = max over allowed skills j of Psi_j(s, a)^T w: (..., K).
+def skill_values(psi: jax.Array, w: jax.Array, skill_mask: jax.Array) -> jax.Array:
+    """Psi_j(s, a)^T w of every skill j, -inf where skill_mask forbids j: (..., D, K).
 
     psi: (..., D, K, d); w: (..., d); skill_mask: (..., D), True where the skill may be used.
     A library skill uses only itself (an identity mask); transfer uses every skill (GPI).
     """
     q = jnp.einsum("...jkd,...d->...jk", psi, w)
-    q = jnp.where(skill_mask[..., None], q, -jnp.inf)
-    return q.max(axis=-2)
+    return jnp.where(skill_mask[..., None], q, -jnp.inf)
+
+
+def gpi_values(psi: jax.Array, w: jax.Array, skill_mask: jax.Array) -> jax.Array:
+    """Q(s, a) = max over allowed skills j of Psi_j(s, a)^T w: (..., K)."""
+    return skill_values(psi, w, skill_mask).max(axis=-2)

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import rollout
+from sfjax import ahead, rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.checkpoints import Library
@@ -41,13 +41,15 @@ def _keys(library: Library) -> jax.Array:
     return jax.random.split(jax.random.key(10_002), library.first_seed + library.seeds)[library.first_seed:]
 
 
-def precompile(library: Library, family: tasks_lib.Task) -> None:
-    """Compile add_best_skill_returns' functions (into the persistent compilation cache) from
-    the library's shapes alone."""
+def compiles(library: Library, family: tasks_lib.Task) -> list:
+    """add_best_skill_returns' compiles from the library's shapes alone, as thunks that compile
+    ahead of time (``sfjax.ahead``)."""
+    jobs = []
     for cfg in set(library.configs.values()):
         agent = make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
         params = next(library.params[a] for a, c in library.configs.items() if c == cfg)
-        skill_returns(agent).lower(params, _keys(library), family).compile()
+        jobs.append(lambda returns=skill_returns(agent), params=params: ahead.compile_ahead(returns, params, _keys(library), family))
+    return jobs
 
 
 def add_best_skill_returns(metrics_by_agent: dict, library: Library, family: tasks_lib.Task,
@@ -61,6 +63,6 @@ def add_best_skill_returns(metrics_by_agent: dict, library: Library, family: tas
         cfg = library.configs[agent]
         if cfg not in compiled:
             compiled[cfg] = skill_returns(make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks)))
-        per_skill = np.asarray(compiled[cfg](params, keys, family))
+        per_skill = np.asarray(ahead.executable(compiled[cfg], params, keys, family)(params, keys, family))
         metrics_by_agent[agent]["skill_returns"] = per_skill
         metrics_by_agent[agent]["best_skill_return"] = per_skill.max(1)

@@ -16,8 +16,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import numpy as np
@@ -28,7 +30,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Spec, precompile_reward_prediction_errors, program_groups, train_transfers, write_transfer
+from sfjax.transfer import Spec, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +49,7 @@ PRESETS = {
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
 FAMILIES = ("goal", "speed")
 LOG = "protocol.json"  # the finished phases, with their timings
+COMPILE_THREADS = 8
 
 
 def _separator(d: int) -> str:
@@ -91,16 +94,23 @@ def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
 
 
 def precompile_transfers(preset: Preset) -> threading.Thread:
-    """Compile the transfers phase's program in a thread (into the persistent compilation cache)
-    while the libraries train: its shapes follow from the configs alone."""
+    """Compile the transfers phase's programs in a thread (``sfjax.ahead``) while the libraries
+    train: their shapes follow from the configs alone. The compiles run side
+    by side (XLA releases the GIL; a GPU machine has the cores)."""
     libraries = library_shapes(preset)
     groups, _ = program_groups([spec for spec, _ in transfer_specs(preset, libraries)])
+    jobs = [lambda: runner.precompile(groups, preset.seeds), *reward_prediction_error_compiles(groups, preset.seeds)]
+    for library in libraries.values():
+        for family in FAMILIES:  # of other shapes (goal tasks hold a goal, speed tasks none)
+            jobs += oracle.compiles(library, tasks_lib.family(family))
 
     def compile_all():
-        runner.precompile(groups, preset.seeds)
-        precompile_reward_prediction_errors(groups, preset.seeds)
-        for library in libraries.values():
-            oracle.precompile(library, tasks_lib.family(FAMILIES[0]))
+        with ThreadPoolExecutor(COMPILE_THREADS) as pool:
+            futures = [pool.submit(job) for job in jobs]
+        failed = [f.exception() for f in futures if f.exception() is not None]
+        if failed:  # the phase then compiles those itself
+            print(f"sfjax: {len(failed)} of {len(jobs)} ahead-of-time compiles failed, first: {failed[0]!r}",
+                  file=sys.stderr, flush=True)
 
     thread = threading.Thread(target=compile_all, daemon=True)
     thread.start()
@@ -165,14 +175,14 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     steps = phase_steps(preset)
     bar = tqdm(total=sum(steps.values()), desc="protocol", unit="step", disable=not progress, dynamic_ncols=True,
                initial=sum(steps[name] for name in log["phases"]))
-    ahead = None
+    compiling = None
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"]:
             continue
-        if name == "libraries" and jax.default_backend() != "cpu" and jax.config.jax_compilation_cache_dir:
-            ahead = precompile_transfers(preset)  # on a 2-core CPU it would only take cores from training
-        if name == "transfers" and ahead is not None:
-            ahead.join()
+        if name == "libraries" and jax.default_backend() != "cpu":
+            compiling = precompile_transfers(preset)  # on a 2-core CPU it would only take cores from training
+        if name == "transfers" and compiling is not None:
+            compiling.join()
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
         if not progress:
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)

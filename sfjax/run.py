@@ -234,7 +234,7 @@ def library_command(args) -> None:
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv,
                            first_seed=args.first_seed)
     if not args.no_video:
-        _video(run_dir)
+        _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
@@ -275,7 +275,7 @@ def transfer_command(args) -> None:
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
                             command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides)
     if not args.no_video:
-        _video(library_dir, run_dir)
+        _video(by_agent, run_dir, task_set, library_dir)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
@@ -291,18 +291,22 @@ def protocol_command(args) -> None:
     print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 
-def _video(library_dir: pathlib.Path, transfer_dir: pathlib.Path | None = None) -> None:
-    """show.gif of a run just finished: seed 0, as many agents (rows) as fit MAX_PANELS."""
+def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library_dir: pathlib.Path) -> None:
+    """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
+    0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
+    none, and its GIF comes from fresh greedy episodes of the stored agents instead."""
     from sfjax import checkpoints, show
+    from sfjax.library import LIBRARY
     from sfjax.transfer import load_transferred
 
+    if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif"):
+        return
     library = checkpoints.load_library(library_dir / "library")
-    transfer, names = (None, None) if transfer_dir is None else load_transferred(transfer_dir)[:2]
+    transfer = None if run_dir == library_dir else load_transferred(run_dir)[0]
     stored = transfer or library
     n = tasks.num_tasks(stored.tasks)
     agents = stored.agents[: max(1, show.MAX_PANELS // n)]
-    show.show(library, (transfer_dir or library_dir) / "show.gif", agents, 0, transfer,
-              list(range(min(n, show.MAX_PANELS))), names)
+    show.show(library, run_dir / "show.gif", agents, 0, transfer, list(range(min(n, show.MAX_PANELS))), task_set.names)
 
 
 def show_command(args) -> None:

@@ -21,11 +21,12 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import config
+from sfjax import ahead, config
 from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
-from sfjax.train import ChunkMetrics, Phase, TrainState, make_program, over_agents
+from sfjax.metrics import FINAL_EPISODES
+from sfjax.train import ChunkMetrics, Phase, Trace, TrainState, make_program, over_agents
 
 
 def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
@@ -145,13 +146,13 @@ def compiled(groups: Sequence[Group]):
 
 
 def precompile(groups: Sequence[Group], seeds: int) -> None:
-    """Compile the groups' program from shapes alone, into JAX's persistent compilation cache,
-    so that a later ``run_phase`` of the same groups loads it instead of compiling (say, in a
-    thread while another phase runs). Needs the cache enabled (``jax_compilation_cache_dir``)."""
+    """Compile the groups' program from shapes alone (``sfjax.ahead``), so that a later
+    ``run_phase`` of the same program runs it instead of compiling (say, in a thread while
+    another phase runs)."""
     inits, chunk = compiled(groups)
     state = tuple(jax.eval_shape(init, seed_keys(seeds, len(g.names)), *(() if g.params is None else (g.params,)))
                   for init, g in zip(inits, groups))
-    chunk.lower(state, tuple(g.weights for g in groups)).compile()
+    ahead.compile_ahead(chunk, state, tuple(g.weights for g in groups))
 
 
 def run_phase(
@@ -180,7 +181,7 @@ def run_phase(
     state = tuple(init(k) if p is None else init(k, p) for init, (k, p) in zip(inits, starts))
     weights = tuple(g.weights for g in groups)
     n_chunks = cfg.steps // cfg.eval_every
-    shapes = jax.eval_shape(chunk, state, weights)[1]
+    shapes = [m._replace(trace=None) for m in jax.eval_shape(chunk, state, weights)[1]]  # traces: the last only
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
     first = 0
     if checkpoints is not None and checkpoints.latest_chunk() is not None:
@@ -195,13 +196,16 @@ def run_phase(
         bar.update(first * cfg.eval_every)
     start = time.perf_counter()
     compile_s = 0.0
+    traces = [None] * len(groups)  # the final evaluation's, if this call runs it
+    program = ahead.executable(chunk, state, weights) if first < n_chunks else None
     with stop_requests() as stop:
         for i in range(first, n_chunks):
-            t0 = time.perf_counter()
-            state, metrics = chunk(state, weights)
+            state, metrics = program(state, weights)
             metrics = jax.device_get(metrics)
+            traces = [m.trace for m in metrics]
+            metrics = [m._replace(trace=None) for m in metrics]
             if i == first:
-                compile_s = time.perf_counter() - t0  # the first call compiles, then runs one chunk
+                compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
             done = (i + 1) * cfg.eval_every
             for g, ts, m in zip(groups, state, metrics):
                 check_finite(m, ts.params, done, g.names)
@@ -223,10 +227,10 @@ def run_phase(
     wall = time.perf_counter() - start
     timing = {"wall_s": wall, "first_chunk_s": compile_s,
               "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9)}
-    return state, [_as_metrics(h, cfg.eval_every, timing) for h in history]
+    return state, [_as_metrics(h, cfg.eval_every, timing, t) for h, t in zip(history, traces)]
 
 
-def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
+def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Trace | None) -> dict:
     n_chunks = history.eval_return.shape[0]
     seq = lambda x: np.moveaxis(x, 0, 2)  # (chunks, V, S, ...) -> (V, S, chunks, ...)
     merge = lambda x: seq(x).reshape(*x.shape[1:3], -1, *x.shape[4:])
@@ -238,6 +242,7 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
         "random_return": seq(history.eval_return[:, :, :, 1]),
         "eval_steps": np.arange(1, n_chunks + 1) * eval_every,
         **timing,
+        **({} if trace is None else {FINAL_EPISODES: trace}),
     }
 
 
@@ -267,5 +272,7 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
         for v, name in enumerate(g.names):
             out_params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
             out_metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val)
-                                 for k, val in m.items()}
+                                 for k, val in m.items() if k != FINAL_EPISODES}
+            if FINAL_EPISODES in m:
+                out_metrics[name][FINAL_EPISODES] = jax.tree.map(lambda x: x[v], m[FINAL_EPISODES])
     return out_params, out_metrics

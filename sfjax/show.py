@@ -3,7 +3,8 @@
 ``greedy_episodes`` runs one greedy episode per task of one agent and seed and keeps, per step,
 the state, the task's reward, the prediction phi^T w and the skill GPI acted by;
 ``draw`` animates any number of them as panels (one per agent and task) with matplotlib, so it
-needs no OpenGL. ``python -m sfjax.run show`` is the command line of ``show``.
+needs no OpenGL. ``python -m sfjax.run show`` is the command line of ``show``; ``draw_final``
+draws the episodes a run's final evaluation traced (``train.Trace``), with no rollout of its own.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ from PIL import Image  # noqa: E402
 from sfjax import rollout  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
-from sfjax.buffer import Transition  # noqa: E402
 from sfjax.checkpoints import Library  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
+from sfjax.metrics import FINAL_EPISODES  # noqa: E402
 from sfjax.train import identity_mask  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
@@ -46,15 +47,6 @@ class Episode:
     skill: np.ndarray | None  # (T,): the skill GPI acted by (index; >= num_skills: a new one), or None
 
 
-def skill_labels(agent: Agent, params: dict, obs: jax.Array, actions: jax.Array, w: jax.Array,
-                 skill_mask: jax.Array) -> jax.Array:
-    """For each state and the action taken there, the allowed skill whose value Psi_j(s, a)^T w
-    is highest: the skill GPI's argmax went through. (T,) indices."""
-    q = jnp.einsum("tjkd,d->tjk", agent.successor_features(params, obs), w)
-    q = jnp.where(skill_mask[None, :, None], q, -jnp.inf)
-    return jnp.argmax(jnp.take_along_axis(q, actions[:, None, None], axis=2)[..., 0], axis=1)
-
-
 def greedy_episodes(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, key: jax.Array):
     """One greedy episode for each task of ``family`` (params of one seed; params["w"] one row a
     task): obs (tasks, T + 1, obs_dim), reward, predicted and skill (tasks, T)."""
@@ -64,11 +56,9 @@ def greedy_episodes(agent: Agent, params: dict, skill_mask: jax.Array, family: t
         def one(task, key):
             policy = agent.policy(params, skill_mask, task, 0.0)
             obs, actions, next_obs = rollout.rollout(env, key, policy, env.episode_length)
-            w = params["w"][task]
-            batch = Transition(obs, actions, next_obs, jnp.full(actions.shape, task), jnp.zeros(actions.shape))
             reward = jax.vmap(lambda o: tasks_lib.reward(jax.tree.map(lambda x: x[task], family), o, env))(next_obs)
-            return (jnp.concatenate([obs, next_obs[-1:]]), reward, agent.transition_features(params, batch) @ w,
-                    skill_labels(agent, params, obs, actions, w, skill_mask[task]))
+            return (jnp.concatenate([obs, next_obs[-1:]]), reward,
+                    *agent.annotate(params, skill_mask, task, obs, actions, next_obs))
 
         n = tasks_lib.num_tasks(family)
         return jax.vmap(one)(jnp.arange(n), jax.random.split(key, n))
@@ -80,10 +70,31 @@ def episodes_of(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks
                 key: jax.Array, prefix: str = "") -> list[Episode]:
     """Episode records, titled ``prefix + task name``; no skill labels where each task may use
     only one skill."""
-    obs, reward, predicted, skill = map(np.asarray, greedy_episodes(agent, params, skill_mask, family, key))
-    labelled = bool(np.any(np.asarray(skill_mask).sum(1) > 1))
+    return _episodes(prefix, names, family, *map(np.asarray, greedy_episodes(agent, params, skill_mask, family, key)))
+
+
+def _episodes(prefix: str, names: list[str], family: tasks_lib.Task, obs, reward, predicted, skill) -> list[Episode]:
+    """Episode records of tasks (leading axis of the arrays), titled ``prefix + task name``; no
+    skill labels where each task may use only one skill (labels -1)."""
+    skill = None if np.all(skill < 0) else skill
     return [Episode(f"{prefix}{name}", jax.tree.map(lambda x: np.asarray(x[i]), family), obs[i], reward[i],
-                    predicted[i], skill[i] if labelled else None) for i, name in enumerate(names)]
+                    predicted[i], None if skill is None else skill[i]) for i, name in enumerate(names)]
+
+
+def draw_final(by_agent: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path):
+    """A run's final greedy policy as a GIF, from the episodes its last evaluation traced (seed 0
+    of each agent, ``metrics.FINAL_EPISODES``): as many agents (rows) as fit MAX_PANELS, each on
+    its first tasks. Returns draw's summary, or None where the run traced none (say, a resumed run
+    that had nothing left to train)."""
+    traced = {a: m[FINAL_EPISODES] for a, m in by_agent.items() if FINAL_EPISODES in m}
+    if not traced:
+        return None
+    tasks = min(len(names), MAX_PANELS)
+    episodes = []
+    for agent, trace in list(traced.items())[: max(1, MAX_PANELS // tasks)]:
+        obs, reward, predicted, skill = (np.asarray(x)[:tasks] for x in trace)
+        episodes += _episodes(f"{agent}: ", names[:tasks], family, obs, reward, predicted, skill)
+    return draw(episodes, reacher.ENV, path, num_skills, columns=tasks)
 
 
 def _arm(env, obs: np.ndarray) -> np.ndarray:

@@ -2,7 +2,9 @@
 of several phases run in lockstep.
 
 One chunk is ``cfg.eval_every`` environment steps followed by a greedy evaluation: a scan over
-episodes, each a scan over T steps. A step is act (each agent), one env step batched over every
+episodes, each a scan over T steps. The evaluation also keeps seed 0's first greedy episode of
+each task step by step (a ``Trace``: states, rewards, phi^T w, GPI's skill), which
+``sfjax.show`` draws. A step is act (each agent), one env step batched over every
 agent of every phase, learn (store, sample, update). The Python driver (``sfjax.runner``) calls
 the compiled chunk repeatedly, vmapped over seeds and loss-weight variants, and reports between.
 
@@ -47,11 +49,21 @@ class TrainState:
     w_stats: Any = None  # the running sums of an lstsq fit of w (Agent.fit_w), or None
 
 
+class Trace(NamedTuple):
+    """The first greedy evaluation episode of each task, step by step (for ``sfjax.show``)."""
+
+    obs: jax.Array  # (num_tasks, T + 1, obs_dim): the states, the first one the reset
+    reward: jax.Array  # (num_tasks, T)
+    predicted: jax.Array  # (num_tasks, T): phi(s, a)^T w, the agent's own reward prediction
+    skill: jax.Array  # (num_tasks, T): the skill GPI acted by, -1 where a task may use one skill only
+
+
 class ChunkMetrics(NamedTuple):
     episode_return: jax.Array  # (episodes,)
     episode_task: jax.Array  # (episodes,)
     losses: jax.Array  # (episodes, 3): mean L_r, L_aux, L_SF over each episode
     eval_return: jax.Array  # (2, num_tasks): greedy policy, then uniformly random policy
+    trace: Trace | None = None  # the evaluation's traced episodes of seed 0 only: leading axis (variants,)
 
 
 class Phase(NamedTuple):
@@ -73,6 +85,7 @@ class Phase(NamedTuple):
     eval_act: Callable[..., jax.Array]  # (state, obs, key, task, epsilon) -> action, for one episode
     eval_reward: Callable[..., jax.Array]  # (state, next obs, task) -> reward, for one episode
     end_eval: Callable[[jax.Array], jax.Array]  # episode returns -> mean per task (2, num_tasks)
+    traced: np.ndarray  # the evaluation episodes a Trace keeps: the first greedy one of each task
 
 
 def identity_mask(n: int) -> jax.Array:
@@ -162,7 +175,8 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
         return returns.reshape(2, num_tasks, cfg.eval_episodes).mean(-1)
 
     return Phase(agent=agent, env=env, family=family, skill_mask=skill_mask, init=init, begin_episode=begin_episode, act=act,
-                 learn=learn, begin_eval=begin_eval, eval_act=eval_act, eval_reward=eval_reward, end_eval=end_eval)
+                 learn=learn, begin_eval=begin_eval, eval_act=eval_act, eval_reward=eval_reward, end_eval=end_eval,
+                 traced=np.arange(num_tasks) * cfg.eval_episodes)
 
 
 def over_agents(f: Callable, weighted: bool = False) -> Callable:
@@ -209,7 +223,7 @@ def make_program(phases: Sequence[Phase]) -> Callable:
 
     def evaluate(states):
         """Every phase's evaluation episodes, one batched env step for all of them per action;
-        each episode is rollout.rollout's, key for key."""
+        each episode is rollout.rollout's, key for key. Also each phase's Trace of seed 0."""
         begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
         states = tuple(ts for ts, _ in begun)
         keys = [k for _, (k, _, _) in begun]  # (variants, seeds, episodes) each
@@ -230,16 +244,33 @@ def make_program(phases: Sequence[Phase]) -> Callable:
             nxt = step_all(envs, actions)
             rewards = [per_episode(p.eval_reward, 2)(ts, e.obs, task)
                        for p, ts, e, (_, (_, task, _)) in zip(phases, states, nxt, begun)]
-            return (nxt, keys), rewards
+            traced = [(e.obs[:, 0, p.traced], a[:, 0, p.traced]) for p, e, a in zip(phases, envs, actions)]
+            return (nxt, keys), (rewards, traced)
 
-        _, rewards = jax.lax.scan(body, (envs, keys), None, T)
+        (last, _), (rewards, traced) = jax.lax.scan(body, (envs, keys), None, T)
         returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, r in zip(phases, rewards)]
-        return states, returns
+        traces = [_trace(p, ts.params, obs, actions, e.obs[:, 0, p.traced], r[:, :, 0, p.traced], task[:, 0, p.traced])
+                  for p, ts, (obs, actions), e, r, (_, (_, task, _)) in zip(phases, states, traced, last, rewards, begun)]
+        return states, returns, traces
 
     def chunk(states, weights):
         states, per_episode = jax.lax.scan(lambda s, _: episode(s, weights), states, None, cfg.eval_every // T)
-        states, returns = evaluate(states)
-        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e) for m, e in zip(per_episode, returns))
+        states, returns, traces = evaluate(states)
+        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e, t)
+                        for m, e, t in zip(per_episode, returns, traces))
         return states, metrics
 
     return chunk
+
+
+def _trace(phase: Phase, params: dict, obs, actions, last_obs, rewards, task) -> Trace:
+    """Seed 0's traced episodes from the evaluation scan's records: obs (T, variants, n, obs_dim),
+    actions and rewards (T, variants, n), last_obs (variants, n, obs_dim), task (variants, n);
+    params with leading axes (variants, seeds)."""
+    steps_last = lambda x: jnp.moveaxis(x, 0, 2)  # (T, variants, n, ...) -> (variants, n, T, ...)
+    obs, actions, rewards = steps_last(obs), steps_last(actions), steps_last(rewards)
+    next_obs = jnp.concatenate([obs[:, :, 1:], last_obs[:, :, None]], axis=2)
+    annotate = lambda params, *episode: phase.agent.annotate(params, phase.skill_mask, *episode)
+    per_episode = jax.vmap(jax.vmap(annotate, in_axes=(None, 0, 0, 0, 0)))
+    predicted, skill = per_episode(jax.tree.map(lambda x: x[:, 0], params), task, obs, actions, next_obs)
+    return Trace(jnp.concatenate([obs, last_obs[:, :, None]], axis=2), rewards, predicted, skill)

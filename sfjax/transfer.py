@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import checkpoints, config, metrics, oracle, plots, runner, rollout
+from sfjax import ahead, checkpoints, config, metrics, oracle, plots, runner, rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.checkpoints import Library
@@ -180,24 +180,27 @@ def add_reward_prediction_errors(result: Transferred, library: Library, family: 
         c = result.configs[agent]
         if c not in compiled:
             compiled[c] = reward_prediction_errors(make_agent(c, ENV, library.tasks, tasks_lib.num_tasks(family)))
-        off, on = compiled[c](p, keys, family, held_out)
+        off, on = ahead.executable(compiled[c], p, keys, family, held_out)(p, keys, family, held_out)
         result.metrics[agent]["reward_prediction_nmse"] = np.asarray(off)
         result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 
 
-def precompile_reward_prediction_errors(groups, seeds: int) -> None:
-    """Compile add_reward_prediction_errors' functions for the GPI and fine-tuned groups of a
-    transfer (from shapes, into the persistent compilation cache), as ``runner.precompile``."""
-    rollout.random_transitions.lower(ENV, jax.random.key(0), HELD_OUT_EPISODES).compile()
+def reward_prediction_error_compiles(groups, seeds: int) -> list:
+    """add_reward_prediction_errors' compiles for the GPI and fine-tuned groups of a transfer, from
+    shapes, as thunks that compile ahead of time (``sfjax.ahead``), as ``runner.precompile``."""
     held_out = jax.eval_shape(lambda k: rollout.random_transitions(ENV, k, HELD_OUT_EPISODES), jax.random.key(0))
     keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), seeds))
-    done = set()
+    jobs, done = [lambda: rollout.random_transitions.lower(ENV, jax.random.key(0), HELD_OUT_EPISODES).compile()], set()
     for g in groups:
         cfg = g.phase.agent.cfg
-        if g.params is not None and cfg not in done:  # the learner from scratch starts fresh and gets none
-            done.add(cfg)
+        kind = (cfg, tuple(np.shape(x) for x in jax.tree.leaves(g.phase.family)))  # goal and speed tasks differ in shape
+        if g.params is not None and kind not in done:  # the learner from scratch starts fresh and gets none
+            done.add(kind)
             params = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), g.params)
-            reward_prediction_errors(g.phase.agent).lower(params, keys, g.phase.family, held_out).compile()
+            errors = reward_prediction_errors(g.phase.agent)
+            jobs.append(lambda errors=errors, params=params, family=g.phase.family:
+                        ahead.compile_ahead(errors, params, keys, family, held_out))
+    return jobs
 
 
 def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,

@@ -3,13 +3,15 @@
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from flax import struct
 
-from sfjax import runner, tasks
+from sfjax import networks, runner, tasks
 from sfjax.config import Config
 from sfjax.envs.base import Env
+from sfjax.metrics import FINAL_EPISODES
 from sfjax.train import identity_mask, make_train
 
 NUM_ACTIONS, OBS_DIM, T = 5, 6, 10
@@ -99,3 +101,27 @@ def test_a_shared_progress_bar_advances_by_each_phase():
         for _ in range(2):
             runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
         assert bar.n == 2 * CFG.steps
+
+
+def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
+    """Seed 0's trace of each task is the last evaluation's greedy episode (one an evaluation
+    here, so its return is the recorded one), acted greedily by the final parameters, with phi^T w
+    and the GPI skill at each step; -1 labels where a task may use its own skill only."""
+    cfg = dataclasses.replace(CFG, eval_episodes=1)
+    gpi = np.ones((2, 2), bool)
+    groups = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
+    (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
+    obs, reward, predicted, skill = (np.asarray(x[0]) for x in out[FINAL_EPISODES])
+    assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
+    np.testing.assert_allclose(reward.sum(-1), out["eval_return"][0, 0, -1], rtol=1e-5)
+    actions = np.argmax((obs[:, 1:] - obs[:, :-1]) / 0.01, -1)  # the stub's action a moves coordinate a
+    agent, params = groups[0].phase.agent, jax.tree.map(lambda x: x[0, 0], state.params)
+    for task in range(2):
+        q = np.asarray(networks.skill_values(agent.successor_features(params, obs[task, :-1]), params["w"][task], gpi[task]))
+        np.testing.assert_array_equal(actions[task], q.max(1).argmax(-1))
+        np.testing.assert_array_equal(skill[task], q[np.arange(T), :, actions[task]].argmax(-1))
+        phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
+        np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
+    own = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    _, (lib,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
+    assert np.all(np.asarray(lib[FINAL_EPISODES].skill) == -1)

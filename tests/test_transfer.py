@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, networks, run, tasks, transfer
+from sfjax import checkpoints, networks, run, show, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -168,8 +168,10 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
     assert nmse_of_least_squares(velocity_phi, target) < 1e-6
 
 
-def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path):
+def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch):
     out = str(tmp_path)
+    # the default GIF is drawn from the final evaluation's trace, with no rollout of its own
+    monkeypatch.setattr(show, "greedy_episodes", lambda *a, **k: pytest.fail("the GIF ran a rollout of its own"))
     assert run.main(["library", "--agents", "representation,reward", "--seeds", "2", "--steps", "1000",
                      "--out", out, "--no-progress", "--no-video"]) == 0
     assert not (tmp_path / "library-d32" / "show.gif").exists()

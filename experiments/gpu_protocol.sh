@@ -11,12 +11,15 @@
 set -uo pipefail
 OUT=${1:?output folder}; BUDGET=${2:-480}
 mkdir -p "$OUT"
-[ -d /tmp/site/mujoco ] || pip install -q --no-index --no-deps --target /tmp/site .whl/*.whl 2>/dev/null
+WHEELS=${WHEELS:-.whl}  # mujoco, mujoco-core, mujoco-mjx, trimesh and glfw are what sfjax imports
+[ -d /tmp/site/mujoco ] || pip install -q --no-index --no-deps --target /tmp/site "$WHEELS"/*.whl 2>/dev/null
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 RUN=runs/protocol-paper  # ignored by git, so kept between calls on a warm machine
 CACHE=$HOME/.cache/sfjax/xla
 [ -f runs/xla-cache.tgz ] && mkdir -p "$CACHE" && tar -C "$CACHE" -xzf runs/xla-cache.tgz
+# an earlier call's archive in parts, carried: resume after its finished phases
+if [ -f runs/protocol-paper.tgz.aa ] && [ ! -d "$RUN" ]; then mkdir -p "$RUN" && cat runs/protocol-paper.tgz.* | tar -xzf - -C "$RUN"; fi
 start=$(date +%s)
 # JAX_LOG_COMPILES: every compile and persistent-cache hit in the log (what the precompile saved)
 JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress \

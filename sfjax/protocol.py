@@ -179,8 +179,10 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"]:
             continue
-        if name == "libraries" and jax.default_backend() != "cpu":
-            compiling = precompile_transfers(preset)  # on a 2-core CPU it would only take cores from training
+        if compiling is None and name in ("libraries", "transfers") and jax.default_backend() != "cpu":
+            # during the libraries, or (resumed after them) the transfers' programs side by side;
+            # on a 2-core CPU it would only take cores from training
+            compiling = precompile_transfers(preset)
         if name == "transfers" and compiling is not None:
             compiling.join()
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")

@@ -32,6 +32,6 @@ tar -C "$RUN" --exclude=./state -czf - . | split -b 15M - "$OUT/protocol-paper.t
 tar -C "$CACHE" -czf /tmp/xla-cache.tgz . && [ "$(stat -c %s /tmp/xla-cache.tgz)" -lt 15000000 ] && cp /tmp/xla-cache.tgz "$OUT/"
 ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
-if [ "$left" -gt 40 ]; then
+if [ "${KERNELS:-1}" = 1 ] && [ "$left" -gt 40 ]; then  # KERNELS=0: no kernel count
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"
 fi

@@ -197,7 +197,9 @@ def run_phase(
     start = time.perf_counter()
     compile_s = 0.0
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
-    program = ahead.executable(chunk, state, weights) if first < n_chunks else None
+    # one device: an executable compiled ahead for this program, if any (sfjax.ahead); seeds sharded
+    # over devices: the jitted chunk, which follows the shardings its outputs come back with
+    program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
     with stop_requests() as stop:
         for i in range(first, n_chunks):
             state, metrics = program(state, weights)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call: the paper protocol on a GPU, resumed where an earlier call on the same warm
-# machine stopped, then the MJX step's kernel count. Wheels for mujoco/MJX come in .whl/.
+# machine stopped, then the MJX step's kernel count. Wheels for mujoco/MJX come in .whl/ (or $WHEELS).
 # Usage (on the GPU machine): SFJAX_COMMIT=<hash> experiments/gpu_protocol.sh OUT_DIR [SECONDS]
 # A carried runs/protocol-paper (an earlier call's archive, unpacked) resumes after its finished
 # phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the

@@ -41,8 +41,15 @@ def executable(fn: Any, *args) -> jax.stages.Compiled:
     program where there is one, else compiled now (through the persistent cache, if on)."""
     lowered = fn.lower(*args)
     with _LOCK:
+        if not _READY:  # nothing compiled ahead (the CPU's case): no program text to digest
+            return lowered.compile()
         ready = [c for tree, c in _READY.get(_digest(lowered), []) if tree == lowered.in_tree]
     return ready[0] if ready else lowered.compile()
+
+
+def run(fn: Any, *args):
+    """``fn(*args)`` by its ``executable``."""
+    return executable(fn, *args)(*args)
 
 
 def clear() -> None:

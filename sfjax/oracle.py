@@ -63,6 +63,6 @@ def add_best_skill_returns(metrics_by_agent: dict, library: Library, family: tas
         cfg = library.configs[agent]
         if cfg not in compiled:
             compiled[cfg] = skill_returns(make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks)))
-        per_skill = np.asarray(ahead.executable(compiled[cfg], params, keys, family)(params, keys, family))
+        per_skill = np.asarray(ahead.run(compiled[cfg], params, keys, family))
         metrics_by_agent[agent]["skill_returns"] = per_skill
         metrics_by_agent[agent]["best_skill_return"] = per_skill.max(1)

@@ -203,9 +203,8 @@ def run_phase(
     with stop_requests() as stop:
         for i in range(first, n_chunks):
             state, metrics = program(state, weights)
-            metrics = jax.device_get(metrics)
-            traces = [m.trace for m in metrics]
-            metrics = [m._replace(trace=None) for m in metrics]
+            traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
+            metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             if i == first:
                 compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
             done = (i + 1) * cfg.eval_every
@@ -227,6 +226,7 @@ def run_phase(
     if not shared:
         bar.close()
     wall = time.perf_counter() - start
+    traces = jax.device_get(traces)
     timing = {"wall_s": wall, "first_chunk_s": compile_s,
               "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9)}
     return state, [_as_metrics(h, cfg.eval_every, timing, t) for h, t in zip(history, traces)]

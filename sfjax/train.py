@@ -268,9 +268,9 @@ def _trace(phase: Phase, params: dict, obs, actions, last_obs, rewards, task) ->
     actions and rewards (T, variants, n), last_obs (variants, n, obs_dim), task (variants, n);
     params with leading axes (variants, seeds)."""
     steps_last = lambda x: jnp.moveaxis(x, 0, 2)  # (T, variants, n, ...) -> (variants, n, T, ...)
-    obs, actions, rewards = steps_last(obs), steps_last(actions), steps_last(rewards)
-    next_obs = jnp.concatenate([obs[:, :, 1:], last_obs[:, :, None]], axis=2)
+    states = jnp.concatenate([steps_last(obs), last_obs[:, :, None]], axis=2)  # (variants, n, T + 1, obs_dim)
     annotate = lambda params, *episode: phase.agent.annotate(params, phase.skill_mask, *episode)
     per_episode = jax.vmap(jax.vmap(annotate, in_axes=(None, 0, 0, 0, 0)))
-    predicted, skill = per_episode(jax.tree.map(lambda x: x[:, 0], params), task, obs, actions, next_obs)
-    return Trace(jnp.concatenate([obs, last_obs[:, :, None]], axis=2), rewards, predicted, skill)
+    predicted, skill = per_episode(jax.tree.map(lambda x: x[:, 0], params), task, states[:, :, :-1], steps_last(actions),
+                                   states[:, :, 1:])
+    return Trace(states, steps_last(rewards), predicted, skill)

@@ -180,7 +180,7 @@ def add_reward_prediction_errors(result: Transferred, library: Library, family: 
         c = result.configs[agent]
         if c not in compiled:
             compiled[c] = reward_prediction_errors(make_agent(c, ENV, library.tasks, tasks_lib.num_tasks(family)))
-        off, on = ahead.executable(compiled[c], p, keys, family, held_out)(p, keys, family, held_out)
+        off, on = ahead.run(compiled[c], p, keys, family, held_out)
         result.metrics[agent]["reward_prediction_nmse"] = np.asarray(off)
         result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
 

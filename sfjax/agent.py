@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from sfjax import losses, networks
+from sfjax import linalg, losses, networks
 from sfjax import tasks as tasks_lib
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -121,7 +121,7 @@ class Agent:
         task = transition.task
         a, b = stats
         a, b = a.at[task].add(jnp.outer(phi, phi)), b.at[task].add(phi * transition.reward)
-        w_task = jnp.linalg.solve(a[task] + self.cfg.ridge * jnp.eye(self.d), b[task])
+        w_task = linalg.spd_solve(a[task] + self.cfg.ridge * jnp.eye(self.d), b[task])
         return {**params, "w": params["w"].at[task].set(w_task)}, (a, b)
 
     def update(self, params: dict, target: dict, opt_state: optax.OptState, batch: Transition,

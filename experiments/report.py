@@ -3,10 +3,9 @@
 Usage: python experiments/report.py RESULTS_DIR
 A thin wrapper of ``sfjax.report`` (what ``python -m sfjax.run protocol`` writes as REPORT.md):
 writes figure4_*.png and summary.json into RESULTS_DIR and prints the claims table (and the w' study
-of experiments/w_study.py, where RESULTS_DIR/w-study/ holds one) as Markdown.
+runs of experiments/w_study.py that RESULTS_DIR/w-study/ holds) as Markdown.
 """
 
-import json
 import pathlib
 import sys
 
@@ -15,5 +14,4 @@ from sfjax import report
 if __name__ == "__main__":
     root = pathlib.Path(sys.argv[1])
     print(report.claims_table(report.write_summary(root)))
-    if (root / report.W_STUDY).exists():
-        print("\n" + report.w_study_table(json.loads((root / report.W_STUDY).read_text())["rows"]))
+    print(report.w_study_sections(root))

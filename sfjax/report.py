@@ -161,7 +161,17 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     return rows
 
 
-W_STUDY = pathlib.Path("w-study") / "w_study.json"  # experiments/w_study.py's output, under a results root
+W_STUDY = "w-study"  # experiments/w_study.py's outputs (w_study*.json, one a run), under a results root
+
+
+def w_study_sections(root: pathlib.Path) -> str:
+    """Every w' study run under root/w-study as a Markdown section, or ""."""
+    text = ""
+    for path in sorted((root / W_STUDY).glob("w_study*.json")):
+        study = json.loads(path.read_text())
+        text += (f"\n## How w' is fitted ({path.name}: {study['steps']} steps, evaluated every {study['eval_every']})\n\n"
+                 + w_study_table(study["rows"]) + "\n")
+    return text
 
 
 def w_study_table(rows: list[dict]) -> str:
@@ -180,9 +190,6 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
         commands = "<br>".join(f"`{c}`" for c in p["commands"])
         timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s |")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
-    if (root / W_STUDY).exists():
-        study = json.loads((root / W_STUDY).read_text())
-        text += (f"\n## How w' is fitted ({study['steps']} steps, evaluated every {study['eval_every']})\n\n"
-                 + w_study_table(study["rows"]) + "\n")
+    text += w_study_sections(root)
     (root / "REPORT.md").write_text(text)
     return text

@@ -93,3 +93,17 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert protocol.phase_steps(protocol.PRESETS[preset])["libraries"] > 0
     assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
     assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()
+
+
+def test_report_holds_every_w_study_run(tmp_path):
+    """Each experiments/w_study.py output under w-study/ (one file a run) becomes a section of its rows."""
+    row = dict(d=8, family="speed", setting="lstsq", agent="representation", final_return=[570.6, 128.4],
+               step_to_95=1800, nmse_on_policy=[0.072, 0.018])
+    (tmp_path / report.W_STUDY).mkdir()
+    for name, d in (("w_study.json", 8), ("w_study_d32.json", 32)):
+        (tmp_path / report.W_STUDY / name).write_text(json.dumps(dict(steps=10_000, eval_every=200, rows=[{**row, "d": d}])))
+    text = report.w_study_sections(tmp_path)
+    assert text.count("## How w' is fitted") == 2
+    assert "| 8 | speed | lstsq | representation | 570.6 ± 128.4 | 1800 | 0.072 ± 0.018 |" in text
+    assert "| 32 | speed | lstsq |" in text
+    assert report.w_study_sections(tmp_path / "absent") == ""

@@ -32,8 +32,10 @@ def commit() -> str:
 
 
 def command_line(args: list[str]) -> str:
-    """``python -m sfjax.run ARGS`` as a shell would take it."""
-    return shlex.join(["python", "-m", "sfjax.run", *args])
+    """``python -m sfjax.run ARGS``, or ``python SCRIPT ARGS`` where args[0] is a script (an
+    experiment's sys.argv), as a shell would take it."""
+    program = ["python"] if args and args[0].endswith(".py") else ["python", "-m", "sfjax.run"]
+    return shlex.join([*program, *args])
 
 
 def provenance(command: list[str] | None, configs: dict) -> dict:

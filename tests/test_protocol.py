@@ -107,3 +107,9 @@ def test_report_holds_every_w_study_run(tmp_path):
     assert "| 8 | speed | lstsq | representation | 570.6 ± 128.4 | 1800 | 0.072 ± 0.018 |" in text
     assert "| 32 | speed | lstsq |" in text
     assert report.w_study_sections(tmp_path / "absent") == ""
+
+
+def test_provenance_names_a_script_as_it_was_run():
+    """An experiment's sys.argv is recorded as ``python SCRIPT ...``, the CLI's arguments as ``python -m sfjax.run ...``."""
+    assert metrics.command_line(["experiments/w_study.py", "--library", "a b"]) == "python experiments/w_study.py --library 'a b'"
+    assert metrics.command_line(["library", "--d", "8"]) == "python -m sfjax.run library --d 8"

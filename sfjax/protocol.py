@@ -155,13 +155,25 @@ def _command(args: list[str]) -> str:
     return metrics.command_line(args)
 
 
+PHASE_FOLDERS = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}  # one run folder a phase
+
+
 def _compile_s(out: pathlib.Path, name: str) -> float:
     """The first chunk's time (compile plus one chunk) of the phase's program, from its metrics
     (every agent of a program records the same); 0 for the figures, which train nothing."""
-    folder = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}.get(name)
+    folder = PHASE_FOLDERS.get(name)
     if folder is None:
         return 0.0
     return float(next(iter(report.load_phase(out / folder).values()))["first_chunk_s"])
+
+
+def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
+    """The device and commit a phase ran on: its log entry's, or (a log written before entries kept
+    them) its run folder's provenance."""
+    if "device" in entry or name not in PHASE_FOLDERS:
+        return {k: entry.get(k, "not recorded") for k in ("device", "commit")}
+    prov = json.loads((out / PHASE_FOLDERS[name] / "metrics.json").read_text())["provenance"]
+    return {k: prov[k] for k in ("device", "commit")}
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None) -> str:
@@ -190,14 +202,15 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
         commands = run(preset, out, bar if progress else False)
-        log["phases"][name] = {"commands": commands, "wall_s": time.perf_counter() - start,
-                               "compile_s": _compile_s(out, name)}
+        wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
+        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": _compile_s(out, name),
+                               "device": where["device"], "commit": where["commit"]}
         log_path.write_text(json.dumps(log, indent=1))
     bar.close()
     prov = metrics.provenance(command, {})
     header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"
-              f"Command: `{prov['command']}`; commit `{prov['commit']}`; device {prov['device']} "
+              f"Written by `{prov['command']}` at commit `{prov['commit']}` on {prov['device']} "
               f"(matmul precision {prov['matmul_precision']}); "
               f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
               f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
-    return report.write_report(out, log["phases"], header)
+    return report.write_report(out, {name: {**p, **_where(out, name, p)} for name, p in log["phases"].items()}, header)

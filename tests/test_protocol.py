@@ -45,7 +45,7 @@ def test_report_rows_come_from_the_metrics(protocol_runs):
     text = (ref / "REPORT.md").read_text()
     summary = json.loads((ref / "summary.json").read_text())
     for phase in ("libraries", "transfers", "figures"):
-        assert re.search(rf"\| {phase} \| `python -m sfjax.run .*\| \d+ s \| \d+ s \|", text), phase
+        assert re.search(rf"\| {phase} \| `python -m sfjax.run .*\| \d+ s \| \d+ s \| cpu \| [^|]+ \|", text), phase
     rows = claims_of(text)[2:]
     assert len(rows) == len(summary) >= 40
     assert all(row.count("|") == 4 and row.split("|")[3].strip() for row in rows)
@@ -113,3 +113,15 @@ def test_provenance_names_a_script_as_it_was_run():
     """An experiment's sys.argv is recorded as ``python SCRIPT ...``, the CLI's arguments as ``python -m sfjax.run ...``."""
     assert metrics.command_line(["experiments/w_study.py", "--library", "a b"]) == "python experiments/w_study.py --library 'a b'"
     assert metrics.command_line(["library", "--d", "8"]) == "python -m sfjax.run library --d 8"
+
+
+def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
+    """Phases logged before the log kept device and commit (session 6's H100 libraries, resumed
+    elsewhere) report those of their run folder's provenance, not the resuming run's."""
+    from sfjax import protocol
+
+    (tmp_path / "library-d32").mkdir()
+    (tmp_path / "library-d32" / "metrics.json").write_text(json.dumps({"provenance": {"device": "H100", "commit": "abc"}}))
+    assert protocol._where(tmp_path, "libraries", {"wall_s": 1.0}) == {"device": "H100", "commit": "abc"}
+    assert protocol._where(tmp_path, "libraries", {"device": "cpu", "commit": "def"}) == {"device": "cpu", "commit": "def"}
+    assert protocol._where(tmp_path, "figures", {}) == {"device": "not recorded", "commit": "not recorded"}

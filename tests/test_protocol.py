@@ -1,6 +1,7 @@
 """The whole protocol as one command (tiny preset): every phase, REPORT.md from the metrics, resume."""
 
 import json
+import pathlib
 import re
 import subprocess
 import sys
@@ -125,3 +126,18 @@ def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     assert protocol._where(tmp_path, "libraries", {"wall_s": 1.0}) == {"device": "H100", "commit": "abc"}
     assert protocol._where(tmp_path, "libraries", {"device": "cpu", "commit": "def"}) == {"device": "cpu", "commit": "def"}
     assert protocol._where(tmp_path, "figures", {}) == {"device": "not recorded", "commit": "not recorded"}
+
+
+def test_compare_runs_flags_intervals_that_do_not_overlap(tmp_path, capsys):
+    """experiments/compare_runs.py: a pair overlaps when the means differ by at most the sum of the half-widths."""
+    import runpy
+
+    compare = runpy.run_path(str(pathlib.Path(__file__).parents[1] / "experiments" / "compare_runs.py"))
+    for name, values in (("a", {"x": "1.0 ± 0.5", "y": "1.0 ± 0.1", "n": "3000 (95% of final)"}),
+                         ("b", {"x": "1.9 ± 0.5", "y": "1.5 ± 0.1"})):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "summary.json").write_text(json.dumps(values))
+    compare["main"](tmp_path / "a", tmp_path / "b")
+    out = capsys.readouterr().out
+    assert "| x | 1 ± 0.5 | 1.9 ± 0.5 | yes |" in out and "| y | 1 ± 0.1 | 1.5 ± 0.1 | **no** |" in out
+    assert "1 of 2 pairs overlap" in out

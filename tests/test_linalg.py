@@ -30,6 +30,6 @@ def test_lstsq_fit_calls_no_lapack_on_the_cpu():
     stats = jax.vmap(lambda _: agent.init_w_stats())(jnp.arange(3))
     transition = Transition(jnp.zeros((3, 4)), jnp.zeros(3, jnp.int32), jnp.zeros((3, 4)), jnp.zeros(3, jnp.int32),
                             jnp.ones(3))
-    text = jax.jit(jax.vmap(agent.fit_w)).lower(params, stats, transition).as_text()
-    assert "lapack" not in text
-    assert "lapack" in jax.jit(jax.vmap(jnp.linalg.solve)).lower(jnp.ones((3, 6, 6)), jnp.ones((3, 6))).as_text()
+    cpu_text = lambda fn, *args: jax.jit(fn).trace(*args).lower(lowering_platforms=("cpu",)).as_text()
+    assert "lapack" not in cpu_text(jax.vmap(agent.fit_w), params, stats, transition)
+    assert "lapack" in cpu_text(jax.vmap(jnp.linalg.solve), jnp.ones((3, 6, 6)), jnp.ones((3, 6)))

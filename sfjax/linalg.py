@@ -27,7 +27,10 @@ def _cholesky_solve(a: jax.Array, b: jax.Array) -> jax.Array:
     low = jax.lax.fori_loop(0, d, column, jnp.zeros_like(a))
     # L y = b, then L^T x = y; entries not yet solved are zero, so each dot sums the solved ones
     y = jax.lax.fori_loop(0, d, lambda i, y: y.at[i].set((b[i] - low[i] @ y) / low[i, i]), jnp.zeros_like(b))
-    back = lambda k, x: x.at[d - 1 - k].set((y[d - 1 - k] - low[:, d - 1 - k] @ x) / low[d - 1 - k, d - 1 - k])
+    def back(k, x):  # row i = d - 1 - k, from the last up
+        i = d - 1 - k
+        return x.at[i].set((y[i] - low[:, i] @ x) / low[i, i])
+
     return jax.lax.fori_loop(0, d, back, jnp.zeros_like(b))
 
 

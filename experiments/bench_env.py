@@ -1,8 +1,8 @@
 """Benchmark (not a test): microseconds per action of the MJX Reacher at 1 and 40 vmapped envs.
 
-Prints our setting (RK4, iterations = 1, ls_iterations = 4) beside MuJoCo's default solver and
-Euler, each as the median of 5 timed scans of 200 actions, compile excluded; the real
-``reacher.step`` runs with each model.
+Prints our setting (RK4, the elbow limit solved in closed form) beside MJX's iterative solver
+(one Newton iteration, then MuJoCo's defaults) and Euler, each as the median of 5 timed scans of
+200 actions, compile excluded; the real ``reacher.step`` runs with each model and solver.
 Usage: python experiments/bench_env.py [--envs 1 40]
 """
 
@@ -14,10 +14,11 @@ import mujoco
 from sfjax import bench
 from sfjax.envs import reacher
 
-SETTINGS = {
-    "RK4, iterations=1, ls_iterations=4 (sfjax)": {},
-    "RK4, default solver": {"iterations": 100, "ls_iterations": 50},
-    "Euler, iterations=1, ls_iterations=4": {"integrator": mujoco.mjtIntegrator.mjINT_EULER},
+SETTINGS = {  # name: (MuJoCo options, reacher.step's solver)
+    "RK4, limit in closed form (sfjax)": ({}, "exact"),
+    "RK4, MJX solver, iterations=1, ls_iterations=4": ({}, "mjx"),
+    "RK4, MJX solver, MuJoCo's defaults": ({"iterations": 100, "ls_iterations": 50}, "mjx"),
+    "Euler, MJX solver, iterations=1": ({"integrator": mujoco.mjtIntegrator.mjINT_EULER}, "mjx"),
 }
 
 
@@ -27,9 +28,10 @@ def main():
     args = parser.parse_args()
     print(f"device: {jax.devices()[0].device_kind}; us per action (2 substeps)")
     print(f"{'setting':46s}" + "".join(f"{n:>10d} env" for n in args.envs))
-    for name, options in SETTINGS.items():
+    for name, (options, solver) in SETTINGS.items():
         model = reacher.make_model(**options)
-        print(f"{name:46s}" + "".join(f"{bench.env_step_us(n, model=model, repeats=5)[1]:13.0f} " for n in args.envs))
+        print(f"{name:46s}" + "".join(f"{bench.env_step_us(n, model=model, solver=solver, repeats=5)[1]:13.0f} "
+                                      for n in args.envs))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ reads the optimised HLO, and counts the kernels one action launches: every fusio
 around it, each attributed to the MJX stage its metadata's name stack names (kinematics and
 inertia, velocity dynamics, actuation, acceleration, constraint solver, integration, other).
 Prints one JSON line; on a GPU each counted op is one kernel launch.
-Usage: python experiments/count_kernels.py [--envs 10]
+Usage: python experiments/count_kernels.py [--envs 10] [--solver exact|mjx]
 """
 
 import argparse
@@ -34,7 +34,7 @@ def stage_of(line: str) -> str:
     found = re.findall(r"forward/(\w+)", name)
     if found and found[-1] in STAGES:
         return STAGES[found[-1]]
-    return "integration" if "rungekutta4" in name or "euler" in name else "other"
+    return "integration" if any(k in name for k in ("rungekutta4", "euler", "exact_step")) else "other"
 
 
 def computations(hlo: str) -> dict[str, list[str]]:
@@ -73,11 +73,12 @@ def count(comps: dict, name: str, kernels: collections.Counter, times: int, unkn
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", type=int, default=10)
+    parser.add_argument("--solver", choices=sorted(reacher.SOLVERS), default="exact")
     args = parser.parse_args()
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), args.envs))
 
     def run(states):
-        step = lambda s, a: (jax.vmap(reacher.step)(s, a), None)
+        step = lambda s, a: (jax.vmap(lambda s, a: reacher.step(s, a, solver=args.solver))(s, a), None)
         return jax.lax.scan(step, states, jnp.zeros((ACTIONS, args.envs), jnp.int32))[0]
 
     hlo = jax.jit(run).lower(states).compile().as_text()
@@ -86,7 +87,7 @@ def main():
     kernels, unknown = collections.Counter(), []
     count(comps, entry, kernels, 1, unknown)
     per_action = {stage: n / ACTIONS for stage, n in kernels.most_common()}
-    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs,
+    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver,
                       "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
                       "loops_of_unknown_trip_count_counted_once": unknown}))
 

@@ -2,7 +2,8 @@
 
 Prints one JSON line per part, in microseconds per iteration (one action of every vmapped agent):
 - env: the MJX Reacher step alone, vmapped over --seeds envs;
-- env-no-warmstart: the same with MuJoCo's solver warm start disabled;
+- env-mjx: the same with MJX's iterative solver (reacher.step's solver="mjx");
+- env-no-warmstart: MJX's solver with its warm start disabled;
 - env-unrolled: the two physics substeps unrolled instead of a fori_loop;
 - update: one gradient step of the representation agent alone (batch 32), vmapped over seeds;
 - chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench.
@@ -29,7 +30,7 @@ def no_warmstart_model():
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--parts", nargs="+", default=["env", "env-no-warmstart", "env-unrolled", "update", "chunk"])
+    parser.add_argument("--parts", nargs="+", default=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk"])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--reps", type=int, default=1000)
     args = parser.parse_args()
@@ -37,8 +38,10 @@ def main() -> None:
     for part in args.parts:
         if part == "env":
             c, us = bench.env_step_us(args.seeds, args.reps)
+        elif part == "env-mjx":
+            c, us = bench.env_step_us(args.seeds, args.reps, solver="mjx")
         elif part == "env-no-warmstart":
-            c, us = bench.env_step_us(args.seeds, args.reps, model=no_warmstart_model())
+            c, us = bench.env_step_us(args.seeds, args.reps, model=no_warmstart_model(), solver="mjx")
         elif part == "env-unrolled":
             c, us = bench.env_step_us(args.seeds, args.reps, unroll=True)
         elif part == "update":

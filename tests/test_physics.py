@@ -59,5 +59,7 @@ def test_one_action_lands_where_gymnasium_reacher_v5_lands(kind, gym_env):
     vel_error = np.abs(np.asarray(ours.data.qvel) - np.stack(vels))
     assert tip_error.max() < 1e-4, tip_error.max()
     assert np.percentile(vel_error, 99) < 2e-2 and vel_error.max() < 0.5, (np.percentile(vel_error, 99), vel_error.max())
+    # the closed-form limit solve is the default solver's minimiser: float32 round-off apart
+    assert tip_error.max() < 1e-6 and vel_error.max() < 1e-4, (tip_error.max(), vel_error.max())
     if kind is limit_states:  # the limit was met: the elbow velocity changed by the constraint
         assert np.mean(np.abs(np.stack(vels)[:, 1]) < np.abs(qvel[:, 1])) > 0.5

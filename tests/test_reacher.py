@@ -4,6 +4,7 @@ import mujoco
 import numpy as np
 
 from sfjax.envs import reacher
+from sfjax.envs.reacher import mjx
 
 N_STATES = 64
 
@@ -29,10 +30,17 @@ STEP = jax.jit(reacher.step)
 VSTEP = jax.jit(jax.vmap(reacher.step))
 
 
+def default_solver_model():
+    model = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
+    model.opt.iterations, model.opt.ls_iterations = 100, 50  # MuJoCo's defaults
+    return model
+
+
 def test_mjx_step_matches_native_mujoco():
+    """The default step (closed-form limit) against native mj_step with MuJoCo's default solver."""
     qpos, qvel, actions = random_states(0)
     out = VSTEP(jax.vmap(reacher.make_state)(jnp.asarray(qpos), jnp.asarray(qvel)), jnp.asarray(actions))
-    model = reacher.mj_model()
+    model = default_solver_model()
     for i in range(N_STATES):
         q, v = native_step(model, qpos[i], qvel[i], actions[i])
         # float32 MJX against float64 MuJoCo, after 2 RK4 substeps
@@ -42,9 +50,7 @@ def test_mjx_step_matches_native_mujoco():
 
 def test_cheap_solver_lands_where_default_solver_lands():
     """One action from the same state: our solver settings against Reacher-v5's defaults."""
-    ours = reacher.mj_model()
-    default = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
-    default.opt.iterations, default.opt.ls_iterations = 100, 50  # MuJoCo's defaults
+    ours, default = reacher.mj_model(), default_solver_model()
     qpos, qvel, actions = random_states(1)
     for i in range(N_STATES):
         q1, v1 = native_step(ours, qpos[i], qvel[i], actions[i])
@@ -52,6 +58,34 @@ def test_cheap_solver_lands_where_default_solver_lands():
         tip1, tip2 = (np.asarray(reacher.fingertip_from_obs(np.concatenate([q, [0, 0]]))) for q in (q1, q2))
         assert np.linalg.norm(tip1 - tip2) < 1e-5
         np.testing.assert_allclose(v1, v2, atol=1e-2)
+
+
+def test_exact_qacc_is_the_converged_solvers_acceleration():
+    """At the elbow limit the closed form gives what MJX's Newton solver gives run to convergence,
+    and away from it the unconstrained acceleration."""
+    n = 32
+    rng = np.random.default_rng(2)
+    side = rng.choice([-1.0, 1.0], n)
+    qpos = np.stack([rng.uniform(-np.pi, np.pi, n), side * rng.uniform(2.95, 3.05, n)], -1)
+    qvel = np.stack([rng.uniform(-20, 20, n), side * rng.uniform(-5, 20, n)], -1)
+    ctrl = rng.choice([-1.0, 0.0, 1.0], (n, 2))
+    converged = reacher.make_model(iterations=100, ls_iterations=50, tolerance=1e-12)
+
+    @jax.jit
+    @jax.vmap
+    def accelerations(q, v, u):
+        data = reacher.make_state(q, v).data.replace(ctrl=u)
+        data = mjx.forward(converged, data)
+        return data.qacc, reacher.exact_qacc(converged, data), data.qacc_smooth
+
+    solved, exact, smooth = accelerations(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
+                                          jnp.asarray(ctrl, jnp.float32))
+    limited = np.abs(qpos[:, 1]) > reacher.ELBOW_LIMIT
+    assert 0 < limited.sum() < n
+    # past the limit and not already leaving it fast enough, the limit's force moves the acceleration
+    assert np.mean(np.abs(np.asarray(solved - smooth))[limited].max(-1) > 1.0) > 0.5
+    np.testing.assert_allclose(exact, solved, rtol=1e-4, atol=1e-2)
+    np.testing.assert_array_equal(np.asarray(exact)[~limited], np.asarray(smooth)[~limited])
 
 
 def test_model_is_the_reacher_arm():

@@ -4,11 +4,15 @@ The model is gymnasium's Reacher-v5 arm (``reacher.xml`` beside this file) witho
 two links (0.1 m and 0.11 m to the fingertip), gear 200, damping 1, armature 1, RK4 at
 dt = 0.01, two physics substeps per action, elbow limited to +-3 rad.
 
-Solver: one Newton iteration with four line-search iterations instead of MuJoCo's default 100.
-The only constraint is the elbow limit, so one iteration converges: one action from the same
-state lands within 1e-5 m of the default solver's fingertip (``tests/test_reacher.py``) at a
-fraction of the cost (README, "Speed of the step"). Euler would be 5x cheaper but moves the
-fingertip by centimetres per action (``../shared/NOTES.md``), so we keep RK4.
+Constraint solve: the elbow limit is the model's only constraint, one row of MuJoCo's soft
+constraint model, so the Gauss problem MuJoCo's solvers iterate on has a closed-form minimiser
+(``exact_qacc``). The default step (``solver="exact"``) runs MJX's forward stages, solves that row
+in closed form and integrates with MuJoCo's RK4 tableau: it lands where native MuJoCo's default
+solver lands (``tests/test_physics.py``) and skips MJX's iterative solver, about half of an
+action's kernels on a GPU (``results/kernels/``). ``solver="mjx"`` steps with ``mjx.step`` and the
+model's solver options (one Newton iteration, four line searches in ``reacher.xml``), for probes
+and comparisons. Euler would be 5x cheaper but moves the fingertip by centimetres per action
+(``../shared/NOTES.md``), so we keep RK4.
 """
 
 from __future__ import annotations
@@ -117,16 +121,64 @@ def joint_velocity(obs: jax.Array) -> jax.Array:
     return obs[..., 2:4]
 
 
-def step(state: State, action: jax.Array, model: mjx.Model | None = None, unroll: int | bool = False) -> State:
+def exact_qacc(model: mjx.Model, data: mjx.Data) -> jax.Array:
+    """The constrained acceleration for a model whose only constraint is one joint-limit row.
+
+    MuJoCo's solvers minimise 0.5 (a - a0)' M (a - a0) + 0.5 D min(J a - aref, 0)^2 over a, where a0
+    is the unconstrained acceleration. With one row the minimiser is a = a0 + M^-1 J' f with the
+    force f = D max(aref - J a0, 0) / (1 + D J M^-1 J'); an inactive row has J = 0 and aref = 0.
+    """
+    impl = data._impl  # MJX keeps the constraint rows and the mass matrix's factor here
+    j, inv_r, aref = impl.efc_J[0], impl.efc_D[0], impl.efc_aref[0]
+    minv_jt = jax.scipy.linalg.cho_solve((impl.qLD, False), j)
+    force = inv_r * jnp.maximum(aref - j @ data.qacc_smooth, 0.0) / (1.0 + inv_r * (j @ minv_jt))
+    return data.qacc_smooth + minv_jt * force
+
+
+def _forward(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``mjx.forward`` with the constraint solved by ``exact_qacc`` instead of MJX's solver."""
+    with jax.named_scope("forward"):  # MJX's scope names, by which count_kernels.py splits an action
+        for stage in (mjx.fwd_position, mjx.fwd_velocity, mjx.fwd_actuation, mjx.fwd_acceleration):
+            data = stage(model, data)
+        with jax.named_scope("solve"):
+            return data.replace(qacc=exact_qacc(model, data))
+
+
+@jax.named_scope("exact_step")
+def exact_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """One RK4 step of ``model.opt.timestep``, MuJoCo's tableau, every stage through ``_forward``.
+
+    The Reacher's joints are hinges, so positions integrate as plain sums of velocities.
+    """
+    dt, q0, v0 = model.opt.timestep, data.qpos, data.qvel
+    velocities, accelerations, stage = [], [], data
+    for a in (0.0, 0.5, 0.5, 1.0):  # the stage's offset along the previous stage's slope
+        if velocities:
+            stage = stage.replace(qpos=q0 + a * dt * velocities[-1], qvel=v0 + a * dt * accelerations[-1])
+        stage = _forward(model, stage)
+        velocities.append(stage.qvel)
+        accelerations.append(stage.qacc)
+    weights = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+    qvel = v0 + dt * sum(w * a for w, a in zip(weights, accelerations))
+    qpos = q0 + dt * sum(w * v for w, v in zip(weights, velocities))
+    return stage.replace(qpos=qpos, qvel=qvel, time=data.time + dt)
+
+
+SOLVERS = {"exact": exact_step, "mjx": mjx.step}
+
+
+def step(state: State, action: jax.Array, model: mjx.Model | None = None, solver: str = "exact",
+         unroll: int | bool = False) -> State:
     """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS physics steps.
 
-    ``model`` (default: ours, closed over as a constant) and ``unroll`` let probes time the real
-    step under other settings.
+    ``model`` (default: ours, closed over as a constant), ``solver`` (a key of SOLVERS) and
+    ``unroll`` let probes time the real step under other settings.
     """
     model = mjx_model() if model is None else model
+    substep = SOLVERS[solver]
     data = state.data.replace(ctrl=jnp.asarray(ACTIONS)[action])
     # a loop rather than an unrolled pair: half the code for XLA to compile
-    data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: mjx.step(model, d), data, unroll=unroll)
+    data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: substep(model, d), data, unroll=unroll)
     return State(data=data, obs=observe(data.qpos, data.qvel))
 
 

@@ -2,19 +2,21 @@
 # One device call: the env step's closed-form limit solve against MJX's iterative solver, on the
 # same card in the same call, then the library rate of this tree and of an older one.
 # Usage (on the GPU machine): OLD=<folder holding an older sfjax/> experiments/gpu_solver_bench.sh OUT_DIR
+# PARTS (default "env kernels library") and ENVS (default "10 1000") pick what runs, in that order.
 # Wheels for mujoco/MJX come in .whl/ (or $WHEELS). Every measurement is one JSON line in
 # OUT/solver-bench.jsonl, written as it finishes, so a call cut short keeps what it measured.
 set -uo pipefail
 OUT=${1:?output folder}; mkdir -p "$OUT"
 WHEELS=${WHEELS:-.whl}
 [ -d /tmp/site/mujoco ] || pip install -q --no-index --no-deps --target /tmp/site "$WHEELS"/*.whl 2>/dev/null
-export PYTHONUNBUFFERED=1 COMMIT=${SFJAX_COMMIT:-unknown}
+export PYTHONUNBUFFERED=1 COMMIT=${SFJAX_COMMIT:-unknown} ENVS=${ENVS:-10 1000}
+PARTS=${PARTS:-env kernels library}
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 LOG="$OUT/solver-bench.jsonl"
 env_rows='
 import json, os
 from sfjax import bench
-for envs in (10, 1000):
+for envs in map(int, os.environ["ENVS"].split()):
     for solver in ("exact", "mjx"):
         compile_s, us = bench.env_step_us(envs, repeats=5, solver=solver)
         print(json.dumps({"row": "env step", "solver": solver, "envs": envs, "us_per_action": us,
@@ -29,9 +31,10 @@ print(json.dumps({"row": "library", "tree": os.environ["TREE"], "seeds": seeds, 
                   "agent_steps_per_s": rate, "compile_s": compile_s}))
 '
 quiet() { grep --line-buffered -v -i warp | tee -a "$LOG"; }
-PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$env_rows" 2>&1 | quiet
-PYTHONPATH=/tmp/site:$PWD timeout 60 python experiments/count_kernels.py --envs 10 --solver exact 2>&1 | quiet
-for seeds_steps in "1000 3000" "10 5000"; do
+has() { [[ " $PARTS " == *" $1 "* ]]; }
+has env && PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$env_rows" 2>&1 | quiet
+has kernels && PYTHONPATH=/tmp/site:$PWD timeout 60 python experiments/count_kernels.py --envs 10 --solver exact 2>&1 | quiet
+has library && for seeds_steps in "1000 3000" "10 5000"; do
   TREE="$COMMIT" PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet
   [ -n "${OLD:-}" ] && TREE="old: $OLD" PYTHONPATH=/tmp/site:$OLD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet
 done

@@ -2,6 +2,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 
 from sfjax.envs import reacher
 from sfjax.envs.reacher import mjx
@@ -86,6 +87,15 @@ def test_exact_qacc_is_the_converged_solvers_acceleration():
     assert np.mean(np.abs(np.asarray(solved - smooth))[limited].max(-1) > 1.0) > 0.5
     np.testing.assert_allclose(exact, solved, rtol=1e-4, atol=1e-2)
     np.testing.assert_array_equal(np.asarray(exact)[~limited], np.asarray(smooth)[~limited])
+
+
+def test_exact_step_refuses_a_model_of_more_constraint_rows():
+    model = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
+    model.jnt_limited[0], model.jnt_range[0] = 1, [-3.0, 3.0]  # a shoulder limit: two rows
+    two_rows = mjx.put_model(model)
+    state = reacher.make_state(jnp.zeros(2), jnp.zeros(2))
+    with pytest.raises(ValueError, match="2 rows"):
+        reacher.step(state.replace(data=mjx.make_data(two_rows)), jnp.int32(0), model=two_rows)
 
 
 def test_model_is_the_reacher_arm():

@@ -129,6 +129,9 @@ def exact_qacc(model: mjx.Model, data: mjx.Data) -> jax.Array:
     force f = D max(aref - J a0, 0) / (1 + D J M^-1 J'); an inactive row has J = 0 and aref = 0.
     """
     impl = data._impl  # MJX keeps the constraint rows and the mass matrix's factor here
+    if impl.efc_J.shape[0] != 1 or mjx.is_sparse(model):
+        raise ValueError(f"exact_qacc solves one constraint row with a dense mass matrix; this model has "
+                         f"{impl.efc_J.shape[0]} rows (step with solver='mjx')")
     j, inv_r, aref = impl.efc_J[0], impl.efc_D[0], impl.efc_aref[0]
     minv_jt = jax.scipy.linalg.cho_solve((impl.qLD, False), j)
     force = inv_r * jnp.maximum(aref - j @ data.qacc_smooth, 0.0) / (1.0 + inv_r * (j @ minv_jt))

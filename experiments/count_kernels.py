@@ -11,6 +11,7 @@ Usage: python experiments/count_kernels.py [--envs 10] [--solver exact|mjx]
 
 import argparse
 import collections
+import functools
 import json
 import re
 
@@ -78,7 +79,7 @@ def main():
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), args.envs))
 
     def run(states):
-        step = lambda s, a: (jax.vmap(lambda s, a: reacher.step(s, a, solver=args.solver))(s, a), None)
+        step = lambda s, a: (jax.vmap(functools.partial(reacher.step, solver=args.solver))(s, a), None)
         return jax.lax.scan(step, states, jnp.zeros((ACTIONS, args.envs), jnp.int32))[0]
 
     hlo = jax.jit(run).lower(states).compile().as_text()

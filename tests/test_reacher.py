@@ -32,9 +32,7 @@ VSTEP = jax.jit(jax.vmap(reacher.step))
 
 
 def default_solver_model():
-    model = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
-    model.opt.iterations, model.opt.ls_iterations = 100, 50  # MuJoCo's defaults
-    return model
+    return reacher.native_model(iterations=100, ls_iterations=50)  # MuJoCo's defaults
 
 
 def test_mjx_step_matches_native_mujoco():
@@ -90,7 +88,7 @@ def test_exact_qacc_is_the_converged_solvers_acceleration():
 
 
 def test_exact_step_refuses_a_model_of_more_constraint_rows():
-    model = mujoco.MjModel.from_xml_path(str(reacher.XML_PATH))
+    model = reacher.native_model()
     model.jnt_limited[0], model.jnt_range[0] = 1, [-3.0, 3.0]  # a shoulder limit: two rows
     two_rows = mjx.put_model(model)
     state = reacher.make_state(jnp.zeros(2), jnp.zeros(2))

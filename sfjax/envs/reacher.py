@@ -57,20 +57,25 @@ class State:
     obs: jax.Array  # [theta1 wrapped to [-pi, pi), theta2, dtheta1 / 10, dtheta2 / 10]
 
 
+def native_model(**options) -> mujoco.MjModel:
+    """A fresh native MuJoCo model with ``opt`` fields overridden (``iterations=100``, ...)."""
+    model = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    for name, value in options.items():
+        setattr(model.opt, name, value)
+    return model
+
+
 @functools.cache
 def mj_model() -> mujoco.MjModel:
     """The native MuJoCo model (for reference loops and tests)."""
-    return mujoco.MjModel.from_xml_path(str(XML_PATH))
+    return native_model()
 
 
 def make_model(**options) -> mjx.Model:
     """The MJX model with MuJoCo ``opt`` fields overridden (``iterations=100``, ...), for probes."""
-    model = mujoco.MjModel.from_xml_path(str(XML_PATH))
-    for name, value in options.items():
-        setattr(model.opt, name, value)
     # Built outside any trace: a cached model must hold concrete arrays, not a jit's tracers.
     with jax.ensure_compile_time_eval():
-        return mjx.put_model(model)
+        return mjx.put_model(native_model(**options))
 
 
 @functools.cache

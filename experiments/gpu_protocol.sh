@@ -28,8 +28,9 @@ echo "protocol: exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/protocol.l
 grep --line-buffered -v -i warp "$OUT/protocol.log" | tail -n 5
 ls "$RUN"/state/* 2>/dev/null | tail -n 4
 # the device tool returns files of at most 16 MiB: the archive in parts (cat them to unpack)
-# parameters stay behind (52 MB a d = 32 transfer; PARAMS=1 keeps them, for a resume on a fresh machine)
-if [ "${PARAMS:-0}" = 1 ]; then skip=(); else skip=(--exclude='./transfer-*/params' --exclude='./library-*/library'); fi
+# the libraries' parameters come back (19 MB: a resume on a fresh machine, the w' study's d = 32 library);
+# the transfers' stay behind (52 MB a d = 32 transfer; PARAMS=1 brings them too)
+if [ "${PARAMS:-0}" = 1 ]; then skip=(); else skip=(--exclude='./transfer-*/params'); fi
 tar -C "$RUN" --exclude=./state "${skip[@]}" -czf - . | split -b 15M - "$OUT/protocol-paper.tgz."
 tar -C "$CACHE" -czf /tmp/xla-cache.tgz . && [ "$(stat -c %s /tmp/xla-cache.tgz)" -lt 15000000 ] && cp /tmp/xla-cache.tgz "$OUT/"
 ls -la "$OUT"

@@ -44,7 +44,8 @@ PRESETS = {
     "paper": Preset(config.PRESET_SEEDS["paper"], config.PRESETS["paper"], config.TRANSFER_STEPS["paper"]),
     "quick": Preset(config.PRESET_SEEDS["quick"], config.PRESETS["quick"], config.TRANSFER_STEPS["quick"]),
     # every phase end to end in a few minutes of a 2-core CPU, for tests: numbers mean nothing
-    "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000), 2_000),
+    "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000,
+                           hidden=16, aux_hidden=8, batch_size=8, eval_episodes=1), 2_000),
 }
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
 FAMILIES = ("goal", "speed")

@@ -3,24 +3,31 @@
 import json
 import pathlib
 import re
+import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from sfjax import metrics, report
+from sfjax import metrics, protocol, report
 
 CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def protocol_runs(tmp_path_factory, child_env, killed_once):
-    """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed."""
+    """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed. The killed
+    run starts from the reference's finished libraries, as a kill after that phase leaves them
+    (training them again would cost a third of the fixture and test nothing more)."""
     root = tmp_path_factory.mktemp("protocol")
     ref, killed = root / "ref", root / "killed"
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
-    killed_once(CMD + ["--out", str(killed)], killed / "state" / "transfers" / "1")
+    for d in protocol.LIBRARIES:
+        shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}", ignore=shutil.ignore_patterns("figures"))
+    log = json.loads((ref / protocol.LOG).read_text())
+    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": {"libraries": log["phases"]["libraries"]}}))
+    killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
     return ref, killed
@@ -82,7 +89,6 @@ def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys
 def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatch):
     """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
     sets no step count of its own, which once broke the progress bar before any phase ran."""
-    from sfjax import protocol
 
     ran = []
     stub = lambda name: lambda p, out, progress: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
@@ -119,7 +125,6 @@ def test_provenance_names_a_script_as_it_was_run():
 def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device and commit (session 6's H100 libraries, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""
-    from sfjax import protocol
 
     (tmp_path / "library-d32").mkdir()
     (tmp_path / "library-d32" / "metrics.json").write_text(json.dumps({"provenance": {"device": "H100", "commit": "abc"}}))

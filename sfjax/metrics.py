@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import importlib.metadata
 import json
 import os
@@ -31,6 +32,15 @@ def commit() -> str:
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 
+def source_digest(package: pathlib.Path = pathlib.Path(__file__).parent) -> str:
+    """A digest of the package's Python sources (paths and contents): names the code that ran
+    where the commit cannot, as on a copied tree whose git metadata lags."""
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:12]
+
+
 def command_line(args: list[str]) -> str:
     """``python -m sfjax.run ARGS``, or ``python SCRIPT ARGS`` where args[0] is a script (an
     experiment's sys.argv), as a shell would take it."""
@@ -39,7 +49,8 @@ def command_line(args: list[str]) -> str:
 
 
 def provenance(command: list[str] | None, configs: dict) -> dict:
-    """What produced a run: the command line, the commit, package versions, the device, the configs."""
+    """What produced a run: the command line, the commit and the sources' digest, package versions,
+    the device, the configs."""
     import jax
 
     def version(package):
@@ -49,7 +60,7 @@ def provenance(command: list[str] | None, configs: dict) -> dict:
             return "unknown"
 
     return {"command": command_line(command) if command is not None else "python API",
-            "commit": commit(), "versions": {p: version(p) for p in PACKAGES},
+            "commit": commit(), "source": source_digest(), "versions": {p: version(p) for p in PACKAGES},
             "device": jax.devices()[0].device_kind,
             "matmul_precision": jax.config.jax_default_matmul_precision or "default",
             "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}

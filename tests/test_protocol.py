@@ -122,6 +122,23 @@ def test_provenance_names_a_script_as_it_was_run():
     assert metrics.command_line(["library", "--d", "8"]) == "python -m sfjax.run library --d 8"
 
 
+def test_source_digest_changes_with_the_code_alone(tmp_path):
+    """Provenance's digest of the sources: another file's contents or name change it, files that
+    are not Python sources do not."""
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "sub" / "b.py").write_text("y = 2\n")
+    first = metrics.source_digest(tmp_path)
+    (tmp_path / "notes.txt").write_text("not code")
+    assert metrics.source_digest(tmp_path) == first
+    (tmp_path / "sub" / "b.py").write_text("y = 3\n")
+    assert metrics.source_digest(tmp_path) != first
+    (tmp_path / "sub" / "b.py").write_text("y = 2\n")
+    assert metrics.source_digest(tmp_path) == first
+    (tmp_path / "sub" / "b.py").rename(tmp_path / "sub" / "c.py")
+    assert metrics.source_digest(tmp_path) != first
+
+
 def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device and commit (session 6's H100 libraries, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, networks, run, show, tasks, transfer
+from sfjax import checkpoints, metrics, networks, run, show, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -189,6 +189,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     provenance = result["provenance"]
     assert provenance["command"].startswith("python -m sfjax.run transfer --family speed")
     assert provenance["versions"]["mujoco-mjx"] != "unknown" and provenance["device"]
+    assert provenance["source"] == metrics.source_digest()
     assert provenance["configs"]["reward fine-tuned"]["train"] == "finetune"
     assert provenance["configs"]["reward"]["features"] == "reward"
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()

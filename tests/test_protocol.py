@@ -19,7 +19,7 @@ CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-
 def protocol_runs(tmp_path_factory, child_env, killed_once):
     """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed. The killed
     run starts from the reference's finished libraries, as a kill after that phase leaves them
-    (training them again would cost a third of the fixture and test nothing more)."""
+    (training them again would test nothing more)."""
     root = tmp_path_factory.mktemp("protocol")
     ref, killed = root / "ref", root / "killed"
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
@@ -89,7 +89,6 @@ def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys
 def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatch):
     """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
     sets no step count of its own, which once broke the progress bar before any phase ran."""
-
     ran = []
     stub = lambda name: lambda p, out, progress: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
@@ -142,7 +141,6 @@ def test_source_digest_changes_with_the_code_alone(tmp_path):
 def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device and commit (session 6's H100 libraries, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""
-
     (tmp_path / "library-d32").mkdir()
     (tmp_path / "library-d32" / "metrics.json").write_text(json.dumps({"provenance": {"device": "H100", "commit": "abc"}}))
     assert protocol._where(tmp_path, "libraries", {"wall_s": 1.0}) == {"device": "H100", "commit": "abc"}

@@ -30,7 +30,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Spec, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
+from sfjax.transfer import Spec, common_families, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,12 +98,15 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     """Compile the transfers phase's programs in a thread (``sfjax.ahead``) while the libraries
     train: their shapes follow from the configs alone. The compiles run side
     by side (XLA releases the GIL; a GPU machine has the cores)."""
-    libraries = library_shapes(preset)
-    groups, _ = program_groups([spec for spec, _ in transfer_specs(preset, libraries)])
+    specs = [spec for spec, _ in transfer_specs(preset, library_shapes(preset))]
+    groups, _ = program_groups(specs)
     jobs = [lambda: runner.precompile(groups, preset.seeds), *reward_prediction_error_compiles(groups, preset.seeds)]
-    for library in libraries.values():
-        for family in FAMILIES:  # of other shapes (goal tasks hold a goal, speed tasks none)
-            jobs += oracle.compiles(library, tasks_lib.family(family))
+    shapes = set()
+    for spec, family in zip(specs, common_families(specs)):  # families of one shape share the compiles
+        kind = (spec.library.d, tuple(np.shape(x) for x in jax.tree.leaves(family)))
+        if kind not in shapes:
+            shapes.add(kind)
+            jobs += oracle.compiles(spec.library, family)
 
     def compile_all():
         with ThreadPoolExecutor(COMPILE_THREADS) as pool:

@@ -89,15 +89,22 @@ def weighted_sum(terms: Sequence[tuple[float, Task]]) -> Task:
     )
 
 
+def with_goal_terms(tasks: Task, g: int) -> Task:
+    """``tasks`` (one task or a family) with g goal terms, the added ones of zero weight: the same
+    rewards (to float32 rounding: XLA may sum the terms in another order), in the shape of families
+    with more goal terms, so that their programs are one."""
+    extra = g - tasks.num_goal_terms
+    if extra < 0:
+        raise ValueError(f"tasks with {tasks.num_goal_terms} goal terms cannot have {g}")
+    lead = [(0, 0)] * (tasks.goal_weight.ndim - 1)
+    return Task(jnp.pad(tasks.goal_weight, [*lead, (0, extra)]), jnp.pad(tasks.goal, [*lead, (0, extra), (0, 0)]),
+                tasks.speed)
+
+
 def stack(tasks: Sequence[Task]) -> Task:
     """A family: tasks stacked on a leading axis, goal terms padded with zero weight."""
     g = max(t.num_goal_terms for t in tasks)
-
-    def pad(t: Task) -> Task:
-        extra = g - t.num_goal_terms
-        return Task(jnp.pad(t.goal_weight, (0, extra)), jnp.pad(t.goal, ((0, extra), (0, 0))), t.speed)
-
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *[pad(t) for t in tasks])
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *[with_goal_terms(t, g) for t in tasks])
 
 
 def _ring(radius: float, n: int, offset_deg: float) -> list[Task]:

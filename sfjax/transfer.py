@@ -67,12 +67,19 @@ class Spec:
     options: dict
 
 
+def common_families(specs: list[Spec]) -> list[tasks_lib.Task]:
+    """Each spec's family with as many goal terms as the program's most (the same rewards): goal
+    and speed families then have one shape, so their agents share groups and compiled measures."""
+    g = max(spec.family.num_goal_terms for spec in specs)
+    return [tasks_lib.with_goal_terms(spec.family, g) for spec in specs]
+
+
 def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict]]:
     """Every spec's groups in one program (transfers that differ by their tasks only share a
-    group) and each spec's transfer configs."""
+    group: their families are brought to one number of goal terms) and each spec's transfer configs."""
     groups, configs = [], []
-    for spec in specs:
-        mine, cfgs = transfer_groups(spec.library, spec.family, **spec.options)
+    for spec, family in zip(specs, common_families(specs)):
+        mine, cfgs = transfer_groups(spec.library, family, **spec.options)
         groups += [dataclasses.replace(g, names=[spec.prefix + n for n in g.names]) for g in mine]
         configs.append(cfgs)
     return runner.merge_groups(groups), configs
@@ -91,12 +98,12 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
                                            first_seed=first.first_seed)
     results, nmse_fns, oracle_fns = [], {}, {}
-    for spec, cfgs in zip(specs, configs):
+    for spec, cfgs, family in zip(specs, configs, common_families(specs)):
         mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
         result = Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent))
         if measure:
-            add_reward_prediction_errors(result, spec.library, spec.family, nmse_fns)
-            oracle.add_best_skill_returns(result.metrics, spec.library, spec.family, oracle_fns)
+            add_reward_prediction_errors(result, spec.library, family, nmse_fns)
+            oracle.add_best_skill_returns(result.metrics, spec.library, family, oracle_fns)
         results.append(result)
     return results
 

@@ -111,3 +111,15 @@ def test_task_json_round_trip_keeps_every_shape(name):
     for a, b in zip(jax.tree.leaves(fam), jax.tree.leaves(back)):
         assert np.shape(a) == np.shape(b)
         np.testing.assert_array_equal(a, b)
+
+
+def test_added_goal_terms_of_zero_weight_keep_every_reward_to_float32_rounding():
+    obs = jax.random.uniform(jax.random.key(0), (256, 4), minval=-3.0, maxval=3.0)
+    for name in ("goal", "speed", "library"):
+        family = tasks.family(name)
+        padded = tasks.with_goal_terms(family, family.num_goal_terms + 2)
+        assert padded.num_goal_terms == family.num_goal_terms + 2
+        rewards = lambda f: np.asarray(jax.vmap(lambda o: tasks.rewards(f, o, ENV))(obs))
+        np.testing.assert_allclose(rewards(padded), rewards(family), rtol=3e-7, atol=1e-7)  # a few ulps
+    with pytest.raises(ValueError, match="goal terms"):
+        tasks.with_goal_terms(tasks.family("goal"), 0)

@@ -281,3 +281,20 @@ def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
                          (["--set", "w_fit=lstsq"], "--w-fit"), (["--set", "colour=red"], "no such config field")):
         assert run.main(["transfer", "--family", "goal", "--library", library_dir, *bad]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_goal_and_speed_transfers_of_a_library_share_their_groups():
+    """Goal tasks hold a goal term and speed tasks none: brought to one shape, the two transfers'
+    agents of one config run as one group; only the learners from scratch (each on its own
+    family) stay apart."""
+    from sfjax import protocol
+
+    preset = protocol.PRESETS["tiny"]
+    specs = [spec for spec, _ in protocol.transfer_specs(preset, protocol.library_shapes(preset))]
+    groups, _ = transfer.program_groups(specs)
+    for g in groups:
+        families = {n.split("-")[0] for n in g.names}
+        assert len(families) == 1 if g.names[0].endswith(transfer.SCRATCH) else families == {"goal", "speed"}
+    assert sum(g.names[0].endswith(transfer.SCRATCH) for g in groups) == len(specs)
+    alone = [n for s in specs for g in transfer.program_groups([s])[0] for n in g.names]
+    assert sorted(n for g in groups for n in g.names) == sorted(alone)  # every agent, once

@@ -119,12 +119,16 @@ def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], 
 
 def merge_groups(groups: Sequence[Group]) -> list[Group]:
     """Groups that differ by their tasks only (one config, the same skills, skill mask and start
-    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library."""
+    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library, or
+    their learners from scratch, whose "library" is their own family: learnt features use only
+    its size, reward features its rewards."""
     digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
+    shapes = lambda tree: tuple(np.shape(x) for x in jax.tree.leaves(tree))
     by_key: dict = {}
     for g in groups:
-        key = (g.phase.agent.cfg, digest(g.phase.agent.library), digest(g.phase.skill_mask), g.params is None,
-               jax.tree.map(np.shape, g.phase.family))
+        agent = g.phase.agent
+        skills = digest(agent.library) if agent.cfg.features == "reward" else shapes(agent.library)
+        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, shapes(g.phase.family))
         by_key.setdefault(key, []).append(g)
     cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
     return [gs[0] if len(gs) == 1 else

@@ -91,6 +91,22 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     assert not np.allclose(both["episode_return"][0], both["episode_return"][1])  # other rewards, other returns
 
 
+def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewards():
+    """Learnt features use a library's size alone, so learners of two libraries of one shape (say
+    the learners from scratch of two families) merge; reward features are those rewards, so
+    reward-feature agents of two libraries stay apart."""
+    other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
+    apart = lambda cfg: [runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, lib, lib, identity_mask(2)),
+                                                 suffix=suffix)[0] for lib, suffix in ((LIB, ""), (other, " (other)"))]
+    assert len(runner.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
+    (merged,) = runner.merge_groups(apart(CFG))
+    _, (both,) = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
+    for v, g in enumerate(apart(CFG)):
+        _, (alone,) = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
+        np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
+        np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
+
+
 def test_a_shared_progress_bar_advances_by_each_phase():
     import io
 

@@ -285,16 +285,15 @@ def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
 
 def test_goal_and_speed_transfers_of_a_library_share_their_groups():
     """Goal tasks hold a goal term and speed tasks none: brought to one shape, the two transfers'
-    agents of one config run as one group; only the learners from scratch (each on its own
-    family) stay apart."""
+    agents of one config run as one group, the learners from scratch (learnt features, each on
+    its own family) too."""
     from sfjax import protocol
 
     preset = protocol.PRESETS["tiny"]
     specs = [spec for spec, _ in protocol.transfer_specs(preset, protocol.library_shapes(preset))]
     groups, _ = transfer.program_groups(specs)
     for g in groups:
-        families = {n.split("-")[0] for n in g.names}
-        assert len(families) == 1 if g.names[0].endswith(transfer.SCRATCH) else families == {"goal", "speed"}
-    assert sum(g.names[0].endswith(transfer.SCRATCH) for g in groups) == len(specs)
+        assert {n.split("-")[0] for n in g.names} == {"goal", "speed"}, g.names
+    assert sum(g.names[0].endswith(transfer.SCRATCH) for g in groups) == len(specs) // len(protocol.FAMILIES)
     alone = [n for s in specs for g in transfer.program_groups([s])[0] for n in g.names]
     assert sorted(n for g in groups for n in g.names) == sorted(alone)  # every agent, once

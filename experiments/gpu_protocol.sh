@@ -5,6 +5,7 @@
 # A carried runs/protocol-paper (an earlier call's archive, unpacked) resumes after its finished
 # phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the
 # cache it leaves, so a later call on a fresh machine of the same card compiles nothing again.
+# PROTOCOL_ARGS: more options of the protocol command (say --no-compile-ahead).
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
 # the call needs a minute beyond it. Run folders come back as one archive in 15 MB parts (orbax folders nest
 # deeper than the device tool returns).
@@ -22,7 +23,7 @@ CACHE=$HOME/.cache/sfjax/xla
 if [ -f runs/protocol-paper.tgz.aa ] && [ ! -d "$RUN" ]; then mkdir -p "$RUN" && cat runs/protocol-paper.tgz.* | tar -xzf - -C "$RUN"; fi
 start=$(date +%s)
 # JAX_LOG_COMPILES: every compile and persistent-cache hit in the log (what the precompile saved)
-JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress \
+JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress ${PROTOCOL_ARGS:-} \
   > "$OUT/protocol.log" 2>&1
 echo "protocol: exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/protocol.log"
 grep --line-buffered -v -i warp "$OUT/protocol.log" | tail -n 5

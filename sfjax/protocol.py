@@ -180,8 +180,12 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
     return {k: prov[k] for k in ("device", "commit")}
 
 
-def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None) -> str:
-    """Run every phase not yet finished under ``out``, then write out/REPORT.md; returns its text."""
+def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None,
+                 compile_ahead: bool = True) -> str:
+    """Run every phase not yet finished under ``out``, then write out/REPORT.md; returns its text.
+    ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
+    train (off where the host's cores are better spent on the libraries, say when the transfers
+    will run elsewhere)."""
     preset = PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / LOG
@@ -195,7 +199,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"]:
             continue
-        if compiling is None and name in ("libraries", "transfers") and jax.default_backend() != "cpu":
+        if compile_ahead and compiling is None and name in ("libraries", "transfers") and jax.default_backend() != "cpu":
             # during the libraries, or (resumed after them) the transfers' programs side by side;
             # on a 2-core CPU it would only take cores from training
             compiling = precompile_transfers(preset)

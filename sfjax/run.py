@@ -134,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--resume", action="store_true",
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
     proto.add_argument("--no-progress", action="store_true", help="no progress bar")
+    proto.add_argument("--no-compile-ahead", action="store_true",
+                       help="on a GPU, do not compile the transfers' programs beside the libraries' training")
 
     show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")
     show.add_argument("--library", type=pathlib.Path,
@@ -287,7 +289,8 @@ def protocol_command(args) -> None:
     from sfjax.protocol import run_protocol
 
     start = time.perf_counter()
-    run_protocol(args.preset, out, progress=not args.no_progress, command=args.argv)
+    run_protocol(args.preset, out, progress=not args.no_progress, command=args.argv,
+                 compile_ahead=not args.no_compile_ahead)
     print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 

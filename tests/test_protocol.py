@@ -101,6 +101,35 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()
 
 
+@pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
+def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(flags, tmp_path, monkeypatch):
+    """The driver alone (phases stubbed, the backend said to be a GPU): the thread that compiles the
+    transfers' programs starts before the libraries and ends before the transfers, or never starts."""
+    import threading
+
+    from sfjax import run
+
+    events = []
+    stub = lambda name: lambda p, out, progress: events.append(name) or [f"python -m sfjax.run {name}"]
+    monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
+    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
+    monkeypatch.setattr(protocol.jax, "default_backend", lambda: "gpu")
+
+    def precompile(preset):
+        thread = threading.Thread(target=lambda: events.append("compiled"))
+        thread.start()
+        return thread
+
+    monkeypatch.setattr(protocol, "precompile_transfers", precompile)
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path / "p"), "--no-progress", *flags]) == 0
+    phases = ["libraries", "transfers", "figures"]
+    assert [e for e in events if e in phases] == phases
+    if flags:
+        assert "compiled" not in events
+    else:
+        assert events.count("compiled") == 1 and events.index("compiled") < events.index("transfers")
+
+
 def test_report_holds_every_w_study_run(tmp_path):
     """Each experiments/w_study.py output under w-study/ (one file a run) becomes a section of its rows."""
     row = dict(d=8, family="speed", setting="lstsq", agent="representation", final_return=[570.6, 128.4],

@@ -114,6 +114,7 @@ def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     monkeypatch.setattr(protocol.jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(run, "full_float32_matmuls", lambda: None)  # it would set a global precision for a "GPU"
 
     def precompile(preset):
         thread = threading.Thread(target=lambda: events.append("compiled"))

@@ -52,6 +52,11 @@ class Agent:
         return tasks_lib.num_tasks(self.library)
 
     @property
+    def reads_library_rewards(self) -> bool:
+        """Reward features are the library's rewards; learnt features use its number of skills alone."""
+        return self.feature_net is None
+
+    @property
     def num_heads(self) -> int:
         """Skills GPI may choose from: the library's, then the new ones when fine-tuning."""
         return self.num_skills + (self.num_tasks if "psi_new" in self.learns else 0)

@@ -103,7 +103,7 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     jobs = [lambda: runner.precompile(groups, preset.seeds), *reward_prediction_error_compiles(groups, preset.seeds)]
     shapes = set()
     for spec, family in zip(specs, common_families(specs)):  # families of one shape share the compiles
-        kind = (spec.library.d, tuple(np.shape(x) for x in jax.tree.leaves(family)))
+        kind = (spec.library.d, tasks_lib.shape(family))
         if kind not in shapes:
             shapes.add(kind)
             jobs += oracle.compiles(spec.library, family)

@@ -123,12 +123,11 @@ def merge_groups(groups: Sequence[Group]) -> list[Group]:
     their learners from scratch, whose "library" is their own family: learnt features use only
     its size, reward features its rewards."""
     digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
-    shapes = lambda tree: tuple(np.shape(x) for x in jax.tree.leaves(tree))
     by_key: dict = {}
     for g in groups:
         agent = g.phase.agent
-        skills = digest(agent.library) if agent.cfg.features == "reward" else shapes(agent.library)
-        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, shapes(g.phase.family))
+        skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
+        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, tasks_lib.shape(g.phase.family))
         by_key.setdefault(key, []).append(g)
     cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
     return [gs[0] if len(gs) == 1 else

@@ -149,6 +149,11 @@ def num_tasks(tasks: Task) -> int:
     return tasks.speed.shape[0]
 
 
+def shape(tasks: Task) -> tuple:
+    """The shapes of a task's or family's arrays: tasks of one shape share compiled functions."""
+    return tuple(np.shape(x) for x in jax.tree.leaves(tasks))
+
+
 def reward(task: Task, next_obs: jax.Array, env: Env) -> jax.Array:
     """r(s, a, s') of one task; every term depends on s' alone, through the env's quantities."""
     dist = jnp.linalg.norm(task.goal - env.fingertip(next_obs), axis=-1)

@@ -200,7 +200,7 @@ def reward_prediction_error_compiles(groups, seeds: int) -> list:
     jobs, done = [lambda: rollout.random_transitions.lower(ENV, jax.random.key(0), HELD_OUT_EPISODES).compile()], set()
     for g in groups:
         cfg = g.phase.agent.cfg
-        kind = (cfg, tuple(np.shape(x) for x in jax.tree.leaves(g.phase.family)))  # families of other shapes compile apart
+        kind = (cfg, tasks_lib.shape(g.phase.family))  # families of other shapes compile apart
         if g.params is not None and kind not in done:  # the learner from scratch starts fresh and gets none
             done.add(kind)
             params = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), g.params)

@@ -181,11 +181,17 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None,
-                 compile_ahead: bool = True) -> str:
-    """Run every phase not yet finished under ``out``, then write out/REPORT.md; returns its text.
+                 compile_ahead: bool = True, until: str | None = None) -> str:
+    """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
+    rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
     ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
-    train (off where the host's cores are better spent on the libraries, say when the transfers
-    will run elsewhere)."""
+    train (off where the host's cores are better spent on the libraries); never when this run
+    stops before the transfers."""
+    if until is not None and until not in PHASES:
+        raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
+    names = list(PHASES)
+    names = names[:names.index(until) + 1] if until else names
+    compile_ahead = compile_ahead and "transfers" in names
     preset = PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / LOG
@@ -193,11 +199,11 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
     steps = phase_steps(preset)
-    bar = tqdm(total=sum(steps.values()), desc="protocol", unit="step", disable=not progress, dynamic_ncols=True,
-               initial=sum(steps[name] for name in log["phases"]))
+    bar = tqdm(total=sum(steps[name] for name in names), desc="protocol", unit="step", disable=not progress,
+               dynamic_ncols=True, initial=sum(steps[name] for name in log["phases"] if name in names))
     compiling = None
     for i, (name, run) in enumerate(PHASES.items()):
-        if name in log["phases"]:
+        if name in log["phases"] or name not in names:
             continue
         if compile_ahead and compiling is None and name in ("libraries", "transfers") and jax.default_backend() != "cpu":
             # during the libraries, or (resumed after them) the transfers' programs side by side;

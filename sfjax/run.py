@@ -136,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--no-progress", action="store_true", help="no progress bar")
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries' training")
+    proto.add_argument("--until", choices=["libraries", "transfers", "figures"],
+                       help="stop after this phase (say, the libraries on a GPU); --resume runs the rest, here or elsewhere")
 
     show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")
     show.add_argument("--library", type=pathlib.Path,
@@ -290,8 +292,9 @@ def protocol_command(args) -> None:
 
     start = time.perf_counter()
     run_protocol(args.preset, out, progress=not args.no_progress, command=args.argv,
-                 compile_ahead=not args.no_compile_ahead)
-    print(f"protocol {args.preset}: done in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
+                 compile_ahead=not args.no_compile_ahead, until=args.until)
+    done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
+    print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 
 def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library_dir: pathlib.Path) -> None:

@@ -101,10 +101,10 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()
 
 
-@pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
-def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(flags, tmp_path, monkeypatch):
-    """The driver alone (phases stubbed, the backend said to be a GPU): the thread that compiles the
-    transfers' programs starts before the libraries and ends before the transfers, or never starts."""
+@pytest.fixture
+def stubbed_gpu_driver(monkeypatch):
+    """The driver alone on a "GPU" (the phases and the ahead-of-time compile stubbed): returns the
+    list of what ran, in order ("compiled" for the thread that compiles the transfers)."""
     import threading
 
     from sfjax import run
@@ -122,13 +122,40 @@ def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(
         return thread
 
     monkeypatch.setattr(protocol, "precompile_transfers", precompile)
+    return events
+
+
+PHASE_NAMES = ["libraries", "transfers", "figures"]
+
+
+@pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
+def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(flags, tmp_path, stubbed_gpu_driver):
+    """The thread that compiles the transfers' programs starts before the libraries and ends before
+    the transfers, or never starts."""
+    from sfjax import run
+
+    events = stubbed_gpu_driver
     assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path / "p"), "--no-progress", *flags]) == 0
-    phases = ["libraries", "transfers", "figures"]
-    assert [e for e in events if e in phases] == phases
+    assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES
     if flags:
         assert "compiled" not in events
     else:
         assert events.count("compiled") == 1 and events.index("compiled") < events.index("transfers")
+
+
+def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gpu_driver):
+    """--until libraries trains the libraries alone (nothing compiled for transfers it will not run);
+    --resume then runs the transfers (their programs compiled first) and the figures."""
+    from sfjax import run
+
+    events, out = stubbed_gpu_driver, str(tmp_path / "p")
+    assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--until", "libraries"]) == 0
+    assert events == ["libraries"]
+    assert list(json.loads((tmp_path / "p" / "protocol.json").read_text())["phases"]) == ["libraries"]
+    assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--resume"]) == 0
+    assert events == ["libraries", "compiled", "transfers", "figures"]
+    with pytest.raises(ValueError, match="no protocol phase"):
+        protocol.run_protocol("tiny", tmp_path / "q", until="training")
 
 
 def test_report_holds_every_w_study_run(tmp_path):

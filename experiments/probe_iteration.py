@@ -6,7 +6,9 @@ Prints one JSON line per part, in microseconds per iteration (one action of ever
 - env-no-warmstart: MJX's solver with its warm start disabled;
 - env-unrolled: the two physics substeps unrolled instead of a fori_loop;
 - update: one gradient step of the representation agent alone (batch 32), vmapped over seeds;
-- chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench.
+- chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench;
+- chunk-split: chunks of --reps and 2 x --reps steps, each ending in one greedy evaluation, so
+  that their difference splits the iteration without evaluation from the evaluation's own cost.
 Run it under different XLA_FLAGS to compare compiler settings (experiments/gpu_probe.sh).
 """
 
@@ -30,7 +32,8 @@ def no_warmstart_model():
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--parts", nargs="+", default=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk"])
+    parser.add_argument("--parts", nargs="+", default=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk"],
+                        choices=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split"])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--reps", type=int, default=1000)
     args = parser.parse_args()
@@ -49,6 +52,12 @@ def main() -> None:
         elif part == "chunk":
             rate, c, _ = bench.library_rate(args.seeds, args.reps)
             us = args.seeds / rate * 1e6
+        elif part == "chunk-split":
+            (short, c, _), (long, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
+            short_s, long_s = args.seeds * args.reps / short, 2 * args.seeds * args.reps / long
+            c, us = c + c2, (long_s - short_s) / args.reps * 1e6
+            print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1),
+                              "device": jax.devices()[0].device_kind}), flush=True)
         print(json.dumps({"part": part, "seeds": args.seeds, "us_per_iteration": round(us, 1),
                           "compile_s": round(c, 1), "xla_flags": flags, "device": jax.devices()[0].device_kind}),
               flush=True)

@@ -5,7 +5,9 @@
 # A carried runs/protocol-paper (an earlier call's archive, unpacked) resumes after its finished
 # phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the
 # cache it leaves, so a later call on a fresh machine of the same card compiles nothing again.
-# PROTOCOL_ARGS: more options of the protocol command (say --no-compile-ahead).
+# PROTOCOL_ARGS: more options of the protocol command (say --until libraries, the rest resumed elsewhere).
+# KERNELS=0: no kernel count after the protocol; PROBE=1: experiments/probe_iteration.py's 1000-seed
+# split of an iteration after it, where 200 s of the call are left (a resume that finishes early).
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
 # the call needs a minute beyond it. Run folders come back as one archive in 15 MB parts (orbax folders nest
 # deeper than the device tool returns).
@@ -38,4 +40,9 @@ ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
 if [ "${KERNELS:-1}" = 1 ] && [ "$left" -gt 40 ]; then  # KERNELS=0: no kernel count
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"
+fi
+left=$(( 570 - $(date +%s) + start ))
+if [ "${PROBE:-0}" = 1 ] && [ "$left" -gt 200 ]; then  # PROBE=1: the 1000-seed iteration split, if time is left
+  timeout "$left" python experiments/probe_iteration.py --parts env update chunk-split --seeds 1000 --reps 500 2>&1 \
+    | grep --line-buffered -v -i warp | tee "$OUT/probe-1000.jsonl"
 fi

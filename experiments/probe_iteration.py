@@ -21,7 +21,7 @@ import os
 import jax
 import mujoco
 
-from sfjax import bench
+from sfjax import bench, metrics
 from sfjax.envs import reacher
 
 
@@ -59,7 +59,8 @@ def main() -> None:
             print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1),
                               "device": jax.devices()[0].device_kind}), flush=True)
         print(json.dumps({"part": part, "seeds": args.seeds, "us_per_iteration": round(us, 1),
-                          "compile_s": round(c, 1), "xla_flags": flags, "device": jax.devices()[0].device_kind}),
+                          "compile_s": round(c, 1), "xla_flags": flags, "device": jax.devices()[0].device_kind,
+                          "commit": metrics.commit()}),
               flush=True)
 
 

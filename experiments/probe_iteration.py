@@ -53,8 +53,8 @@ def main() -> None:
             rate, c, _ = bench.library_rate(args.seeds, args.reps)
             us = args.seeds / rate * 1e6
         elif part == "chunk-split":
-            (short, c, _), (long, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
-            short_s, long_s = args.seeds * args.reps / short, 2 * args.seeds * args.reps / long
+            (rate, c, _), (rate2, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
+            short_s, long_s = args.seeds * args.reps / rate, 2 * args.seeds * args.reps / rate2  # wall of each chunk
             c, us = c + c2, (long_s - short_s) / args.reps * 1e6
             print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1),
                               "device": jax.devices()[0].device_kind}), flush=True)

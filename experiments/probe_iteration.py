@@ -56,8 +56,8 @@ def main() -> None:
             (rate, c, _), (rate2, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
             short_s, long_s = args.seeds * args.reps / rate, 2 * args.seeds * args.reps / rate2  # wall of each chunk
             c, us = c + c2, (long_s - short_s) / args.reps * 1e6
-            print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1), "commit": metrics.commit(),
-                              "device": jax.devices()[0].device_kind}), flush=True)
+            print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1),
+                              "device": jax.devices()[0].device_kind, "commit": metrics.commit()}), flush=True)
         print(json.dumps({"part": part, "seeds": args.seeds, "us_per_iteration": round(us, 1),
                           "compile_s": round(c, 1), "xla_flags": flags, "device": jax.devices()[0].device_kind,
                           "commit": metrics.commit()}),

@@ -30,14 +30,17 @@ def no_warmstart_model():
     return reacher.make_model(disableflags=flags)
 
 
+PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--parts", nargs="+", default=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk"],
-                        choices=["env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split"])
+    parser.add_argument("--parts", nargs="+", default=list(PARTS[:-1]), choices=PARTS)  # chunk-split on demand
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--reps", type=int, default=1000)
     args = parser.parse_args()
     flags = os.environ.get("XLA_FLAGS", "")
+    stamp = {"device": jax.devices()[0].device_kind, "commit": metrics.commit()}  # on every line
     for part in args.parts:
         if part == "env":
             c, us = bench.env_step_us(args.seeds, args.reps)
@@ -56,12 +59,10 @@ def main() -> None:
             (rate, c, _), (rate2, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
             short_s, long_s = args.seeds * args.reps / rate, 2 * args.seeds * args.reps / rate2  # wall of each chunk
             c, us = c + c2, (long_s - short_s) / args.reps * 1e6
-            print(json.dumps({"part": "evaluation", "seeds": args.seeds, "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1),
-                              "device": jax.devices()[0].device_kind, "commit": metrics.commit()}), flush=True)
+            print(json.dumps({"part": "evaluation", "seeds": args.seeds,
+                              "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1), **stamp}), flush=True)
         print(json.dumps({"part": part, "seeds": args.seeds, "us_per_iteration": round(us, 1),
-                          "compile_s": round(c, 1), "xla_flags": flags, "device": jax.devices()[0].device_kind,
-                          "commit": metrics.commit()}),
-              flush=True)
+                          "compile_s": round(c, 1), "xla_flags": flags, **stamp}), flush=True)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,9 @@ bytecode, which came out different for a lowering in a thread and the phase's ow
 same program text (seen on the CPU in 2 of 3 runs: identical text, other keys, so the phase
 compiled again; not always: the tiny preset's transfers chunk later had one key in a thread, out
 of it and in a new process). So the executables are kept in memory, keyed by what decides the
-program: its full text (large constants included, locations left out) and the pytree of its arguments (compared by equality:
-its printed form holds object ids, MJX's static contact fields among them).
+program: its full text (large constants included, locations left out) and the pytree of its
+arguments (compared by equality: its printed form holds object ids, MJX's static contact fields
+among them).
 """
 
 from __future__ import annotations

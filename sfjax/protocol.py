@@ -30,7 +30,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Spec, common_families, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
+from sfjax.transfer import Spec, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,10 +99,10 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     train: their shapes follow from the configs alone. The compiles run side
     by side (XLA releases the GIL; a GPU machine has the cores)."""
     specs = [spec for spec, _ in transfer_specs(preset, library_shapes(preset))]
-    groups, _ = program_groups(specs)
+    groups, _, families = program_groups(specs)
     jobs = [lambda: runner.precompile(groups, preset.seeds), *reward_prediction_error_compiles(groups, preset.seeds)]
     shapes = set()
-    for spec, family in zip(specs, common_families(specs)):  # families of one shape share the compiles
+    for spec, family in zip(specs, families):  # families of one shape share the compiles
         kind = (spec.library.d, tasks_lib.shape(family))
         if kind not in shapes:
             shapes.add(kind)

@@ -74,15 +74,16 @@ def common_families(specs: list[Spec]) -> list[tasks_lib.Task]:
     return [tasks_lib.with_goal_terms(spec.family, g) for spec in specs]
 
 
-def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict]]:
+def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict], list[tasks_lib.Task]]:
     """Every spec's groups in one program (transfers that differ by their tasks only share a
-    group: their families are brought to one number of goal terms) and each spec's transfer configs."""
-    groups, configs = [], []
-    for spec, family in zip(specs, common_families(specs)):
+    group: their families are brought to one number of goal terms), each spec's transfer configs
+    and its family as the program runs it."""
+    groups, configs, families = [], [], common_families(specs)
+    for spec, family in zip(specs, families):
         mine, cfgs = transfer_groups(spec.library, family, **spec.options)
         groups += [dataclasses.replace(g, names=[spec.prefix + n for n in g.names]) for g in mine]
         configs.append(cfgs)
-    return runner.merge_groups(groups), configs
+    return runner.merge_groups(groups), configs, families
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
@@ -94,11 +95,11 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     first = specs[0].library
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
         raise ValueError("transfers in one program need libraries of the same seeds")
-    groups, configs = program_groups(specs)
+    groups, configs, families = program_groups(specs)
     params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
                                            first_seed=first.first_seed)
     results, nmse_fns, oracle_fns = [], {}, {}
-    for spec, cfgs, family in zip(specs, configs, common_families(specs)):
+    for spec, cfgs, family in zip(specs, configs, families):
         mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
         result = Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent))
         if measure:

@@ -291,7 +291,7 @@ def test_goal_and_speed_transfers_of_a_library_share_their_groups():
 
     preset = protocol.PRESETS["tiny"]
     specs = [spec for spec, _ in protocol.transfer_specs(preset, protocol.library_shapes(preset))]
-    groups, _ = transfer.program_groups(specs)
+    groups, _, _ = transfer.program_groups(specs)
     for g in groups:
         assert {n.split("-")[0] for n in g.names} == {"goal", "speed"}, g.names
     assert sum(g.names[0].endswith(transfer.SCRATCH) for g in groups) == len(specs) // len(protocol.FAMILIES)

@@ -158,6 +158,19 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
 
 
+def test_the_command_line_offers_the_protocols_own_presets_and_phases():
+    """run.py spells the choices out (importing the protocol would slow every --help): they must
+    stay those the protocol runs."""
+    import argparse
+
+    from sfjax import run
+
+    commands = next(a for a in run.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    choices = {a.dest: a.choices for a in commands.choices["protocol"]._actions}
+    assert list(choices["preset"]) == list(protocol.PRESETS)
+    assert list(choices["until"]) == list(protocol.PHASES)
+
+
 def test_report_holds_every_w_study_run(tmp_path):
     """Each experiments/w_study.py output under w-study/ (one file a run) becomes a section of its rows."""
     row = dict(d=8, family="speed", setting="lstsq", agent="representation", final_return=[570.6, 128.4],

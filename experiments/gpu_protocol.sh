@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # One device call: the paper protocol on a GPU, resumed where an earlier call on the same warm
-# machine stopped, then the MJX step's kernel count. Wheels for mujoco/MJX come in .whl/ (or $WHEELS).
+# machine stopped, then the MJX step's kernel count. Wheels for mujoco/MJX come in .whl/ (or $WHEELS),
+# made by experiments/device_wheels.py and carried (carry [".whl"]: git ignores it).
 # Usage (on the GPU machine): SFJAX_COMMIT=<hash> experiments/gpu_protocol.sh OUT_DIR [SECONDS]
 # A carried runs/protocol-paper (an earlier call's archive, unpacked) resumes after its finished
 # phases; a carried runs/xla-cache.tgz seeds JAX's compilation cache, and the call returns the
 # cache it leaves, so a later call on a fresh machine of the same card compiles nothing again.
 # PROTOCOL_ARGS: more options of the protocol command (say --until libraries, the rest resumed elsewhere).
 # So the protocol can take two calls on two machines: the first with PROTOCOL_ARGS="--until libraries",
-# then its protocol-paper.tgz.* copied to runs/ and carried (23 MB; with the tree and wheels, 58 of 64 MiB).
+# then its protocol-paper.tgz.* copied to runs/ and carried (23 MB; with the tree and wheels, 52 of 64 MiB).
 # KERNELS=0: no kernel count after the protocol; PROBE=1: experiments/probe_iteration.py's 1000-seed
 # split of an iteration after it, where 200 s of the call are left (a resume that finishes early).
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so

@@ -3,8 +3,9 @@
 # same card in the same call, then the library rate of this tree and of an older one.
 # Usage (on the GPU machine): OLD=<folder holding an older sfjax/> experiments/gpu_solver_bench.sh OUT_DIR
 # PARTS (default "env kernels library") and ENVS (default "10 1000") pick what runs, in that order.
-# Wheels for mujoco/MJX come in .whl/ (or $WHEELS). Every measurement is one JSON line in
-# OUT/solver-bench.jsonl, written as it finishes, so a call cut short keeps what it measured.
+# Wheels for mujoco/MJX come in .whl/ (or $WHEELS; experiments/device_wheels.py makes them).
+# Every measurement is one JSON line in OUT/solver-bench.jsonl, written as it finishes, so a call
+# cut short keeps what it measured.
 set -uo pipefail
 OUT=${1:?output folder}; mkdir -p "$OUT"
 WHEELS=${WHEELS:-.whl}

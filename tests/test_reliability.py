@@ -21,19 +21,18 @@ def library_result(out):
 
 
 def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env, killed_once):
-    ref, again, killed = tmp_path / "ref", tmp_path / "again", tmp_path / "killed"
+    """The killed run's first chunk ran in another process than the reference's, so equality is
+    also determinism across processes for the same config and seed."""
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
     subprocess.run(library_cmd + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     killed_once(library_cmd + ["--out", str(killed)], killed / "library-d32" / "state" / "1", deadline_s=300)
     assert not (killed / "library-d32" / "library").exists()
     subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
-    subprocess.run(library_cmd + ["--out", str(again)], check=True, env=child_env, capture_output=True)
-    (m_ref, p_ref), (m_res, p_res), (m_again, p_again) = map(library_result, (ref, killed, again))
+    (m_ref, p_ref), (m_res, p_res) = map(library_result, (ref, killed))
     for key in ("episode_return", "eval_return", "losses", "random_return"):
-        np.testing.assert_array_equal(m_res[key], m_ref[key])  # resumed == uninterrupted
-        np.testing.assert_array_equal(m_again[key], m_ref[key])  # determinism: same config and seed
-    for a, b, c in zip(*(jax.tree.leaves(p) for p in (p_ref, p_res, p_again))):
+        np.testing.assert_array_equal(m_res[key], m_ref[key])
+    for a, b in zip(jax.tree.leaves(p_ref), jax.tree.leaves(p_res)):
         np.testing.assert_array_equal(a, b)
-        np.testing.assert_array_equal(a, c)
 
 
 def small_state():

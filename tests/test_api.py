@@ -4,11 +4,13 @@ import pathlib
 import re
 
 import numpy as np
+import pytest
 from PIL import Image
 
 README = pathlib.Path(__file__).parent.parent / "README.md"
 
 
+@pytest.mark.slow
 def test_readme_python_example_runs_as_written(tmp_path, monkeypatch, capsys):
     block = re.search(r"<!-- api:example -->\s*```python\n(.*?)```", README.read_text(), re.S).group(1)
     monkeypatch.chdir(tmp_path)

@@ -37,6 +37,7 @@ def claims_of(report_md: str) -> list[str]:
     return report_md.split("## Claims against measurements")[1].strip().splitlines()
 
 
+@pytest.mark.slow
 def test_every_phase_writes_its_run_folder(protocol_runs):
     ref, _ = protocol_runs
     for folder in ("library-d32", "library-d8", "transfer-goal-d32-finetune", "transfer-speed-d32-finetune",
@@ -48,6 +49,7 @@ def test_every_phase_writes_its_run_folder(protocol_runs):
     assert {"representation", "no-aux", "from scratch", "representation fine-tuned"} <= set(agents)
 
 
+@pytest.mark.slow
 def test_report_rows_come_from_the_metrics(protocol_runs):
     ref, _ = protocol_runs
     text = (ref / "REPORT.md").read_text()
@@ -69,12 +71,14 @@ def test_report_rows_come_from_the_metrics(protocol_runs):
     assert summary["distance_mean_abs_no-aux"].startswith(f"{figs['over_seeds']['no-aux']['mean_abs']['largest_mean']:.3f}")
 
 
+@pytest.mark.slow
 def test_killed_and_resumed_protocol_reports_the_same_numbers(protocol_runs):
     ref, killed = protocol_runs
     assert claims_of((killed / "REPORT.md").read_text()) == claims_of((ref / "REPORT.md").read_text())
     assert json.loads((killed / "summary.json").read_text()) == json.loads((ref / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys):
     from sfjax import run
 

@@ -20,6 +20,7 @@ def library_result(out):
     return metrics, checkpoints.load_library(out / "library-d32" / "library").params
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env, killed_once):
     """The killed run's first chunk ran in another process than the reference's, so equality is
     also determinism across processes for the same config and seed."""
@@ -94,6 +95,7 @@ def test_unwritable_output_folder(tmp_path, capsys):
     assert "cannot create output folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_env):
     """SIGTERM finishes and saves the chunk in flight. Whenever it lands (in a chunk, or between a
     save and the loop's next check of the stop flag): exit 130 with a complete newest checkpoint,

@@ -5,11 +5,13 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 CHECK = ("from sfjax import run, runner; import sys; "
          "print('devices', len(runner.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
 
 
+@pytest.mark.slow
 def test_two_devices_match_one(tmp_path, library_cmd, child_env):
     one, two = tmp_path / "one", tmp_path / "two"
     subprocess.run(library_cmd + ["--out", str(one)], check=True, env=child_env, capture_output=True)

@@ -168,6 +168,7 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
     assert nmse_of_least_squares(velocity_phi, target) < 1e-6
 
 
+@pytest.mark.slow
 def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch):
     out = str(tmp_path)
     # the default GIF is drawn from the final evaluation's trace, with no rollout of its own

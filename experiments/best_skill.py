@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from sfjax import checkpoints, metrics, oracle
+from sfjax import checkpoints, measure, metrics
 from sfjax import tasks as tasks_lib
 
 
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
         return 2
     family = tasks_lib.named_family(args.family)
     by_agent = {agent: {} for agent in library.agents}
-    oracle.add_best_skill_returns(by_agent, library, family.tasks)
+    measure.add_best_skill_returns(by_agent, library, family.tasks)
     summary = {}
     for agent, m in by_agent.items():
         mean, half = metrics.mean_ci(m["best_skill_return"].mean(-1))

@@ -69,7 +69,7 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
     if steps <= 1_000 or steps % 1_000:
         raise ValueError(f"transfer steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
     spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
-    result, = train_transfers([spec], progress, measure=baselines)
+    result, = train_transfers([spec], progress, measured=baselines)
     stored = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed)
     return TransferResult(stored, result.metrics)
 

@@ -25,12 +25,12 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from sfjax import checkpoints, config, metrics, oracle, report, runner
+from sfjax import checkpoints, config, measure, metrics, report, runner
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Spec, program_groups, reward_prediction_error_compiles, train_transfers, write_transfer
+from sfjax.transfer import Spec, program_groups, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,13 +100,9 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     by side (XLA releases the GIL; a GPU machine has the cores)."""
     specs = [spec for spec, _ in transfer_specs(preset, library_shapes(preset))]
     groups, _, families = program_groups(specs)
-    jobs = [lambda: runner.precompile(groups, preset.seeds), *reward_prediction_error_compiles(groups, preset.seeds)]
-    shapes = set()
-    for spec, family in zip(specs, families):  # families of one shape share the compiles
-        kind = (spec.library.d, tasks_lib.shape(family))
-        if kind not in shapes:
-            shapes.add(kind)
-            jobs += oracle.compiles(spec.library, family)
+    skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
+    jobs = [lambda: runner.precompile(groups, preset.seeds),
+            lambda: measure.compile_ahead(measure.error_batches(groups), skills, 0, preset.seeds)]
 
     def compile_all():
         with ThreadPoolExecutor(COMPILE_THREADS) as pool:

@@ -9,10 +9,11 @@ vmap read as reuse to ``jax.debug_key_reuse``).
 from __future__ import annotations
 
 import functools
-from typing import Callable
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sfjax.buffer import Transition
 from sfjax.envs.base import Env
@@ -39,6 +40,44 @@ def rollout(env: Env, key: jax.Array, policy: Policy, steps: int, record: Callab
         return (nxt, key), record(state.obs, action, nxt.obs)
 
     return jax.lax.scan(body, (env.reset(k_reset), k_steps), None, steps)[1]
+
+
+def step_batched(env: Env, envs: Sequence, actions: Sequence[jax.Array]) -> list:
+    """One batched env step for several batches of envs: batch i's leaves and actions[i] have
+    the same leading axes, any shape. Returns the next envs, batch by batch."""
+    leads = [a.shape for a in actions]
+    flat = lambda x, lead: x.reshape(int(np.prod(lead)), *x.shape[len(lead):])  # leaves may be empty
+    stacked = jax.tree.map(lambda *xs: jnp.concatenate([flat(x, l) for x, l in zip(xs, leads)]), *envs)
+    nxt = jax.vmap(env.step)(stacked, jnp.concatenate([a.reshape(-1) for a in actions]))
+    bounds = np.cumsum([0] + [int(np.prod(l)) for l in leads])
+    return [jax.tree.map(lambda x: x[lo:hi].reshape(*l, *x.shape[1:]), nxt) for l, lo, hi in zip(leads, bounds, bounds[1:])]
+
+
+def _split(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
+    # unpacked per key: the key-reuse checker reads two slices of one moved split array as a reuse
+    two = jax.vmap(lambda key: tuple(jax.random.split(key)))(keys.reshape(-1))
+    return tuple(x.reshape(keys.shape) for x in two)
+
+
+def lockstep(env: Env, keys: Sequence[jax.Array], policies: Sequence[Callable], steps: int,
+             records: Sequence[Callable]) -> list:
+    """``rollout`` of several batches of episodes at once, one batched env step for all of them
+    per action, so a program of many policies pays the env's latency (and its compile) once.
+    Batch i: episode keys keys[i] of any shape; policies[i](obs, keys) -> actions and
+    records[i](obs, action, next_obs), both over those leading axes. Each episode is rollout's,
+    key for key. Returns each batch's records stacked on a leading axis of ``steps``."""
+    resets, keys = zip(*map(_split, keys))
+    envs = [jax.tree.map(lambda x, r=r: x.reshape(*r.shape, *x.shape[1:]), jax.vmap(env.reset)(r.reshape(-1)))
+            for r in resets]
+
+    def body(carry, _):
+        envs, keys = carry
+        keys, k_act = zip(*map(_split, keys))
+        actions = [policy(e.obs, k) for policy, e, k in zip(policies, envs, k_act)]
+        nxt = step_batched(env, envs, actions)
+        return (nxt, keys), [rec(e.obs, a, n.obs) for rec, e, a, n in zip(records, envs, actions, nxt)]
+
+    return jax.lax.scan(body, (envs, keys), None, steps)[1]
 
 
 def random_policy(env: Env) -> Policy:

@@ -29,6 +29,7 @@ import optax
 from flax import struct
 
 from sfjax import buffer as buffer_lib
+from sfjax import rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.config import Config, LossWeights
@@ -197,20 +198,9 @@ def make_program(phases: Sequence[Phase]) -> Callable:
         raise ValueError("phases of one program need the same env value and eval_every")
     T = env.episode_length
 
-    flat = lambda x, lead: x.reshape(int(np.prod(lead)), *x.shape[len(lead):])  # leaves may be empty
-    unflat = lambda x, lead: x.reshape(*lead, *x.shape[1:])
-
-    def step_all(envs, actions):
-        """One batched env step for every phase's envs: leaves with leading axes ``lead`` each."""
-        leads = [a.shape for a in actions]
-        stacked = jax.tree.map(lambda *xs: jnp.concatenate([flat(x, l) for x, l in zip(xs, leads)]), *envs)
-        nxt = jax.vmap(env.step)(stacked, jnp.concatenate([a.reshape(-1) for a in actions]))
-        bounds = np.cumsum([0] + [int(np.prod(l)) for l in leads])
-        return [jax.tree.map(lambda x: unflat(x[lo:hi], l), nxt) for l, lo, hi in zip(leads, bounds, bounds[1:])]
-
     def step(states, weights):
         acted = [over_agents(p.act)(s) for p, s in zip(phases, states)]
-        next_envs = step_all([ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
+        next_envs = rollout.step_batched(env, [ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
         out = [over_agents(p.learn, weighted=True)(ts, nxt, action, key, w)
                for p, (ts, action, key), nxt, w in zip(phases, acted, next_envs, weights)]
         return tuple(ts for ts, _ in out), tuple(o for _, o in out)
@@ -222,35 +212,27 @@ def make_program(phases: Sequence[Phase]) -> Callable:
         return states, tuple((r.sum(0), task, q.mean(0)) for (r, q), task in zip(outs, tasks))
 
     def evaluate(states):
-        """Every phase's evaluation episodes, one batched env step for all of them per action;
-        each episode is rollout.rollout's, key for key. Also each phase's Trace of seed 0."""
+        """Every phase's evaluation episodes, one batched env step for all of them per action
+        (``rollout.lockstep``): their returns, and each phase's Trace of seed 0."""
         begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
         states = tuple(ts for ts, _ in begun)
-        keys = [k for _, (k, _, _) in begun]  # (variants, seeds, episodes) each
-        # each key split in two, as rollout.rollout splits it (unpacked per key: the key-reuse
-        # checker reads two slices of one moved split array as a reuse)
-        split = lambda k: tuple(x.reshape(k.shape) for x in jax.vmap(lambda key: tuple(jax.random.split(key)))(k.reshape(-1)))
-        resets, keys = zip(*[split(k) for k in keys])
-        envs = [jax.vmap(env.reset)(r.reshape(-1)) for r in resets]
-        envs = [jax.tree.map(lambda x, r=r: unflat(x, r.shape), e) for e, r in zip(envs, resets)]
         # f(state, *per-episode args) over (variant, seed, episode), the state shared by its episodes
         per_episode = lambda f, n: jax.vmap(jax.vmap(jax.vmap(f, in_axes=(None,) + (0,) * n)))
 
-        def body(carry, _):
-            envs, keys = carry
-            keys, k_act = zip(*[split(k) for k in keys])
-            actions = [per_episode(p.eval_act, 4)(ts, e.obs, k, task, eps)
-                       for p, ts, e, k, (_, (_, task, eps)) in zip(phases, states, envs, k_act, begun)]
-            nxt = step_all(envs, actions)
-            rewards = [per_episode(p.eval_reward, 2)(ts, e.obs, task)
-                       for p, ts, e, (_, (_, task, _)) in zip(phases, states, nxt, begun)]
-            traced = [(e.obs[:, 0, p.traced], a[:, 0, p.traced]) for p, e, a in zip(phases, envs, actions)]
-            return (nxt, keys), (rewards, traced)
+        def policy(p, ts, task, eps):
+            return lambda obs, keys: per_episode(p.eval_act, 4)(ts, obs, keys, task, eps)
 
-        (last, _), (rewards, traced) = jax.lax.scan(body, (envs, keys), None, T)
-        returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, r in zip(phases, rewards)]
-        traces = [_trace(p, ts.params, obs, actions, e.obs[:, 0, p.traced], r[:, :, 0, p.traced], task[:, 0, p.traced])
-                  for p, ts, (obs, actions), e, r, (_, (_, task, _)) in zip(phases, states, traced, last, rewards, begun)]
+        def record(p, ts, task):  # the rewards, and the traced episodes' steps
+            return lambda obs, action, nxt: (per_episode(p.eval_reward, 2)(ts, nxt, task),
+                                             obs[:, 0, p.traced], action[:, 0, p.traced], nxt[:, 0, p.traced])
+
+        episodes = [(p, ts, keys, task, eps) for p, ts, (_, (keys, task, eps)) in zip(phases, states, begun)]
+        out = rollout.lockstep(env, [keys for _, _, keys, _, _ in episodes],
+                               [policy(p, ts, task, eps) for p, ts, _, task, eps in episodes], T,
+                               [record(p, ts, task) for p, ts, _, task, _ in episodes])
+        returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
+        traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.traced], task[:, 0, p.traced])
+                  for (p, ts, _, task, _), (r, obs, actions, nxt) in zip(episodes, out)]
         return states, returns, traces
 
     def chunk(states, weights):

@@ -3,8 +3,8 @@
 Every agent of a library transfers, all seeds and tasks in one compiled program per config.
 The agent gets only the task index and the reward: w' is fitted by L_r on its own transitions
 (Adam, the library's learning rate), and it acts by argmax_a max_j Psi_j(s, a)^T w'.
-``train_transfers`` trains any number of transfers in one program and measures their
-reward-prediction errors; ``write_transfer`` writes a run folder.
+``train_transfers`` trains any number of transfers in one program and measures them
+(``sfjax.measure``); ``write_transfer`` writes a run folder.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import ahead, checkpoints, config, metrics, oracle, plots, runner, rollout
+from sfjax import checkpoints, config, measure, metrics, plots, runner
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.checkpoints import Library
@@ -26,8 +26,6 @@ from sfjax.train import identity_mask, make_train
 
 SCRATCH = "from scratch"
 FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
-HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
-ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 ENV = reacher.ENV
 PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
@@ -87,10 +85,11 @@ def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict], l
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
-                    desc: str = "transfer", measure: bool = True) -> list[Transferred]:
-    """Train every spec's transfer in one compiled program, then measure both reward-prediction
-    errors of its GPI and fine-tuned agents and the best single skill's return on each task
-    (``sfjax.oracle``), unless not ``measure``; one Transferred per spec, named without its prefix.
+                    desc: str = "transfer", measured: bool = True) -> list[Transferred]:
+    """Train every spec's transfer in one compiled program, then, unless not ``measured``, measure
+    both reward-prediction errors of its GPI and fine-tuned agents and the best single skill's
+    return on each task in one more (``sfjax.measure``); one Transferred per spec, named without
+    its prefix.
     Every library must hold the same seeds."""
     first = specs[0].library
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
@@ -98,14 +97,13 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     groups, configs, families = program_groups(specs)
     params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
                                            first_seed=first.first_seed)
-    results, nmse_fns, oracle_fns = [], {}, {}
-    for spec, cfgs, family in zip(specs, configs, families):
+    if measured:
+        skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
+        measure.measure(by_agent, measure.error_batches(groups, params), skills, first.first_seed, first.seeds)
+    results = []
+    for spec, cfgs in zip(specs, configs):
         mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
-        result = Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent))
-        if measure:
-            add_reward_prediction_errors(result, spec.library, family, nmse_fns)
-            oracle.add_best_skill_returns(result.metrics, spec.library, family, oracle_fns)
-        results.append(result)
+        results.append(Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent)))
     return results
 
 
@@ -142,73 +140,6 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
         groups += runner.groups_by_config(ft_configs, phases(library.tasks, skill_mask), ft_start, suffix=FINETUNED)
         configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
     return groups, configs
-
-
-def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch) -> jax.Array:
-    """Normalised squared error of phi^T w' against each task's reward, per task: (num_tasks,).
-
-    1 means no better than predicting the mean reward; 0 is a perfect fit.
-    """
-    pred = agent.transition_features(params, batch) @ params["w"].T  # (n, num_tasks)
-    true = jax.vmap(lambda o: tasks_lib.rewards(family, o, agent.env))(batch.next_obs)
-    return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
-
-
-def policy_transitions(env, policy_of_task, key: jax.Array, num_tasks: int, episodes: int):
-    """Fresh episodes (not the buffer) of policy_of_task(task) for each task: leaves
-    (num_tasks, episodes * T, ...)."""
-    return jax.vmap(lambda task, k: rollout.transitions(env, k, policy_of_task(task), episodes))(
-        jnp.arange(num_tasks), jax.random.split(key, num_tasks))
-
-
-def reward_prediction_errors(agent: Agent):
-    """Compiled (params, keys, family, held_out) -> (NMSE on ``held_out``, NMSE on fresh greedy
-    episodes of the agent's own policy for each task), both (seeds, num_tasks), vmapped over
-    seeds. The family and the transitions are arguments, so transfers to families of one size
-    share the compiled function."""
-    mask = skill_mask(agent)
-
-    def errors(params, key, family, held_out):
-        own = policy_transitions(agent.env, lambda task: agent.policy(params, mask, task, 0.0), key,
-                                 agent.num_tasks, ON_POLICY_EPISODES)
-        on_policy = jax.vmap(lambda b: prediction_error(agent, params, family, b))(own)
-        return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
-
-    return jax.jit(jax.vmap(errors, in_axes=(0, 0, None, None)))
-
-
-def add_reward_prediction_errors(result: Transferred, library: Library, family: tasks_lib.Task,
-                                 compiled: dict | None = None) -> None:
-    """Both NMSEs of every GPI and fine-tuned agent into its metrics, as (seeds, num_tasks).
-    ``compiled`` (config -> function), if given, is shared by calls for libraries of one kind."""
-    held_out = rollout.random_transitions(ENV, jax.random.key(10_000), HELD_OUT_EPISODES)
-    keys = jax.random.split(jax.random.key(10_001), library.first_seed + library.seeds)[library.first_seed:]
-    compiled = {} if compiled is None else compiled  # agents of one config share one compiled function
-    for agent, p in result.params.items():
-        c = result.configs[agent]
-        if c not in compiled:
-            compiled[c] = reward_prediction_errors(make_agent(c, ENV, library.tasks, tasks_lib.num_tasks(family)))
-        off, on = ahead.run(compiled[c], p, keys, family, held_out)
-        result.metrics[agent]["reward_prediction_nmse"] = np.asarray(off)
-        result.metrics[agent]["reward_prediction_nmse_on_policy"] = np.asarray(on)
-
-
-def reward_prediction_error_compiles(groups, seeds: int) -> list:
-    """add_reward_prediction_errors' compiles for the GPI and fine-tuned groups of a transfer, from
-    shapes, as thunks that compile ahead of time (``sfjax.ahead``), as ``runner.precompile``."""
-    held_out = jax.eval_shape(lambda k: rollout.random_transitions(ENV, k, HELD_OUT_EPISODES), jax.random.key(0))
-    keys = jax.eval_shape(lambda: jax.random.split(jax.random.key(0), seeds))
-    jobs, done = [lambda: rollout.random_transitions.lower(ENV, jax.random.key(0), HELD_OUT_EPISODES).compile()], set()
-    for g in groups:
-        cfg = g.phase.agent.cfg
-        kind = (cfg, tasks_lib.shape(g.phase.family))  # families of other shapes compile apart
-        if g.params is not None and kind not in done:  # the learner from scratch starts fresh and gets none
-            done.add(kind)
-            params = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), g.params)
-            errors = reward_prediction_errors(g.phase.agent)
-            jobs.append(lambda errors=errors, params=params, family=g.phase.family:
-                        ahead.compile_ahead(errors, params, keys, family, held_out))
-    return jobs
 
 
 def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,

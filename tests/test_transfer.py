@@ -139,16 +139,23 @@ def test_finetuning_trains_the_new_skills_and_w_alone():
         assert all(jax.tree.leaves(moved)), trained
 
 
-def test_policy_transitions_follow_the_policy_of_each_task():
-    """A policy that plays action (task + 1) shows it in every transition of that task, and each
-    episode's transitions chain (next_obs of one step is obs of the next)."""
-    policy_of_task = lambda task: lambda obs, key: task + 1
-    batch = transfer.policy_transitions(ENV, policy_of_task, jax.random.key(0), 3, 2)
-    assert batch.obs.shape == (3, 2 * 100, 4) and batch.action.shape == (3, 200)
-    np.testing.assert_array_equal(batch.action, np.repeat(np.arange(1, 4)[:, None], 200, 1))
-    episodes = np.asarray(batch.obs).reshape(3, 2, 100, 4), np.asarray(batch.next_obs).reshape(3, 2, 100, 4)
-    np.testing.assert_array_equal(episodes[0][:, :, 1:], episodes[1][:, :, :-1])
-    assert not np.allclose(episodes[0][0, 0], episodes[0][1, 0])  # tasks start from different states
+def test_lockstep_episodes_are_rollouts_key_for_key():
+    """Two batches stepped together (a policy that plays action (task + 1), a random one): every
+    episode is rollout's from its key, and its transitions chain."""
+    from sfjax import rollout
+
+    keys = jax.random.split(jax.random.key(0), (3, 2)), jax.random.split(jax.random.key(1), 4)
+    constant = lambda obs, k: jnp.broadcast_to(jnp.arange(1, 4)[:, None], k.shape)
+    (obs, actions, next_obs), random = jax.jit(lambda k: rollout.lockstep(
+        ENV, k, [constant, jax.vmap(rollout.random_policy(ENV))], 100, [rollout.step_transition] * 2))(keys)
+    assert obs.shape == (100, 3, 2, 4) and random[1].shape == (100, 4)
+    np.testing.assert_array_equal(actions, np.broadcast_to(np.arange(1, 4)[None, :, None], (100, 3, 2)))
+    np.testing.assert_array_equal(obs[1:], next_obs[:-1])
+    alone = rollout.rollout(ENV, keys[0][2, 1], lambda o, k: 3, 100)
+    jax.tree.map(np.testing.assert_array_equal, alone, (obs[:, 2, 1], actions[:, 2, 1], next_obs[:, 2, 1]))
+    alone = rollout.rollout(ENV, keys[1][3], rollout.random_policy(ENV), 100)
+    jax.tree.map(np.testing.assert_array_equal, alone, tuple(x[:, 3] for x in random))
+    assert not np.allclose(obs[0, 0, 0], obs[0, 1, 0])  # episodes start from their own states
 
 
 def nmse_of_least_squares(features, target):
@@ -246,30 +253,51 @@ def test_task_file(tmp_path):
         run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(bad)]))
 
 
-def test_best_skill_returns_follow_each_skill_on_each_task():
-    """One skill's return on one new task, recomputed from its own Psi and w on episodes from the
-    same keys, equals sfjax.oracle's; the best skill's return is the max over skills."""
-    from sfjax import oracle, rollout
+def test_measure_matches_each_agent_rolled_out_alone():
+    """sfjax.measure's one program (GPI agents of two configs and their library skills, stepped in
+    lockstep): one agent's NMSEs, and one skill's return on one new task, recomputed from
+    episodes rolled out alone from the same keys; the best skill's return is the max over skills."""
+    from sfjax import measure, rollout
 
-    cfg = Config(d=6, hidden=16, aux_hidden=8)
-    agent = make_agent(cfg, ENV, LIB, 5)
-    params = {**agent.init_params(jax.random.key(3)), "w": jax.random.normal(jax.random.key(4), (5, 6))}
-    params = jax.tree.map(lambda x: x[None], params)  # one seed
+    configs = {"representation": Config(d=6, hidden=16, aux_hidden=8), "reward": Config(features="reward", hidden=16)}
+    params = {}
+    for i, (name, cfg) in enumerate(configs.items()):
+        agent = make_agent(cfg, ENV, LIB, 5)
+        p = {**agent.init_params(jax.random.key(3 + i)), "w": jax.random.normal(jax.random.key(9 + i), (5, agent.d))}
+        params[name] = jax.tree.map(lambda x: np.asarray(x)[None], p)  # one seed
+    lib = checkpoints.Library(params, configs, 1, "library", LIB)
     speed = tasks.family("speed")
-    lib = checkpoints.Library({"representation": params}, {"representation": cfg}, 1, "library", LIB)
-    by_agent = {"representation": {}}
-    oracle.add_best_skill_returns(by_agent, lib, speed)
+    groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
+    trained = {n: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),
+                   "w": np.asarray(jax.random.normal(jax.random.key(v), (1, 8, g.phase.agent.d)))}
+               for g in groups for v, n in enumerate(g.names)}
+    by_agent = {name: {} for name in configs}
+    measure.measure(by_agent, measure.error_batches(groups, trained), measure.skill_batches([("", lib, speed)]), 0, 1)
     got = by_agent["representation"]
-    assert got["skill_returns"].shape == (1, 5, 8)
+    assert got["skill_returns"].shape == (1, 5, 8) and got["reward_prediction_nmse_on_policy"].shape == (1, 8)
     np.testing.assert_array_equal(got["best_skill_return"], got["skill_returns"].max(1))
+    keys = measure.seed_keys(0, 1)
 
-    skill, task, one = 2, 3, jax.tree.map(lambda x: x[0], params)
+    skill, task, one = 2, 3, jax.tree.map(lambda x: x[0], params["representation"])
+    agent = make_agent(configs["representation"], ENV, LIB, 5)
     greedy = lambda obs, key: jnp.argmax(agent.successor_features(one, obs)[skill] @ one["w"][skill])
     reward = lambda obs, action, next_obs: tasks.reward(jax.tree.map(lambda x: x[task], speed), next_obs, ENV)
-    episode_keys = jax.random.split(oracle._keys(lib)[0], (5, oracle.EPISODES))[skill]
+    episode_keys = jax.random.split(keys["skills"][0], (5, measure.SKILL_EPISODES))[skill]
     expected = np.mean([rollout.rollout(ENV, k, greedy, ENV.episode_length, record=reward).sum() for k in episode_keys])
     np.testing.assert_allclose(got["skill_returns"][0, skill, task], expected, rtol=1e-5)
     assert len(np.unique(got["skill_returns"][0, :, task])) > 1  # the skills differ
+
+    gpi = next(g for g in groups if "representation" in g.names)
+    mine = jax.tree.map(lambda x: x[0], trained["representation"])
+    policy = gpi.phase.agent.policy(mine, gpi.phase.skill_mask, task, 0.0)
+    task_key = jax.random.split(keys["on_policy"][0], 8)[task]
+    own = rollout.transitions(ENV, task_key, policy, measure.ON_POLICY_EPISODES)
+    expected = measure.prediction_error(gpi.phase.agent, mine, speed, own)[task]
+    np.testing.assert_allclose(got["reward_prediction_nmse_on_policy"][0, task], expected, rtol=1e-5)
+    held_out = rollout.random_transitions(ENV, keys["held_out"], measure.HELD_OUT_EPISODES)
+    np.testing.assert_allclose(got["reward_prediction_nmse"][0],
+                               measure.prediction_error(gpi.phase.agent, mine, speed, held_out), rtol=1e-5)
+    assert np.all(np.isfinite(by_agent["reward"]["reward_prediction_nmse_on_policy"]))
 
 
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):

@@ -1,0 +1,180 @@
+"""What a transfer measures once it has trained, every agent in one compiled program whose
+episodes step in lockstep (one batched env step for all, ``rollout.lockstep``):
+- both reward-prediction errors of each GPI and fine-tuned agent: the NMSE of phi^T w' on held-out
+  random-policy transitions, and on fresh greedy episodes of its own policy for each task;
+- the best single library skill on each new task, chosen by its true return (an oracle selection):
+  the number that frames a GPI transfer. GPI may beat it by switching skills within an episode,
+  or fall short of it where phi^T w' misjudges the skills' values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sfjax import ahead, rollout
+from sfjax import tasks as tasks_lib
+from sfjax.agent import Agent, make_agent
+from sfjax.buffer import Transition
+from sfjax.checkpoints import Library
+from sfjax.envs import reacher
+from sfjax.train import identity_mask, over_agents
+
+ENV = reacher.ENV
+HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
+ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
+SKILL_EPISODES = 4  # greedy episodes of each library skill, as many as an evaluation runs
+KEYS = {"held_out": 10_000, "on_policy": 10_001, "skills": 10_002}  # fixed: measures comparable across runs
+
+
+@dataclasses.dataclass
+class Batch:
+    """Agents of one kind, measured together over (variants, seeds): ``agent`` acts by
+    ``mask``'s skills; ``params`` have leading axes (variants, seeds) (arrays or shapes),
+    ``families`` (variants,): the tasks each variant's rewards are measured on."""
+
+    names: list[str]
+    agent: Agent
+    mask: jax.Array
+    params: dict
+    families: tasks_lib.Task
+
+
+def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch: Transition) -> jax.Array:
+    """Normalised squared error of phi^T w' against each task's reward, per task: (num_tasks,).
+
+    1 means no better than predicting the mean reward; 0 is a perfect fit.
+    """
+    pred = agent.transition_features(params, batch) @ params["w"].T  # (n, num_tasks)
+    true = jax.vmap(lambda o: tasks_lib.rewards(family, o, agent.env))(batch.next_obs)
+    return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
+
+
+def as_transitions(obs, actions, next_obs) -> Transition:
+    """Records of lockstep episodes, (T, ..., episodes, ...), as transitions (..., episodes * T, ...),
+    episode after episode; task and reward left at zero."""
+    lead = actions.shape[1:-1]
+    # (T, ..., E, ...) -> (..., E, T, ...) -> (..., E * T, ...)
+    flat = lambda x: jnp.moveaxis(x, 0, len(lead) + 1).reshape(*lead, -1, *x.shape[len(lead) + 2:])
+    actions = flat(actions)
+    zeros = jnp.zeros(actions.shape, jnp.int32)
+    return Transition(flat(obs), actions, flat(next_obs), zeros, zeros * 0.0)
+
+
+def _own_episodes(b: Batch, params: dict, keys: jax.Array):
+    """Greedy episodes of each agent's policy for each of its tasks: (episode keys (variants,
+    seeds, tasks, episodes), policy, record), the keys as transfer measured them alone."""
+    per_task = jax.vmap(lambda k: jax.vmap(lambda k: jax.random.split(k, ON_POLICY_EPISODES))(
+        jax.random.split(k, b.agent.num_tasks)))(keys)
+    act = lambda p, obs, k: jax.vmap(lambda task, obs, k: jax.vmap(b.agent.policy(p, b.mask, task, 0.0))(obs, k))(
+        jnp.arange(b.agent.num_tasks), obs, k)
+    lead = jax.tree.leaves(params)[0].shape[:2]
+    return (jnp.broadcast_to(per_task, (*lead, *per_task.shape[1:])), lambda obs, k: over_agents(act)(params, obs, k),
+            rollout.step_transition)
+
+
+def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.Array):
+    """Greedy episodes of each library skill for its own library task, recording the rewards of
+    every task of the variant's family: (episode keys (variants, seeds, skills, episodes), policy, record)."""
+    n = b.agent.num_skills
+    per_skill = jax.vmap(lambda k: jax.random.split(k, (n, SKILL_EPISODES)))(keys)
+    own = jnp.broadcast_to(jnp.arange(n)[:, None], (n, SKILL_EPISODES))
+    act = lambda p, obs, k: jax.vmap(jax.vmap(lambda j, obs, k: b.agent.policy(p, b.mask, j, 0.0)(obs, k)))(own, obs, k)
+    rewards = lambda family, next_obs: jax.vmap(jax.vmap(jax.vmap(lambda o: tasks_lib.rewards(family, o, ENV))))(next_obs)
+    lead = jax.tree.leaves(params)[0].shape[:2]
+    return (jnp.broadcast_to(per_skill, (*lead, *per_skill.shape[1:])), lambda obs, k: over_agents(act)(params, obs, k),
+            lambda obs, action, next_obs: jax.vmap(rewards)(families, next_obs))
+
+
+def program(errors: Sequence[Batch], skills: Sequence[Batch]):
+    """The jitted program (errors' params and families, skills' params and families, keys)
+    -> ([(NMSE held out, NMSE on policy), both (variants, seeds, num_tasks)] per errors batch,
+    [returns (variants, seeds, num_skills, num_tasks)] per skills batch); keys: ``seed_keys``."""
+
+    def run(e_params, e_families, s_params, s_families, keys):
+        batches = [_own_episodes(b, p, keys["on_policy"]) for b, p in zip(errors, e_params)]
+        batches += [_skill_episodes(b, p, f, keys["skills"]) for b, p, f in zip(skills, s_params, s_families)]
+        if errors:  # the held-out transitions: random-policy episodes, as rollout.random_transitions's
+            batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(ENV)),
+                            rollout.step_transition))
+        out = rollout.lockstep(ENV, *zip(*[(k, policy) for k, policy, _ in batches]), ENV.episode_length,
+                               [record for *_, record in batches])
+        held_out = as_transitions(*out[-1]) if errors else None
+
+        def nmse(agent, params, family, own):
+            on_policy = jax.vmap(lambda batch: prediction_error(agent, params, family, batch))(own)
+            return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
+
+        measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, as_transitions(*own))
+                    for b, p, f, own in zip(errors, e_params, e_families, out)]
+        returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
+        return measured, returns
+
+    return jax.jit(run)
+
+
+def seed_keys(first_seed: int, seeds: int) -> dict:
+    """The program's keys: the held-out episodes' one key, the others split per seed (a seed's
+    key does not depend on how many seeds run)."""
+    per_seed = lambda name: jax.random.split(jax.random.key(KEYS[name]), first_seed + seeds)[first_seed:]
+    return {"held_out": jax.random.key(KEYS["held_out"]), "on_policy": per_seed("on_policy"), "skills": per_seed("skills")}
+
+
+def error_batches(groups, params: dict | None = None) -> list[Batch]:
+    """The GPI and fine-tuned groups of a transfer program (``runner.Group``; the learner from
+    scratch, started fresh, has no w' on library features to measure), with ``params`` by agent
+    name (the trained ones) or, without, the groups' starting ones (for a compile ahead of time)."""
+    stack = lambda names: jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
+    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else stack(g.names), g.families)
+            for g in groups if g.params is not None]
+
+
+def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> list[Batch]:
+    """Every library skill of each (name prefix, library, family) on that family: one batch per
+    library and config, its variants the config's agents on each family of one shape."""
+    by_kind: dict = {}
+    for prefix, library, family in transfers:
+        for agent, cfg in library.configs.items():
+            by_kind.setdefault((id(library), cfg, tasks_lib.shape(family)), []).append((prefix + agent, library, agent, family))
+    batches = []
+    for (_, cfg, _), entries in by_kind.items():
+        library = entries[0][1]
+        agent = make_agent(cfg, ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
+        stack = lambda trees: jax.tree.map(lambda *xs: np.stack(xs), *trees)
+        batches.append(Batch([name for name, *_ in entries], agent, identity_mask(agent.num_skills),
+                             stack([library.params[a] for _, _, a, _ in entries]), stack([f for *_, f in entries])))
+    return batches
+
+
+def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> tuple:
+    return ([b.params for b in errors], [b.families for b in errors], [b.params for b in skills],
+            [b.families for b in skills], seed_keys(first_seed, seeds))
+
+
+def compile_ahead(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
+    """Compile ``measure``'s program ahead of time (``sfjax.ahead``); params may be shapes."""
+    ahead.compile_ahead(program(errors, skills), *_inputs(errors, skills, first_seed, seeds))
+
+
+def measure(by_agent: dict, errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
+    """Into by_agent[name], in one program: "reward_prediction_nmse" and
+    "reward_prediction_nmse_on_policy" (seeds, num_tasks) of every errors batch's agents,
+    "skill_returns" (seeds, num_skills, num_tasks) and "best_skill_return" (seeds, num_tasks),
+    the best skill's return on each task, of every skills batch's."""
+    measured, returns = jax.device_get(ahead.run(program(errors, skills), *_inputs(errors, skills, first_seed, seeds)))
+    for b, (off, on) in zip(errors, measured):
+        for v, name in enumerate(b.names):
+            by_agent[name]["reward_prediction_nmse"], by_agent[name]["reward_prediction_nmse_on_policy"] = off[v], on[v]
+    for b, per_skill in zip(skills, returns):
+        for v, name in enumerate(b.names):
+            by_agent[name]["skill_returns"], by_agent[name]["best_skill_return"] = per_skill[v], per_skill[v].max(1)
+
+
+def add_best_skill_returns(by_agent: dict, library: Library, family: tasks_lib.Task) -> None:
+    """Every library agent's "skill_returns" and "best_skill_return" on ``family`` (``measure``)."""
+    measure(by_agent, [], skill_batches([("", library, family)]), library.first_seed, library.seeds)

@@ -35,8 +35,9 @@ KEYS = {"held_out": 10_000, "on_policy": 10_001, "skills": 10_002}  # fixed: mea
 @dataclasses.dataclass
 class Batch:
     """Agents of one kind, measured together over (variants, seeds): ``agent`` acts by
-    ``mask``'s skills; ``params`` have leading axes (variants, seeds) (arrays or shapes),
-    ``families`` (variants,): the tasks each variant's rewards are measured on."""
+    ``mask``'s skills; ``params`` have leading axes (variants, seeds) (for a compile ahead of
+    time, zeros of their shapes do), ``families`` (variants,): the tasks each variant's rewards are
+    measured on."""
 
     names: list[str]
     agent: Agent
@@ -157,7 +158,7 @@ def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
 
 
 def compile_ahead(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
-    """Compile ``measure``'s program ahead of time (``sfjax.ahead``); params may be shapes."""
+    """Compile ``measure``'s program ahead of time (``sfjax.ahead``): only the batches' shapes count."""
     ahead.compile_ahead(program(errors, skills), *_inputs(errors, skills, first_seed, seeds))
 
 

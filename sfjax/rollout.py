@@ -1,5 +1,6 @@
-"""Episodes from reset under a policy: the one rollout loop, shared by evaluation, transfer's
-reward-prediction samples, the figures and the bench.
+"""Episodes from reset under a policy: ``rollout``, one episode (the figures, the GIF, the
+bench), and ``lockstep``, many batches of episodes with one batched env step per action (training's
+evaluation, a transfer's measurements), each episode key for key the one ``rollout`` runs.
 
 A policy is ``policy(obs, key) -> action``; ``Agent.gpi_action`` with its parameters bound is
 one. The rollout carries its key and splits it every step (keys passed as scan inputs under

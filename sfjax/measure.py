@@ -56,17 +56,6 @@ def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch: 
     return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
 
 
-def as_transitions(obs, actions, next_obs) -> Transition:
-    """Records of lockstep episodes, (T, ..., episodes, ...), as transitions (..., episodes * T, ...),
-    episode after episode; task and reward left at zero."""
-    lead = actions.shape[1:-1]
-    # (T, ..., E, ...) -> (..., E, T, ...) -> (..., E * T, ...)
-    flat = lambda x: jnp.moveaxis(x, 0, len(lead) + 1).reshape(*lead, -1, *x.shape[len(lead) + 2:])
-    actions = flat(actions)
-    zeros = jnp.zeros(actions.shape, jnp.int32)
-    return Transition(flat(obs), actions, flat(next_obs), zeros, zeros * 0.0)
-
-
 def _own_episodes(b: Batch, params: dict, keys: jax.Array):
     """Greedy episodes of each agent's policy for each of its tasks: (episode keys (variants,
     seeds, tasks, episodes), policy, record), the keys as transfer measured them alone."""
@@ -105,13 +94,13 @@ def program(errors: Sequence[Batch], skills: Sequence[Batch]):
                             rollout.step_transition))
         out = rollout.lockstep(ENV, *zip(*[(k, policy) for k, policy, _ in batches]), ENV.episode_length,
                                [record for *_, record in batches])
-        held_out = as_transitions(*out[-1]) if errors else None
+        held_out = rollout.as_transitions(*out[-1]) if errors else None
 
         def nmse(agent, params, family, own):
             on_policy = jax.vmap(lambda batch: prediction_error(agent, params, family, batch))(own)
             return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
 
-        measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, as_transitions(*own))
+        measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, rollout.as_transitions(*own))
                     for b, p, f, own in zip(errors, e_params, e_families, out)]
         returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
         return measured, returns
@@ -126,12 +115,16 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
     return {"held_out": jax.random.key(KEYS["held_out"]), "on_policy": per_seed("on_policy"), "skills": per_seed("skills")}
 
 
+def _stack(trees) -> dict:
+    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
+
+
 def error_batches(groups, params: dict | None = None) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``runner.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with ``params`` by agent
     name (the trained ones) or, without, the groups' starting ones (for a compile ahead of time)."""
-    stack = lambda names: jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
-    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else stack(g.names), g.families)
+    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else _stack([params[n] for n in g.names]),
+                  g.families)
             for g in groups if g.params is not None]
 
 
@@ -146,9 +139,8 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]
         agent = make_agent(cfg, ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
-        stack = lambda trees: jax.tree.map(lambda *xs: np.stack(xs), *trees)
         batches.append(Batch([name for name, *_ in entries], agent, identity_mask(agent.num_skills),
-                             stack([library.params[a] for _, _, a, _ in entries]), stack([f for *_, f in entries])))
+                             _stack([library.params[a] for _, _, a, _ in entries]), _stack([f for *_, f in entries])))
     return batches
 
 

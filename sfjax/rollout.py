@@ -85,14 +85,22 @@ def random_policy(env: Env) -> Policy:
     return lambda obs, key: jax.random.randint(key, (), 0, env.num_actions)
 
 
+def as_transitions(obs, actions, next_obs) -> Transition:
+    """Records of lockstep episodes, (T, ..., episodes, ...), as transitions (..., episodes * T, ...),
+    episode after episode; task and reward left at zero."""
+    lead = actions.shape[1:-1]
+    # (T, ..., E, ...) -> (..., E, T, ...) -> (..., E * T, ...)
+    flat = lambda x: jnp.moveaxis(x, 0, len(lead) + 1).reshape(*lead, -1, *x.shape[len(lead) + 2:])
+    actions = flat(actions)
+    zeros = jnp.zeros(actions.shape, jnp.int32)
+    return Transition(flat(obs), actions, flat(next_obs), zeros, zeros * 0.0)
+
+
 def transitions(env: Env, key: jax.Array, policy: Policy, episodes: int) -> Transition:
     """``episodes`` full episodes as transitions with leaves (episodes * T, ...); task and reward
     are left at zero for the caller's tasks."""
-    obs, actions, next_obs = jax.vmap(lambda k: rollout(env, k, policy, env.episode_length))(
-        jax.random.split(key, episodes))
-    n = episodes * env.episode_length
-    zeros = jnp.zeros(n, jnp.int32)
-    return Transition(obs.reshape(n, -1), actions.reshape(n), next_obs.reshape(n, -1), zeros, zeros * 0.0)
+    records = lockstep(env, [jax.random.split(key, episodes)], [jax.vmap(policy)], env.episode_length, [step_transition])
+    return as_transitions(*records[0])
 
 
 @functools.partial(jax.jit, static_argnums=(0, 2))

@@ -1,6 +1,6 @@
 """Transfer by GPI: new task vectors w' on frozen phi and Psi, against a learner from scratch.
 
-Every agent of a library transfers, all seeds and tasks in one compiled program per config.
+Every agent of a library transfers, all seeds and tasks in one compiled program.
 The agent gets only the task index and the reward: w' is fitted by L_r on its own transitions
 (Adam, the library's learning rate), and it acts by argmax_a max_j Psi_j(s, a)^T w'.
 ``train_transfers`` trains any number of transfers in one program and measures them

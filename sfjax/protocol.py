@@ -205,16 +205,17 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
             # during the libraries, or (resumed after them) the transfers' programs side by side;
             # on a 2-core CPU it would only take cores from training
             compiling = precompile_transfers(preset)
-        if name == "transfers" and compiling is not None:
-            compiling.join()
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
         if not progress:
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
+        if name == "transfers" and compiling is not None:
+            compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
+        waited_s = time.perf_counter() - start
         commands = run(preset, out, bar if progress else False)
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
-        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": _compile_s(out, name),
-                               "device": where["device"], "commit": where["commit"]}
+        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": waited_s + _compile_s(out, name),
+                               "waited_for_ahead_s": waited_s, "device": where["device"], "commit": where["commit"]}
         log_path.write_text(json.dumps(log, indent=1))
     bar.close()
     prov = metrics.provenance(command, {})

@@ -185,12 +185,15 @@ def w_study_table(rows: list[dict]) -> str:
 def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
     rows = write_summary(root)
-    timing = ["| phase | command equivalent | wall time | compile time | device | commit |",
+    timing = ["| phase | command equivalent | wall time | compile and first chunk | device | commit |",
               "| --- | --- | --- | --- | --- | --- |"]
     for name, p in phase_log.items():
         commands = "<br>".join(f"`{c}`" for c in p["commands"])
         timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s | {p.get('device', '')} | "
                       f"{p.get('commit', '')} |")
+    timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or the "
+                  "pick-up of the one compiled ahead of time, and one chunk of steps), with any wait for that "
+                  "compile ahead; a wall time includes the same wait.")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
     text += w_study_sections(root)
     (root / "REPORT.md").write_text(text)

@@ -6,6 +6,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -160,6 +161,30 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
     assert events == ["libraries", "compiled", "transfers", "figures"]
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
+
+
+def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed_gpu_driver, monkeypatch):
+    """Resumed after the libraries, the transfers' programs compile ahead with nothing beside them:
+    the wait is the phase's own compile, so its wall and compile times include it."""
+    import threading
+
+    from sfjax import run
+
+    delay, out = 1.5, tmp_path / "p"
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(out), "--no-progress", "--until", "libraries"]) == 0
+
+    def slow_precompile(preset):
+        thread = threading.Thread(target=time.sleep, args=(delay,))
+        thread.start()
+        return thread
+
+    monkeypatch.setattr(protocol, "precompile_transfers", slow_precompile)
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(out), "--no-progress", "--resume"]) == 0
+    phases = json.loads((out / "protocol.json").read_text())["phases"]
+    assert phases["transfers"]["waited_for_ahead_s"] >= delay
+    assert phases["transfers"]["wall_s"] >= phases["transfers"]["waited_for_ahead_s"]
+    assert phases["transfers"]["compile_s"] >= delay  # the stubbed first chunk adds 0
+    assert phases["figures"]["waited_for_ahead_s"] < delay  # only the transfers wait for it
 
 
 def test_the_command_line_offers_the_protocols_own_presets_and_phases():

@@ -73,8 +73,9 @@ class Agent:
 
     def new_skills(self, params: dict) -> dict:
         """params with "psi_new": one new skill per task, each a copy of library skill 0 (body and
-        head), so that GPI over the library and the copies starts exactly as GPI over the library
-        (a copy's values are already in the max): the jump-start. Works with leading seed axes."""
+        head), so that GPI over the library and the copies starts as GPI over the library (a
+        copy's values are already in the max, up to the rounding of its own matmul): the
+        jump-start. Works with leading seed axes."""
         return {**params, "psi_new": self.sf_net.copies_of_skill_0(params["psi"], self.num_tasks)}
 
     def new_successor_features(self, params: dict, obs: jax.Array) -> jax.Array:

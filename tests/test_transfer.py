@@ -105,7 +105,7 @@ def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
 
 @pytest.mark.parametrize("features", ["learnt", "reward"])
 def test_finetuning_starts_from_the_gpi_policy(features):
-    """New skills copied from the library: GPI over library + own new skill = GPI over the library."""
+    """New skills copied from the library: GPI over library + own new skill acts as GPI over the library."""
     n_tasks = 3
     agent = make_agent(Config(features=features, d=6, hidden=16, aux_hidden=8, train="finetune"), ENV, LIB, n_tasks)
     params = agent.init_params(jax.random.PRNGKey(0))
@@ -119,7 +119,13 @@ def test_finetuning_starts_from_the_gpi_policy(features):
     for task in range(n_tasks):
         with_new = networks.gpi_values(psi, params["w"][task], mask[task])
         library_only = networks.gpi_values(psi[:, :5], params["w"][task], mask[task, :5])
-        np.testing.assert_array_equal(with_new, library_only)
+        # the copies run their own (smaller) matmul: skill 0's values up to rounding, which differs
+        # between CPUs (bit for bit on earlier machines, 2.4e-7 apart on an AVX2-only EPYC)
+        np.testing.assert_allclose(with_new, library_only, rtol=1e-6, atol=1e-6)
+        top2 = np.sort(np.asarray(library_only), axis=-1)[:, -2:]
+        clear = top2[:, 1] - top2[:, 0] > 1e-5  # a greedy action that rounding cannot flip
+        assert clear.mean() > 0.9
+        np.testing.assert_array_equal(with_new.argmax(-1)[clear], library_only.argmax(-1)[clear])
     np.testing.assert_allclose(psi[:, 5:], jnp.repeat(psi[:, :1], n_tasks, 1), rtol=1e-6, atol=1e-6)
 
 

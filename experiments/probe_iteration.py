@@ -30,6 +30,14 @@ def no_warmstart_model():
     return reacher.make_model(disableflags=flags)
 
 
+def chunk_rate(seeds: int, steps: int, stamp: dict) -> tuple[float, float, dict]:
+    """bench.library_rate, printed as soon as measured (a call cut short keeps the first chunk)."""
+    rate, c, memory = bench.library_rate(seeds, steps)
+    print(json.dumps({"part": "chunk", "seeds": seeds, "steps": steps, "chunk_s": round(seeds * steps / rate, 3),
+                      "compile_s": round(c, 1), **stamp}), flush=True)
+    return rate, c, memory
+
+
 PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split")
 
 
@@ -56,7 +64,7 @@ def main() -> None:
             rate, c, _ = bench.library_rate(args.seeds, args.reps)
             us = args.seeds / rate * 1e6
         elif part == "chunk-split":
-            (rate, c, _), (rate2, c2, _) = (bench.library_rate(args.seeds, n) for n in (args.reps, 2 * args.reps))
+            (rate, c, _), (rate2, c2, _) = (chunk_rate(args.seeds, n, stamp) for n in (args.reps, 2 * args.reps))
             short_s, long_s = args.seeds * args.reps / rate, 2 * args.seeds * args.reps / rate2  # wall of each chunk
             c, us = c + c2, (long_s - short_s) / args.reps * 1e6
             print(json.dumps({"part": "evaluation", "seeds": args.seeds,

@@ -123,11 +123,16 @@ def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) ->
     results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers")
     commands = []
     for (spec, task_set), result in zip(specs, results):
-        args = ["transfer", "--family", task_set.name, "--library", str(spec.library.path.parent), "--finetune",
-                "--steps", str(preset.transfer_steps)]
+        args = transfer_args(preset, out, task_set.name, spec.library.d)
         write_transfer(out / f"transfer-{task_set.name}-d{spec.library.d}-finetune", result, spec.library, task_set, args)
         commands.append(_command(args))
     return commands
+
+
+def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
+    """The single command a transfer of the phase equals, its library named as ``out`` names it."""
+    return ["transfer", "--family", family, "--library", str(out / f"library-d{d}"), "--finetune",
+            "--steps", str(preset.transfer_steps)]
 
 
 def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:

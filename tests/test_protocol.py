@@ -220,6 +220,18 @@ def test_provenance_names_a_script_as_it_was_run():
     assert metrics.command_line(["library", "--d", "8"]) == "python -m sfjax.run library --d 8"
 
 
+def test_transfer_command_equivalents_name_the_library_as_the_protocol_was_told():
+    """REPORT's command for a transfer is a valid transfer command on the folder the protocol wrote
+    the library to, relative when --out was (not the absolute path the library was loaded from)."""
+    from sfjax import run
+
+    out = pathlib.Path("runs") / "p"
+    args = protocol.transfer_args(protocol.PRESETS["paper"], out, "speed", 8)
+    parsed = run.build_parser().parse_args(args)
+    assert (parsed.family, pathlib.Path(parsed.library), parsed.finetune) == ("speed", out / "library-d8", True)
+    assert "--library runs/p/library-d8 " in metrics.command_line(args)
+
+
 def test_source_digest_changes_with_the_code_alone(tmp_path):
     """Provenance's digest of the sources: another file's contents or name change it, files that
     are not Python sources do not."""

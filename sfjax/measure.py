@@ -15,7 +15,6 @@ from typing import Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from sfjax import ahead, rollout
 from sfjax import tasks as tasks_lib
@@ -23,7 +22,7 @@ from sfjax.agent import Agent, make_agent
 from sfjax.buffer import Transition
 from sfjax.checkpoints import Library
 from sfjax.envs import reacher
-from sfjax.train import identity_mask, over_agents
+from sfjax.train import identity_mask, over_agents, stack_variants
 
 ENV = reacher.ENV
 HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
@@ -115,15 +114,11 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
     return {"held_out": jax.random.key(KEYS["held_out"]), "on_policy": per_seed("on_policy"), "skills": per_seed("skills")}
 
 
-def _stack(trees) -> dict:
-    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
-
-
 def error_batches(groups, params: dict | None = None) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``runner.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with ``params`` by agent
     name (the trained ones) or, without, the groups' starting ones (for a compile ahead of time)."""
-    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else _stack([params[n] for n in g.names]),
+    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else stack_variants([params[n] for n in g.names]),
                   g.families)
             for g in groups if g.params is not None]
 
@@ -140,7 +135,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
         library = entries[0][1]
         agent = make_agent(cfg, ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
         batches.append(Batch([name for name, *_ in entries], agent, identity_mask(agent.num_skills),
-                             _stack([library.params[a] for _, _, a, _ in entries]), _stack([f for *_, f in entries])))
+                             stack_variants([library.params[a] for _, _, a, _ in entries]), stack_variants([f for *_, f in entries])))
     return batches
 
 

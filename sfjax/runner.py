@@ -26,7 +26,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
 from sfjax.metrics import FINAL_EPISODES
-from sfjax.train import ChunkMetrics, Phase, Trace, TrainState, make_program, over_agents
+from sfjax.train import ChunkMetrics, Phase, Trace, TrainState, make_program, over_agents, stack_variants
 
 
 def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
@@ -112,7 +112,7 @@ def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], 
     by_cfg: dict[Config, list[str]] = {}
     for name, cfg in configs.items():
         by_cfg.setdefault(cfg, []).append(name)
-    stack = lambda names: None if params is None else jax.tree.map(lambda *xs: np.stack(xs), *[params[n] for n in names])
+    stack = lambda names: None if params is None else stack_variants([params[n] for n in names])
     return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(n) for n in names]),
                   stack(names)) for cfg, names in by_cfg.items()]
 

@@ -188,6 +188,11 @@ def over_agents(f: Callable, weighted: bool = False) -> Callable:
     return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, args[-1]))(*args[:-1]))
 
 
+def stack_variants(trees: Sequence) -> dict:
+    """Trees of one shape (say, each variant's parameters) stacked on a new leading variant axis."""
+    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
+
+
 def make_program(phases: Sequence[Phase]) -> Callable:
     """The chunk of every phase at once: (states, weights) -> (states, metrics), tuples with one
     entry per phase, each with leading axes (variants, seeds). Every step, all agents act, one

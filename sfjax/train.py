@@ -188,7 +188,7 @@ def over_agents(f: Callable, weighted: bool = False) -> Callable:
     return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, args[-1]))(*args[:-1]))
 
 
-def stack_variants(trees: Sequence) -> dict:
+def stack_variants(trees: Sequence) -> Any:
     """Trees of one shape (say, each variant's parameters) stacked on a new leading variant axis."""
     return jax.tree.map(lambda *xs: np.stack(xs), *trees)
 

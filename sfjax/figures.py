@@ -47,14 +47,16 @@ def sweep_states(var: int, n: int = 101) -> np.ndarray:
     return states
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _features(agent: Agent, params: dict, states: jax.Array) -> jax.Array:
+    return agent.features(params, states)
+
+
 def feature_sweep(agent: Agent, params: dict, n: int = 101) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each state variable: (swept values, phi averaged over actions (n, d))."""
-    out = []
-    for var in range(len(S0)):
-        states = sweep_states(var, n)
-        phi = agent.features(params, jnp.asarray(states)).mean(axis=-2)
-        out.append((states[:, var], np.asarray(phi)))
-    return out
+    states = np.stack([sweep_states(var, n) for var in range(len(S0))])  # one call for all four sweeps
+    phi = np.asarray(_features(agent, params, jnp.asarray(states)).mean(axis=-2))
+    return [(states[var, :, var], phi[var]) for var in range(len(S0))]
 
 
 # Three readings of Section 5.5's "average difference between action features over 10K states",
@@ -68,14 +70,25 @@ READINGS = {
 MAIN_READING = "mean_abs"
 
 
+def _readings(phi: jax.Array) -> dict[str, jax.Array]:
+    diff = phi[:, :, None] - phi[:, None, :]
+    return {name: reading(diff) for name, reading in READINGS.items()}
+
+
 def distance_matrices(phi: jax.Array) -> dict[str, np.ndarray]:
     """Every reading's (K, K) matrix for features phi: (n, K, d)."""
-    diff = phi[:, :, None] - phi[:, None, :]
-    return {name: np.asarray(reading(diff)) for name, reading in READINGS.items()}
+    return {name: np.asarray(m) for name, m in _readings(jnp.asarray(phi)).items()}
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, jax.Array]:
+    """Every reading for each seed: params and states (seeds, n, obs) with a leading seed axis."""
+    return jax.vmap(lambda p, s: _readings(agent.features(p, s)))(params, states)
 
 
 def action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, np.ndarray]:
-    return distance_matrices(agent.features(params, states))
+    one = lambda tree: jax.tree.map(lambda x: jnp.asarray(x)[None], tree)
+    return {name: np.asarray(m[0]) for name, m in _action_distances(agent, one(params), one(states)).items()}
 
 
 def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
@@ -83,9 +96,14 @@ def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
     return int(i), int(j)
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _regression_data(agent: Agent, params: dict, task: tasks_lib.Task, batch):
+    """phi(s, a) of each transition and the task's true reward at s'."""
+    return agent.transition_features(params, batch), jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(batch.next_obs)
+
+
 def fit_task_vector(agent: Agent, params: dict, task: tasks_lib.Task, batch) -> np.ndarray:
-    phi = np.asarray(agent.transition_features(params, batch), np.float64)
-    r = np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(batch.next_obs), np.float64)
+    phi, r = (np.asarray(x, np.float64) for x in _regression_data(agent, params, task, batch))
     return np.linalg.lstsq(phi, r, rcond=None)[0].astype(np.float32)
 
 
@@ -97,16 +115,20 @@ def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
     return rollout.rollout(agent.env, key, policy, agent.env.episode_length)
 
 
-def figure_data(agent: Agent, params: dict, key: jax.Array, distance_episodes: int = DISTANCE_EPISODES) -> dict:
-    """Everything Figures 5 and 6 show for one agent and seed."""
-    k_data, k_traj = jax.random.split(key)
-    batch = rollout.random_transitions(agent.env, k_data, distance_episodes)
+def seed_keys(seeds: int) -> tuple[jax.Array, jax.Array]:
+    """Each seed's two keys, for its random states and its greedy episode: the split of key(seed)."""
+    data, traj = jax.vmap(lambda s: tuple(jax.random.split(jax.random.key(s))))(jnp.arange(seeds))
+    return data, traj
+
+
+def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distances: dict[str, np.ndarray]) -> dict:
+    """Everything Figures 5 and 6 show for one agent and seed, given its random transitions
+    ``batch`` and their action distances (every reading's (K, K) matrix)."""
     task = tasks_lib.speed_task(*SPEED_TASK)
     w = fit_task_vector(agent, params, task, batch)
-    obs, actions, next_obs = greedy_episode(agent, params, jnp.asarray(w), k_traj)
+    obs, actions, next_obs = greedy_episode(agent, params, jnp.asarray(w), traj_key)
     traj = batch.replace(obs=obs, action=actions.astype(jnp.int32), next_obs=next_obs)
-    phi_traj = np.asarray(agent.transition_features(params, traj))
-    distances = action_distances(agent, params, batch.obs)
+    phi_traj, reward_traj = map(np.asarray, _regression_data(agent, params, task, traj))
     dist = distances[MAIN_READING]
     pair = most_distant_pair(dist)
     return {
@@ -114,14 +136,14 @@ def figure_data(agent: Agent, params: dict, key: jax.Array, distance_episodes: i
                   for v, (x, f) in enumerate(feature_sweep(agent, params))],
         "speed_task": list(SPEED_TASK),
         "task_vector": w,
-        "trajectory_reward_true": np.asarray(jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(next_obs)),
+        "trajectory_reward_true": reward_traj,
         "trajectory_reward_pred": phi_traj @ w,
         "distance_states": int(batch.obs.shape[0]),
         "action_distance": dist,
         "most_distant_pair": pair,
         "action_distances": distances,
         "most_distant_pairs": {name: most_distant_pair(m) for name, m in distances.items()},
-        "phi_s0_of_pair": np.asarray(agent.features(params, jnp.asarray(S0)))[list(pair)],
+        "phi_s0_of_pair": np.asarray(_features(agent, params, jnp.asarray(S0)))[list(pair)],
     }
 
 
@@ -186,31 +208,31 @@ def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
     plt.close(fig)
 
 
-def distances_over_seeds(library: Library, name: str, agent: Agent, distance_episodes: int) -> dict:
-    """For each reading, the largest action-feature distance over the library's seeds (mean and
-    95% CI) and how often each action pair is the most distant; seed s samples its states as
-    figure_data(key(s)) does."""
-    largest, pairs = {r: [] for r in READINGS}, {r: {} for r in READINGS}
-    for seed in range(library.seeds):
-        params = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
-        states = rollout.random_transitions(agent.env, jax.random.split(jax.random.key(seed))[0], distance_episodes).obs
-        for reading, dist in action_distances(agent, params, states).items():
-            i, j = most_distant_pair(dist)
-            largest[reading].append(dist[i, j])
-            pairs[reading][f"a{i}/a{j}"] = pairs[reading].get(f"a{i}/a{j}", 0) + 1
+def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:
+    """For each reading, given as (seeds, K, K): the largest action-feature distance over seeds
+    (mean and 95% CI) and how often each action pair is the most distant."""
     summary = {}
-    for reading in READINGS:
-        mean, half = metrics.mean_ci(np.asarray(largest[reading]))
-        summary[reading] = {"largest_mean": float(mean), "largest_ci95": float(half), "seeds": library.seeds,
-                            "most_distant_pairs": dict(sorted(pairs[reading].items(), key=lambda kv: -kv[1]))}
+    for reading, per_seed in distances.items():
+        pairs, largest = {}, []
+        for dist in per_seed:
+            i, j = most_distant_pair(dist)
+            largest.append(dist[i, j])
+            pairs[f"a{i}/a{j}"] = pairs.get(f"a{i}/a{j}", 0) + 1
+        mean, half = metrics.mean_ci(np.asarray(largest))
+        summary[reading] = {"largest_mean": float(mean), "largest_ci95": float(half), "seeds": len(per_seed),
+                            "most_distant_pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1]))}
     return summary
 
 
 def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON (with
-    every distance reading over all seeds under "over_seeds")."""
-    agents = {}  # one Agent per config: agents of one config share the compiled episode
+    every distance reading over all seeds under "over_seeds"). Every seed's random states come
+    from one program, shared by the agents; seed s's are those it draws rolled out alone."""
+    data_keys, traj_keys = seed_keys(library.seeds)
+    batches = jax.device_get(rollout.random_transitions(reacher.ENV, data_keys, distance_episodes))
+    pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf
+    agents = {}  # one Agent per config: agents of one config share the compiled functions
     data, over_seeds = {}, {}
     for name in AGENTS:
         if name in library.params:
@@ -218,9 +240,10 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
             if cfg not in agents:
                 agents[cfg] = make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
             agent = agents[cfg]
-            p = jax.tree.map(lambda x: jnp.asarray(x[seed]), library.params[name])
-            data[name] = figure_data(agent, p, jax.random.key(seed), distance_episodes)
-            over_seeds[name] = distances_over_seeds(library, name, agent, distance_episodes)
+            params = library.params[name]
+            distances = jax.device_get(_action_distances(agent, params, batches.obs))
+            data[name] = figure_data(agent, pick(params), traj_keys[seed], pick(batches), pick(distances))
+            over_seeds[name] = summarise_over_seeds(distances)
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_figure5(data, out_dir / "figure5.png")
     plot_figure6(data, out_dir / "figure6.png")

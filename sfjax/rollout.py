@@ -97,13 +97,16 @@ def as_transitions(obs, actions, next_obs) -> Transition:
 
 
 def transitions(env: Env, key: jax.Array, policy: Policy, episodes: int) -> Transition:
-    """``episodes`` full episodes as transitions with leaves (episodes * T, ...); task and reward
-    are left at zero for the caller's tasks."""
-    records = lockstep(env, [jax.random.split(key, episodes)], [jax.vmap(policy)], env.episode_length, [step_transition])
+    """``episodes`` full episodes from each key as transitions with leaves (*key.shape, episodes * T,
+    ...), all in lockstep; task and reward are left at zero for the caller's tasks."""
+    keys = jax.vmap(lambda k: jax.random.split(k, episodes))(key.reshape(-1)).reshape(*key.shape, episodes)
+    for _ in range(keys.ndim):
+        policy = jax.vmap(policy)
+    records = lockstep(env, [keys], [policy], env.episode_length, [step_transition])
     return as_transitions(*records[0])
 
 
 @functools.partial(jax.jit, static_argnums=(0, 2))
 def random_transitions(env: Env, key: jax.Array, episodes: int) -> Transition:
-    """Transitions of a uniformly random policy: leaves of shape (episodes * T, ...)."""
+    """Transitions of a uniformly random policy from each key: leaves (*key.shape, episodes * T, ...)."""
     return transitions(env, key, random_policy(env), episodes)

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, figures, run, tasks
+from sfjax import checkpoints, figures, rollout, run, tasks
 from sfjax.agent import make_agent
 from sfjax.config import Config
 from sfjax.envs import reacher
@@ -62,6 +62,12 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH
     assert len(data["no-aux"]["trajectory_reward_true"]) == reacher.EPISODE_LENGTH
     assert np.asarray(data["representation"]["task_vector"]).shape == (8,)
+    # the drawn seed's distances are over the states its own key draws, as if rolled out alone
+    library = checkpoints.load_library(untrained_library / "library")
+    alone = rollout.random_transitions(reacher.ENV, figures.seed_keys(2)[0][1], 4)
+    expected = figures.action_distances(AGENT, jax.tree.map(lambda x: x[1], library.params["representation"]), alone.obs)
+    for reading, dist in data["representation"]["action_distances"].items():
+        np.testing.assert_allclose(dist, expected[reading], rtol=1e-5, err_msg=reading)
     summary = json.loads((out / "figures.json").read_text())["over_seeds"]["no-aux"]
     assert set(summary) == set(figures.READINGS)
     for reading in summary.values():

@@ -117,8 +117,7 @@ def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
 
 def seed_keys(seeds: int) -> tuple[jax.Array, jax.Array]:
     """Each seed's two keys, for its random states and its greedy episode: the split of key(seed)."""
-    data, traj = jax.vmap(lambda s: tuple(jax.random.split(jax.random.key(s))))(jnp.arange(seeds))
-    return data, traj
+    return jax.vmap(lambda s: tuple(jax.random.split(jax.random.key(s))))(jnp.arange(seeds))
 
 
 def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distances: dict[str, np.ndarray]) -> dict:

@@ -27,16 +27,12 @@ CACHE=$HOME/.cache/sfjax/xla
 # an earlier call's archive in parts, carried: resume after its finished phases
 if [ -f runs/protocol-paper.tgz.aa ] && [ ! -d "$RUN" ]; then mkdir -p "$RUN" && cat runs/protocol-paper.tgz.* | tar -xzf - -C "$RUN"; fi
 start=$(date +%s)
-# each chunk's end, from the checkpoint it leaves (with --no-progress the log has no per-chunk line):
-# a call cut short still tells the phase's iteration time
-( prev=; while sleep 2; do now=$(ls "$RUN"/state/* 2>/dev/null | tr '\n' ' ')
-    [ "$now" != "$prev" ] && echo "$(( $(date +%s) - start )) s: $now" && prev=$now; done ) > "$OUT/chunks.log" 2>&1 &
-watcher=$!
 # JAX_LOG_COMPILES: every compile and persistent-cache hit in the log (what the precompile saved)
-JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --no-progress ${PROTOCOL_ARGS:-} \
+# --progress lines: a line per chunk (steps, elapsed, rate), so a call cut short still tells the iteration time
+JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --progress lines ${PROTOCOL_ARGS:-} \
   > "$OUT/protocol.log" 2>&1
 echo "protocol: exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/protocol.log"
-kill "$watcher" 2>/dev/null; tail -n 3 "$OUT/chunks.log"
+grep -E "^protocol.*steps" "$OUT/protocol.log" | tail -n 3
 grep --line-buffered -v -i warp "$OUT/protocol.log" | tail -n 5
 ls "$RUN"/state/* 2>/dev/null | tail -n 4
 # the device tool returns files of at most 16 MiB: the archive in parts (cat them to unpack)

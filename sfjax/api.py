@@ -42,7 +42,7 @@ def load_library(path: str | pathlib.Path) -> Library:
 
 
 def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 20_000, d: int = 32,
-                  out: str | pathlib.Path = "runs", progress: bool = True, **fields) -> Library:
+                  out: str | pathlib.Path = "runs", progress: bool | str = True, **fields) -> Library:
     """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
     ``out/library-d<d>`` (resumed if a killed run left checkpoints there) and return it loaded.
     ``fields``: any other Config field, say hidden=128 (the quick preset's buffer by default)."""
@@ -59,7 +59,7 @@ def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 
 
 
 def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, finetune: bool = False,
-             baselines: bool = False, progress: bool = True, **fields) -> TransferResult:
+             baselines: bool = False, progress: bool | str = True, **fields) -> TransferResult:
     """GPI transfer of every agent of ``library`` to ``new_tasks`` (a family: sfjax.tasks.stack),
     only w' learnt (and, with ``finetune``, one new skill per task). ``baselines`` adds the
     learner from scratch, the reward-prediction errors and the best single skill's returns.

@@ -34,7 +34,7 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
 
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path,
-                progress: bool = True, command: list[str] | None = None, first_seed: int = 0) -> dict:
+                progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0) -> dict:
     """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
     from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
     arguments, recorded in metrics.json."""

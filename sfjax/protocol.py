@@ -7,7 +7,7 @@ in flight resumes from its last chunk):
 2. transfers: goal and speed transfer with fine-tuning from both libraries, in one program;
 3. figures: Figures 5 and 6 from the d = 8 library;
 then REPORT.md: the claims against the paper, every phase's command equivalent and timings.
-One progress bar covers the whole protocol (phase, steps, ETA).
+One progress display covers the whole protocol (phase, steps, ETA): a bar, or a line per chunk.
 The run folders are those the single commands write, so each phase's output reads the same.
 """
 
@@ -26,6 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from sfjax import checkpoints, config, measure, metrics, report, runner
+from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
@@ -181,7 +182,7 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
     return {k: prov[k] for k in ("device", "commit")}
 
 
-def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, command: list[str] | None = None,
+def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = True, command: list[str] | None = None,
                  compile_ahead: bool = True, until: str | None = None) -> str:
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
@@ -200,8 +201,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
     steps = phase_steps(preset)
-    bar = tqdm(total=sum(steps[name] for name in names), desc="protocol", unit="step", disable=not progress,
-               dynamic_ncols=True, initial=sum(steps[name] for name in log["phases"] if name in names))
+    shown = progress_lib.mode(progress)
+    bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
+                               initial=sum(steps[name] for name in log["phases"] if name in names))
     compiling = None
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"] or name not in names:
@@ -211,13 +213,13 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool = True, com
             # on a 2-core CPU it would only take cores from training
             compiling = precompile_transfers(preset)
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
-        if not progress:
+        if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
         if name == "transfers" and compiling is not None:
             compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
         waited_s = time.perf_counter() - start
-        commands = run(preset, out, bar if progress else False)
+        commands = run(preset, out, False if shown == "off" else bar)
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
         log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": waited_s + _compile_s(out, name),
                                "waited_for_ahead_s": waited_s, "device": where["device"], "commit": where["commit"]}

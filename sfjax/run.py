@@ -51,6 +51,12 @@ def _positive(flag: str):
     return parse
 
 
+def _progress_flags(p) -> None:
+    p.add_argument("--progress", choices=["bar", "lines", "off"], default="bar",
+                   help="bar: a progress bar (default); lines: a line per evaluation period, for log files; off: none")
+    p.add_argument("--no-progress", dest="progress", action="store_const", const="off", help="the same as --progress off")
+
+
 def _range(name: str) -> str:
     return "[{}, {}]".format(*inputs.RANGES[name])
 
@@ -82,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
         p.add_argument("--resume", action="store_true",
                        help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
-        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        _progress_flags(p)
         p.add_argument("--no-video", action="store_true",
                        help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
 
@@ -133,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--force", action="store_true", help="delete an existing protocol folder and start again")
     proto.add_argument("--resume", action="store_true",
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
-    proto.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _progress_flags(proto)
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries' training")
     proto.add_argument("--until", choices=["libraries", "transfers", "figures"],
@@ -235,7 +241,7 @@ def library_command(args) -> None:
     from sfjax.library import run_library
 
     start = time.perf_counter()
-    by_agent = run_library(cfg, agents, seeds, run_dir, progress=not args.no_progress, command=args.argv,
+    by_agent = run_library(cfg, agents, seeds, run_dir, progress=args.progress, command=args.argv,
                            first_seed=args.first_seed)
     if not args.no_video:
         _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
@@ -276,7 +282,7 @@ def transfer_command(args) -> None:
     fit += "".join(f"-{name}{value}" for name, value in sorted(overrides.items()))
     run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}")
     start = time.perf_counter()
-    by_agent = run_transfer(library, task_set, steps, run_dir, progress=not args.no_progress, finetune=args.finetune,
+    by_agent = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
                             command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides)
     if not args.no_video:
         _video(by_agent, run_dir, task_set, library_dir)
@@ -291,7 +297,7 @@ def protocol_command(args) -> None:
     from sfjax.protocol import run_protocol
 
     start = time.perf_counter()
-    run_protocol(args.preset, out, progress=not args.no_progress, command=args.argv,
+    run_protocol(args.preset, out, progress=args.progress, command=args.argv,
                  compile_ahead=not args.no_compile_ahead, until=args.until)
     done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
     print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")

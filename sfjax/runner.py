@@ -22,6 +22,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
 from sfjax import ahead, config
+from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
 from sfjax.config import Config, LossWeights
@@ -162,17 +163,19 @@ def run_phase(
     groups: Sequence[Group],
     keys: Sequence[jax.Array],
     desc: str = "train",
-    progress: bool | tqdm = True,
+    progress: bool | str | tqdm = True,
     checkpoints: RunCheckpoints | None = None,
 ) -> tuple[tuple[TrainState, ...], list[dict]]:
     """Run the groups' cfg.steps steps in one program, group g with typed PRNG keys keys[g] of
     shape (variants, seeds) (every group the same seeds).
 
     With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
-    latest one. ``progress``: a bar of its own (True), none (False), or a caller's tqdm bar that
-    this phase advances by its steps. Returns the final states and each group's metrics as numpy arrays with leading
+    latest one. ``progress``: a display of its own (a mode of sfjax.progress: "bar" or True,
+    "lines", "off" or False), or a caller's display that this phase advances by its steps. Returns the final states and each group's metrics as numpy arrays with leading
     axes (variants, seeds).
     """
+    if not progress_lib.is_shared(progress):
+        progress_lib.mode(progress)  # a bad mode fails before anything compiles
     cfg = groups[0].phase.agent.cfg
     if any(g.phase.agent.cfg.steps != cfg.steps for g in groups):
         raise ValueError("groups of one program need the same number of steps")
@@ -192,9 +195,9 @@ def run_phase(
         state, history = checkpoints.restore(first, state, history)
         history = jax.tree.map(np.asarray, history)
     agents = len(names) * seeds
-    shared = not isinstance(progress, bool)  # a caller's bar over several phases (the protocol's)
-    bar = progress if shared else tqdm(total=cfg.steps, initial=first * cfg.eval_every, desc=desc, unit="step",
-                                       disable=not progress, dynamic_ncols=True)
+    shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
+    bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
+                                                       desc=desc, unit="step")
     if shared:
         bar.update(first * cfg.eval_every)
     start = time.perf_counter()
@@ -216,11 +219,11 @@ def run_phase(
             jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
             if checkpoints is not None:
                 checkpoints.save(i + 1, state, history)
-            bar.update(cfg.eval_every)
             bar.set_postfix(
                 agent_steps_s=f"{agents * (done - first * cfg.eval_every) / (time.perf_counter() - start):,.0f}",
-                eval=f"{np.mean([float(np.mean(m.eval_return[:, :, 0])) for m in metrics]):.1f}",
+                eval=f"{np.mean([float(np.mean(m.eval_return[:, :, 0])) for m in metrics]):.1f}", refresh=False,
             )
+            bar.update(cfg.eval_every)  # shows the postfix too
             if stop and i + 1 < n_chunks:
                 if not shared:
                     bar.close()
@@ -251,7 +254,7 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Tra
     }
 
 
-def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | tqdm = True,
+def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | str | tqdm = True,
                  state_dir: pathlib.Path | None = None, first_seed: int = 0) -> tuple[dict, dict]:
     """Train every group in one compiled program, seed s of every agent from the same key; the
     seeds are first_seed, ..., first_seed + seeds - 1.

@@ -159,7 +159,7 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
-                 progress: bool = True, finetune: bool = False, command: list[str] | None = None,
+                 progress: bool | str = True, finetune: bool = False, command: list[str] | None = None,
                  w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)

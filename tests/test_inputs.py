@@ -185,6 +185,16 @@ def test_first_seed_gives_the_seeds_of_a_larger_run():
     assert stop.value.code == 2
 
 
+def test_progress_flags():
+    parse = run.build_parser().parse_args
+    for command in (["library"], ["transfer", "--family", "speed"], ["protocol"]):
+        assert parse(command).progress == "bar"
+        assert parse([*command, "--progress", "lines"]).progress == "lines"
+        assert parse([*command, "--no-progress"]).progress == "off"
+        with pytest.raises(SystemExit):
+            parse([*command, "--progress", "verbose"])
+
+
 def test_commands_keep_compiled_programs_in_a_persistent_cache(tmp_path):
     """Without JAX_COMPILATION_CACHE_DIR a command caches in XDG_CACHE_HOME/sfjax/xla (JAX is
     imported before main runs, so setting the variable there would come too late)."""

@@ -119,6 +119,22 @@ def test_a_shared_progress_bar_advances_by_each_phase():
         assert bar.n == 2 * CFG.steps
 
 
+def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
+    """For log files: a newline-ended line at the start and after each chunk, with its steps and
+    rate; no carriage returns."""
+    cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
+    groups = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    lines = err.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["lib"] * 3
+    assert [line.split()[1] for line in lines] == ["0/100", "50/100", "100/100"]
+    assert all("agent_steps_s=" in line and "eval=" in line for line in lines[1:])
+    with pytest.raises(ValueError, match="progress must be one of bar, lines, off"):
+        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress="verbose")
+
+
 def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     """Seed 0's trace of each task is the last evaluation's greedy episode (one an evaluation
     here, so its return is the recorded one), acted greedily by the final parameters, with phi^T w

@@ -1,0 +1,56 @@
+"""Progress displays: tqdm's bar for a terminal, or one line per evaluation period for a log file.
+
+``progress`` arguments take a mode ("bar", "lines", "off"; True and False mean "bar" and "off"),
+or a display a caller already made (the protocol's, shared by its phases).
+"""
+
+from __future__ import annotations
+
+from tqdm import std
+from tqdm.auto import tqdm
+
+MODES = ("bar", "lines", "off")
+
+
+class Lines(tqdm):
+    """tqdm's status (steps, elapsed, ETA, rate, postfix) as a newline-ended line each time its
+    count or description changes: a redirected log gets one readable line per chunk, not a
+    carriage-returned bar."""
+
+    FORMAT = "{desc}{n_fmt}/{total_fmt} {unit}s ({percentage:.0f}%), {elapsed} elapsed, {remaining} left, {rate_fmt}{postfix}"
+
+    def __init__(self, desc: str = "", **kwargs):
+        self._shown = None
+        # ": " as set_description adds it
+        super().__init__(desc=f"{desc}: " if desc else "", **kwargs, bar_format=self.FORMAT, mininterval=0,
+                         miniters=1, leave=False)
+
+    def display(self, msg=None, pos=None):
+        if msg is not None or (self.n, self.desc) == self._shown:
+            return False  # close()'s clearing, or nothing new to tell
+        self._shown = (self.n, self.desc)
+        self.fp.write(self.__str__() + "\n")
+        self.fp.flush()
+        return True
+
+
+def mode(progress: bool | str) -> str:
+    """The mode a ``progress`` argument names; a clear error for anything else."""
+    if isinstance(progress, bool):
+        return "bar" if progress else "off"
+    if progress not in MODES:
+        raise ValueError(f"progress must be one of {', '.join(MODES)} (or True / False), got {progress!r}")
+    return progress
+
+
+def display(progress: bool | str, **kwargs) -> tqdm:
+    """A display of the given mode; tqdm's keyword arguments (total, initial, desc, unit)."""
+    kind = mode(progress)
+    if kind == "lines":
+        return Lines(**kwargs)
+    return tqdm(**kwargs, disable=kind == "off", dynamic_ncols=True)
+
+
+def is_shared(progress) -> bool:
+    """Whether ``progress`` is a caller's display (advanced by the callee, closed by its maker)."""
+    return isinstance(progress, std.tqdm)  # any tqdm: the auto one subclasses it

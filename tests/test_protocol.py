@@ -106,6 +106,18 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()
 
 
+def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
+    """--progress lines (for log files): a line as each phase starts, none carriage-returned."""
+    stub = lambda p, out, progress: ["python -m sfjax.run stub"]
+    monkeypatch.setattr(protocol, "PHASES", {name: stub for name in protocol.PHASES})
+    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
+    protocol.run_protocol("tiny", tmp_path, progress="lines")
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    started = [line.split(":")[0] for line in err.splitlines() if line.startswith("protocol [")]
+    assert started == ["protocol [1/3] libraries", "protocol [2/3] transfers", "protocol [3/3] figures"]
+
+
 @pytest.fixture
 def stubbed_gpu_driver(monkeypatch):
     """The driver alone on a "GPU" (the phases and the ahead-of-time compile stubbed): returns the

@@ -219,7 +219,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         if name == "transfers" and compiling is not None:
             compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
         waited_s = time.perf_counter() - start
-        commands = run(preset, out, False if shown == "off" else bar)
+        commands = run(preset, out, bar)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
         log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": waited_s + _compile_s(out, name),
                                "waited_for_ahead_s": waited_s, "device": where["device"], "commit": where["commit"]}

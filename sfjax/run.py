@@ -14,7 +14,7 @@ import pathlib
 import sys
 import time
 
-from sfjax import config, inputs, tasks
+from sfjax import config, inputs, progress, tasks
 from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
@@ -52,7 +52,7 @@ def _positive(flag: str):
 
 
 def _progress_flags(p) -> None:
-    p.add_argument("--progress", choices=["bar", "lines", "off"], default="bar",
+    p.add_argument("--progress", choices=progress.MODES, default="bar",
                    help="bar: a progress bar (default); lines: a line per evaluation period, for log files; off: none")
     p.add_argument("--no-progress", dest="progress", action="store_const", const="off", help="the same as --progress off")
 

@@ -174,7 +174,8 @@ def run_phase(
     "lines", "off" or False), or a caller's display that this phase advances by its steps. Returns the final states and each group's metrics as numpy arrays with leading
     axes (variants, seeds).
     """
-    if not progress_lib.is_shared(progress):
+    shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
+    if not shared:
         progress_lib.mode(progress)  # a bad mode fails before anything compiles
     cfg = groups[0].phase.agent.cfg
     if any(g.phase.agent.cfg.steps != cfg.steps for g in groups):
@@ -195,7 +196,6 @@ def run_phase(
         state, history = checkpoints.restore(first, state, history)
         history = jax.tree.map(np.asarray, history)
     agents = len(names) * seeds
-    shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
     bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
                                                        desc=desc, unit="step")
     if shared:

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from sfjax import checkpoints, metrics, report
+from sfjax import checkpoints, metrics, progress, report
 from sfjax import tasks as tasks_lib
 from sfjax.transfer import Spec, train_transfers
 
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     parser.add_argument("--agents", default="all", help="comma-separated library agents (each library keeps "
                         "those it holds), or all")
     parser.add_argument("--w-lrs", default=",".join(f"{lr:g}" for lr in W_LRS), help="Adam rates of w'")
-    parser.add_argument("--no-progress", action="store_true")
+    progress.add_flags(parser)
     args = parser.parse_args(argv)
     try:
         libraries = [checkpoints.load_library(folder / "library") for folder in args.library]
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     start = time.perf_counter()
-    results = train_transfers([spec for _, spec in specs], progress=not args.no_progress, desc="w' study")
+    results = train_transfers([spec for _, spec in specs], progress=args.progress, desc="w' study")
     table = [row for (labels, _), result in zip(specs, results) for row in rows(labels, result.metrics)]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     metrics.write_json(args.out, {"provenance": metrics.provenance(sys.argv, {}), "wall_s": time.perf_counter() - start,

@@ -6,6 +6,8 @@ or a display a caller already made (the protocol's, shared by its phases).
 
 from __future__ import annotations
 
+import argparse
+
 from tqdm import std
 from tqdm.auto import tqdm
 
@@ -15,7 +17,8 @@ MODES = ("bar", "lines", "off")
 class Lines(tqdm):
     """tqdm's status (steps, elapsed, ETA, rate, postfix) as a newline-ended line each time its
     count or description changes: a redirected log gets one readable line per chunk, not a
-    carriage-returned bar."""
+    carriage-returned bar. The rate is the last period's (smoothing=1), so the lines after a
+    compile tell the steady rate at once, and the ETA follows it."""
 
     FORMAT = "{desc}{n_fmt}/{total_fmt} {unit}s ({percentage:.0f}%), {elapsed} elapsed, {remaining} left, {rate_fmt}{postfix}"
 
@@ -23,7 +26,7 @@ class Lines(tqdm):
         self._shown = None
         # ": " as set_description adds it
         super().__init__(desc=f"{desc}: " if desc else "", **kwargs, bar_format=self.FORMAT, mininterval=0,
-                         miniters=1, leave=False)
+                         miniters=1, smoothing=1, leave=False)
 
     def display(self, msg=None, pos=None):
         if msg is not None or (self.n, self.desc) == self._shown:
@@ -49,6 +52,14 @@ def display(progress: bool | str, **kwargs) -> tqdm:
     if kind == "lines":
         return Lines(**kwargs)
     return tqdm(**kwargs, disable=kind == "off", dynamic_ncols=True)
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """``--progress MODE`` and its short form ``--no-progress`` on a command's parser."""
+    parser.add_argument("--progress", choices=MODES, default="bar",
+                        help="bar: a progress bar (default); lines: a line per evaluation period, for log files; off: none")
+    parser.add_argument("--no-progress", dest="progress", action="store_const", const="off",
+                        help="the same as --progress off")
 
 
 def is_shared(progress) -> bool:

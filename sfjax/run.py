@@ -51,12 +51,6 @@ def _positive(flag: str):
     return parse
 
 
-def _progress_flags(p) -> None:
-    p.add_argument("--progress", choices=progress.MODES, default="bar",
-                   help="bar: a progress bar (default); lines: a line per evaluation period, for log files; off: none")
-    p.add_argument("--no-progress", dest="progress", action="store_const", const="off", help="the same as --progress off")
-
-
 def _range(name: str) -> str:
     return "[{}, {}]".format(*inputs.RANGES[name])
 
@@ -88,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
         p.add_argument("--resume", action="store_true",
                        help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
-        _progress_flags(p)
+        progress.add_flags(p)
         p.add_argument("--no-video", action="store_true",
                        help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
 
@@ -139,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--force", action="store_true", help="delete an existing protocol folder and start again")
     proto.add_argument("--resume", action="store_true",
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
-    _progress_flags(proto)
+    progress.add_flags(proto)
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries' training")
     proto.add_argument("--until", choices=["libraries", "transfers", "figures"],

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import struct
 
-from sfjax import networks, runner, tasks
+from sfjax import networks, progress, runner, tasks
 from sfjax.config import Config
 from sfjax.envs.base import Env
 from sfjax.metrics import FINAL_EPISODES
@@ -133,6 +133,23 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     assert all("agent_steps_s=" in line and "eval=" in line for line in lines[1:])
     with pytest.raises(ValueError, match="progress must be one of bar, lines, off"):
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress="verbose")
+
+
+def test_lines_tell_the_last_periods_rate():
+    """A line's rate is that of the steps since the line before (a 10-step period of 10 s after one
+    of 1 s reads 1 step/s), not an average that a slow first chunk keeps low."""
+    import io
+
+    now = [0.0]
+    out = io.StringIO()
+    bar = progress.display("lines", total=20, unit="step", file=out)
+    bar.start_t = bar.last_print_t = 0.0
+    bar._time = lambda: now[0]  # tqdm's own clock, replaced for a deterministic rate
+    for t in (1.0, 11.0):
+        now[0] = t
+        bar.update(10)
+    lines = out.getvalue().splitlines()
+    assert ["10.00step/s" in lines[1], "1.00step/s" in lines[2]] == [True, True], lines
 
 
 def test_the_trace_is_the_final_evaluations_greedy_episode_explained():

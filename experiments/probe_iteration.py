@@ -8,7 +8,10 @@ Prints one JSON line per part, in microseconds per iteration (one action of ever
 - update: one gradient step of the representation agent alone (batch 32), vmapped over seeds;
 - chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench;
 - chunk-split: chunks of --reps and 2 x --reps steps, each ending in one greedy evaluation, so
-  that their difference splits the iteration without evaluation from the evaluation's own cost.
+  that their difference splits the iteration without evaluation from the evaluation's own cost;
+- libraries: the paper protocol's libraries program (6 agents x --seeds seeds in 3 groups, one
+  batched env step), a chunk of --reps steps and its evaluation: its lowering and XLA compile
+  timed apart (from an empty cache, unless JAX's persistent cache is on), and the iteration.
 Run it under different XLA_FLAGS to compare compiler settings (experiments/gpu_probe.sh).
 """
 
@@ -21,7 +24,7 @@ import os
 import jax
 import mujoco
 
-from sfjax import bench, metrics
+from sfjax import bench, metrics, protocol
 from sfjax.envs import reacher
 
 
@@ -38,12 +41,22 @@ def chunk_rate(seeds: int, steps: int, stamp: dict) -> tuple[float, float, dict]
     return rate, c, memory
 
 
-PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split")
+def libraries(seeds: int, steps: int, stamp: dict) -> tuple[float, float]:
+    """(compile s, us per iteration) of the protocol's libraries program, a chunk of ``steps``."""
+    library = {**protocol.PRESETS["paper"].library, "steps": 2 * steps, "eval_every": steps, "learning_starts": 0}
+    _, groups = protocol.libraries_program(library)
+    chunk_s, lower_s, compile_s, _ = bench.chunk_timing(groups, seeds)
+    print(json.dumps({"part": "libraries-compile", "seeds": seeds, "groups": len(groups), "lower_s": round(lower_s, 1),
+                      "compile_s": round(compile_s, 1), **stamp}), flush=True)
+    return lower_s + compile_s, chunk_s / steps * 1e6
+
+
+PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split", "libraries")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--parts", nargs="+", default=list(PARTS[:-1]), choices=PARTS)  # chunk-split on demand
+    parser.add_argument("--parts", nargs="+", default=list(PARTS[:-2]), choices=PARTS)  # chunk-split and libraries on demand
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--reps", type=int, default=1000)
     args = parser.parse_args()
@@ -69,6 +82,8 @@ def main() -> None:
             c, us = c + c2, (long_s - short_s) / args.reps * 1e6
             print(json.dumps({"part": "evaluation", "seeds": args.seeds,
                               "ms_per_evaluation": round((2 * short_s - long_s) * 1e3, 1), **stamp}), flush=True)
+        elif part == "libraries":
+            c, us = libraries(args.seeds, args.reps, stamp)
         print(json.dumps({"part": part, "seeds": args.seeds, "us_per_iteration": round(us, 1),
                           "compile_s": round(c, 1), "xla_flags": flags, **stamp}), flush=True)
 

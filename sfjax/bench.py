@@ -18,6 +18,7 @@ import json
 import pathlib
 import platform
 import time
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -88,27 +89,38 @@ def update_us(seeds: int, reps: int = 500) -> float:
     return (time.perf_counter() - t0) / reps * 1e6
 
 
+def chunk_timing(groups: Sequence[runner.Group], seeds: int) -> tuple[float, float, float, tuple]:
+    """(chunk s, lower s, compile s, initial states) of the groups' program: one chunk and its
+    greedy evaluation, timed on its second run; lowering (tracing included) and the XLA compile
+    timed apart."""
+    inits, chunk = runner.compiled(groups)
+    state = tuple(init(runner.seed_keys(seeds, len(g.names))) for init, g in zip(inits, groups))
+    weights = tuple(g.weights for g in groups)
+    t0 = time.perf_counter()
+    lowered = chunk.lower(state, weights)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    memory = jax.tree.map(lambda x: x.nbytes, state)  # read before the chunk donates the states
+    state, m = compiled(state, weights)
+    jax.block_until_ready(m)
+    t3 = time.perf_counter()
+    state, m = compiled(state, weights)
+    jax.block_until_ready(m)
+    return time.perf_counter() - t3, t1 - t0, t2 - t1, memory
+
+
 def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
-    weights = runner.stack_weights([config.loss_weights("representation")])
-    (init,), chunk = runner.compiled([runner.Group(["representation"], phase, weights)])
-    state = (init(runner.seed_keys(seeds, 1)),)
-    weights = (weights,)
-    nbytes = lambda tree: sum(x.nbytes for x in jax.tree.leaves(tree)) // seeds
-    memory = {"buffer": nbytes(state[0].buffer), "params": nbytes(state[0].params) * 2,  # with the target copy
-              "optimizer": nbytes(state[0].opt_state)}
-    t0 = time.perf_counter()
-    compiled = chunk.lower(state, weights).compile()
-    compile_s = time.perf_counter() - t0
-    state, m = compiled(state, weights)
-    jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    state, m = compiled(state, weights)
-    jax.block_until_ready(m)
-    return seeds * steps / (time.perf_counter() - t0), compile_s, memory
+    group = runner.Group(["representation"], phase, runner.stack_weights([config.loss_weights("representation")]))
+    chunk_s, lower_s, compile_s, (sizes,) = chunk_timing([group], seeds)
+    nbytes = lambda tree: sum(jax.tree.leaves(tree)) // seeds
+    memory = {"buffer": nbytes(sizes.buffer), "params": nbytes(sizes.params) * 2,  # with the target copy
+              "optimizer": nbytes(sizes.opt_state)}
+    return seeds * steps / chunk_s, lower_s + compile_s, memory
 
 
 def reference_rate(steps: int) -> float:

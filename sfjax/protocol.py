@@ -58,11 +58,17 @@ def _separator(d: int) -> str:
     return f" (d{d})"
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
+def libraries_program(library: dict) -> tuple[dict[int, dict], list[runner.Group]]:
+    """The libraries phase's groups, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
     groups, configs = [], {}
     for d, agents in LIBRARIES.items():
-        configs[d], mine = library_groups(config.Config(d=d, **preset.library), agents, suffix=_separator(d))
+        configs[d], mine = library_groups(config.Config(d=d, **library), agents, suffix=_separator(d))
         groups += mine
+    return configs, groups
+
+
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
+    configs, groups = libraries_program(preset.library)
     params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
                                            state_dir=out / "state" / "libraries")
     commands = []

@@ -11,7 +11,8 @@ Prints one JSON line per part, in microseconds per iteration (one action of ever
   that their difference splits the iteration without evaluation from the evaluation's own cost;
 - libraries: the paper protocol's libraries program (6 agents x --seeds seeds in 3 groups, one
   batched env step), a chunk of --reps steps and its evaluation: its lowering and XLA compile
-  timed apart (from an empty cache, unless JAX's persistent cache is on), and the iteration.
+  timed apart (from an empty cache, unless JAX's persistent cache is on), and the iteration
+  (the evaluation's cost spread over the chunk).
 Run it under different XLA_FLAGS to compare compiler settings (experiments/gpu_probe.sh).
 """
 

@@ -90,9 +90,9 @@ def update_us(seeds: int, reps: int = 500) -> float:
 
 
 def chunk_timing(groups: Sequence[runner.Group], seeds: int) -> tuple[float, float, float, tuple]:
-    """(chunk s, lower s, compile s, initial states) of the groups' program: one chunk and its
-    greedy evaluation, timed on its second run; lowering (tracing included) and the XLA compile
-    timed apart."""
+    """(chunk s, lower s, compile s, bytes of each leaf of the initial states) of the groups'
+    program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
+    included) and the XLA compile timed apart."""
     inits, chunk = runner.compiled(groups)
     state = tuple(init(runner.seed_keys(seeds, len(g.names))) for init, g in zip(inits, groups))
     weights = tuple(g.weights for g in groups)

@@ -8,7 +8,8 @@ import jax
 import pytest
 
 # Tests compile the same programs more than once (MJX compiles cost 10-30 s on a 2-core CPU):
-# a per-run compilation cache lets a repeated compile be a cache hit.
+# a compilation cache lets a repeated compile be a cache hit. Its path is fixed, so it outlives a
+# run: a later suite on the same machine starts warm (about 2.4x faster than from empty).
 CACHE = os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache")
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

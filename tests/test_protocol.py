@@ -177,7 +177,9 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
 
 def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed_gpu_driver, monkeypatch):
     """Resumed after the libraries, the transfers' programs compile ahead with nothing beside them:
-    the wait is the phase's own compile, so its wall and compile times include it."""
+    the wait is the phase's own compile, so its wall and compile times include it. (A thread that
+    slept from its start ran partly before the phase began waiting: on a busy machine it measured
+    1.496 s of a 1.5 s sleep.)"""
     import threading
 
     from sfjax import run
@@ -185,8 +187,13 @@ def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed
     delay, out = 1.5, tmp_path / "p"
     assert run.main(["protocol", "--preset", "tiny", "--out", str(out), "--no-progress", "--until", "libraries"]) == 0
 
+    class SlowCompile(threading.Thread):  # the compile is still running when the phase joins it
+        def join(self, timeout=None):
+            time.sleep(delay)
+            super().join(timeout)
+
     def slow_precompile(preset):
-        thread = threading.Thread(target=time.sleep, args=(delay,))
+        thread = SlowCompile(target=lambda: None)
         thread.start()
         return thread
 

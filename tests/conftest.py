@@ -1,9 +1,11 @@
 import os
+import pathlib
 import subprocess
 import sys
 import tempfile
 import time
 
+import filelock
 import jax
 import pytest
 
@@ -13,6 +15,18 @@ import pytest
 CACHE = os.path.join(tempfile.gettempdir(), "sfjax-test-jax-cache")
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+# The modules that compile the most, in order of their time from an empty cache (17 Dec: 534, 388,
+# 211, 169, 149, 111 and 115 s): run first, so that under --dist loadscope (a module to a worker)
+# the long ones start at once and the short ones fill in around them. pyproject turns off
+# pytest-xdist's own reordering, by number of tests, which started the 11 s module of 25 tests first.
+SLOWEST_FIRST = ["test_protocol", "test_transfer", "test_reliability", "test_train", "test_library", "test_api",
+                 "test_sharding"]
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))  # stable: a module's own order kept
 
 
 @pytest.fixture(scope="session")
@@ -25,9 +39,23 @@ def child_env() -> dict:
 @pytest.fixture(scope="session")
 def library_cmd() -> list[str]:
     """A short library run as a child process: the representation agent, 2 seeds, the quick preset
-    at 3000 steps (2 chunks of 1500; learning starts at 2000, so the second chunk learns)."""
+    at 4500 steps (3 chunks of 1500; learning starts at 2000, so the second and third chunks learn,
+    and a signal sent as the first checkpoint appears lands with a chunk still to run)."""
     return [sys.executable, "-m", "sfjax.run", "library", "--agents", "representation", "--seeds", "2",
-            "--steps", "3000", "--no-progress", "--no-video"]
+            "--steps", "4500", "--no-progress", "--no-video"]
+
+
+@pytest.fixture(scope="session")
+def library_reference(tmp_path_factory, worker_id, library_cmd, child_env) -> pathlib.Path:
+    """The output folder of library_cmd run uninterrupted, which the resume, SIGTERM and sharding
+    tests compare against: run once a session, by whichever pytest-xdist worker asks first (the
+    others wait on a file lock in the session's shared temporary folder). Read it, never write it."""
+    shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
+    out = shared / "library-reference"
+    with filelock.FileLock(f"{out}.lock"):
+        if not (out / "library-d32" / "library").is_dir():
+            subprocess.run(library_cmd + ["--out", str(out), "--force"], check=True, env=child_env, capture_output=True)
+    return out
 
 
 @pytest.fixture(scope="session")

@@ -21,11 +21,11 @@ def library_result(out):
 
 
 @pytest.mark.slow
-def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, child_env, killed_once):
+def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, library_reference, child_env,
+                                                          killed_once):
     """The killed run's first chunk ran in another process than the reference's, so equality is
     also determinism across processes for the same config and seed."""
-    ref, killed = tmp_path / "ref", tmp_path / "killed"
-    subprocess.run(library_cmd + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
+    ref, killed = library_reference, tmp_path / "killed"
     killed_once(library_cmd + ["--out", str(killed)], killed / "library-d32" / "state" / "1", deadline_s=300)
     assert not (killed / "library-d32" / "library").exists()
     subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
@@ -96,13 +96,12 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_env):
+def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, library_reference, child_env):
     """SIGTERM finishes and saves the chunk in flight. Whenever it lands (in a chunk, or between a
     save and the loop's next check of the stop flag): exit 130 with a complete newest checkpoint,
     or exit 0 if the run had already finished; either way --resume ends as an uninterrupted run."""
-    three_chunks = [{"3000": "4500"}.get(a, a) for a in library_cmd]  # the same compiled chunk, one more of it
-    killed, ref = tmp_path / "killed", tmp_path / "ref"
-    child = subprocess.Popen(three_chunks + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
+    killed, ref = tmp_path / "killed", library_reference
+    child = subprocess.Popen(library_cmd + ["--out", str(killed)], env=child_env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True)
     state = killed / "library-d32" / "state"
     deadline = time.time() + 300
@@ -115,9 +114,8 @@ def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, child_en
         assert "--resume" in err
         assert not (killed / "library-d32" / "library").exists()
         assert max(int(p.name) for p in state.iterdir() if p.name.isdigit()) >= 1
-        subprocess.run(three_chunks + ["--out", str(killed), "--resume"], check=True, env=child_env,
+        subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env,
                        capture_output=True)
-    subprocess.run(three_chunks + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     (m_res, p_res), (m_ref, p_ref) = library_result(killed), library_result(ref)
     for key in ("episode_return", "eval_return", "losses"):
         np.testing.assert_array_equal(m_res[key], m_ref[key])

@@ -12,9 +12,8 @@ CHECK = ("from sfjax import run, runner; import sys; "
 
 
 @pytest.mark.slow
-def test_two_devices_match_one(tmp_path, library_cmd, child_env):
-    one, two = tmp_path / "one", tmp_path / "two"
-    subprocess.run(library_cmd + ["--out", str(one)], check=True, env=child_env, capture_output=True)
+def test_two_devices_match_one(tmp_path, library_cmd, library_reference, child_env):
+    one, two = library_reference, tmp_path / "two"
     env2 = {**child_env, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     out = subprocess.run([sys.executable, "-c", CHECK, *library_cmd[3:], "--out", str(two)], check=True, env=env2,
                          capture_output=True, text=True)

@@ -48,6 +48,9 @@ def test_every_phase_writes_its_run_folder(protocol_runs):
     assert (ref / "library-d32" / "library").is_dir() and (ref / "figure4_library-d32.png").exists()
     agents = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
     assert {"representation", "no-aux", "from scratch", "representation fine-tuned"} <= set(agents)
+    reward = json.loads((ref / "transfer-speed-d32-finetune" / "metrics.json").read_text())["reward fine-tuned"]
+    for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):  # reward features fine-tuned
+        assert np.shape(reward[key]) == (2, 8) and np.all(np.isfinite(reward[key])), key
 
 
 @pytest.mark.slow

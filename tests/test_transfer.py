@@ -182,30 +182,28 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
 
 
 @pytest.mark.slow
-def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch):
-    out = str(tmp_path)
+def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch, library_reference):
+    """The session's library run (the representation agent; reward features' transfer and
+    fine-tuning run in the tiny protocol's tests) restored by the transfer command."""
+    out, library = str(tmp_path), library_reference / "library-d32"
     # the default GIF is drawn from the final evaluation's trace, with no rollout of its own
     monkeypatch.setattr(show, "greedy_episodes", lambda *a, **k: pytest.fail("the GIF ran a rollout of its own"))
-    assert run.main(["library", "--agents", "representation,reward", "--seeds", "2", "--steps", "1000",
-                     "--out", out, "--no-progress", "--no-video"]) == 0
-    assert not (tmp_path / "library-d32" / "show.gif").exists()
-    assert (tmp_path / "library-d32" / "library.png").exists()
-    assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--finetune", "--out", out,
-                     "--no-progress"]) == 0
+    assert not (library / "show.gif").exists() and (library / "library.png").exists()  # --no-video
+    assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--finetune", "--library", str(library),
+                     "--out", out, "--no-progress"]) == 0
     result = json.loads((tmp_path / "transfer-speed-d32" / "metrics.json").read_text())
-    assert set(result) >= {"representation", "reward", "from scratch",
-                           "representation fine-tuned", "reward fine-tuned"}
+    assert set(result) >= {"representation", "from scratch", "representation fine-tuned"}
     for agent in ("representation", "representation fine-tuned"):
         assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
     for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):
-        nmse = np.asarray(result["reward fine-tuned"][key])
+        nmse = np.asarray(result["representation fine-tuned"][key])
         assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse)), key
     provenance = result["provenance"]
     assert provenance["command"].startswith("python -m sfjax.run transfer --family speed")
     assert provenance["versions"]["mujoco-mjx"] != "unknown" and provenance["device"]
     assert provenance["source"] == metrics.source_digest()
-    assert provenance["configs"]["reward fine-tuned"]["train"] == "finetune"
-    assert provenance["configs"]["reward"]["features"] == "reward"
+    assert provenance["configs"]["representation fine-tuned"]["train"] == "finetune"
+    assert provenance["configs"]["representation"]["features"] == "learnt"
     assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
     assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
     # the default GIF: seed 0 of as many agents as fit 20 panels of the 8 tasks, one frame a step
@@ -213,7 +211,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     assert Image.open(tmp_path / "transfer-speed-d32" / "show.gif").n_frames == 100
     stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32")
     assert names == tasks.named_family("speed").names and stored.tasks.speed.shape == (8, 2)
-    assert set(stored.agents) == {"representation", "reward", "representation fine-tuned", "reward fine-tuned"}
+    assert set(stored.agents) == {"representation", "representation fine-tuned"}
 
 
 @pytest.mark.parametrize(

@@ -103,7 +103,7 @@ def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
 
 def precompile_transfers(preset: Preset) -> threading.Thread:
     """Compile the transfers phase's programs in a thread (``sfjax.ahead``) while the libraries
-    train: their shapes follow from the configs alone. The compiles run side
+    train and the figures draw: their shapes follow from the configs alone. The compiles run side
     by side (XLA releases the GIL; a GPU machine has the cores)."""
     specs = [spec for spec, _ in transfer_specs(preset, library_shapes(preset))]
     groups, _, families = program_groups(specs)
@@ -150,7 +150,9 @@ def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> l
     return [_command(["figures", "--library", str(out / "library-d8")])]
 
 
-PHASES = {"libraries": libraries_phase, "transfers": transfers_phase, "figures": figures_phase}
+# the figures read the d = 8 library alone: before the transfers, so a kill in the longest phase
+# leaves them done (and on a GPU the transfers' compile ahead runs beside them too)
+PHASES = {"libraries": libraries_phase, "figures": figures_phase, "transfers": transfers_phase}
 
 
 def phase_steps(preset: Preset) -> dict[str, int]:
@@ -193,13 +195,12 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
     ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
-    train (off where the host's cores are better spent on the libraries); never when this run
+    train and the figures draw (off where the host's cores are better spent on the libraries); never when this run
     stops before the transfers."""
     if until is not None and until not in PHASES:
         raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
     names = list(PHASES)
     names = names[:names.index(until) + 1] if until else names
-    compile_ahead = compile_ahead and "transfers" in names
     preset = PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / LOG
@@ -211,13 +212,13 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
                                initial=sum(steps[name] for name in log["phases"] if name in names))
     compiling = None
+    if compile_ahead and "transfers" in names and "transfers" not in log["phases"] and jax.default_backend() != "cpu":
+        # beside the phases before the transfers, or (resumed after them) the transfers' programs
+        # side by side; on a 2-core CPU it would only take cores from training
+        compiling = precompile_transfers(preset)
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"] or name not in names:
             continue
-        if compile_ahead and compiling is None and name in ("libraries", "transfers") and jax.default_backend() != "cpu":
-            # during the libraries, or (resumed after them) the transfers' programs side by side;
-            # on a 2-core CPU it would only take cores from training
-            compiling = precompile_transfers(preset)
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)

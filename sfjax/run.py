@@ -125,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "not the networks, which the library fixes)")
     common(tr, "transfer")
 
-    proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, transfers, figures, REPORT.md")
+    proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, figures, transfers, REPORT.md")
     proto.add_argument("--preset", choices=["paper", "quick", "tiny"], default="quick",
                        help="paper: 10 seeds, 100K library steps, 10K transfer steps; quick: 3 seeds, 20K and 5K "
                             "(default); tiny: 2 seeds, 1K and 2K, a smoke test whose numbers mean nothing")
@@ -136,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     progress.add_flags(proto)
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries' training")
-    proto.add_argument("--until", choices=["libraries", "transfers", "figures"],
+    proto.add_argument("--until", choices=["libraries", "figures", "transfers"],
                        help="stop after this phase (say, the libraries on a GPU); --resume runs the rest, here or elsewhere")
 
     show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")

@@ -19,15 +19,16 @@ CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-
 @pytest.fixture(scope="module")
 def protocol_runs(tmp_path_factory, child_env, killed_once):
     """An uninterrupted tiny protocol, and one killed in its transfers phase and resumed. The killed
-    run starts from the reference's finished libraries, as a kill after that phase leaves them
-    (training them again would test nothing more)."""
+    run starts from the reference's finished libraries and figures, as a kill in the transfers (the
+    last phase) leaves them (running them again would test nothing more)."""
     root = tmp_path_factory.mktemp("protocol")
     ref, killed = root / "ref", root / "killed"
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     for d in protocol.LIBRARIES:
-        shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}", ignore=shutil.ignore_patterns("figures"))
+        shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under library-d8
     log = json.loads((ref / protocol.LOG).read_text())
-    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": {"libraries": log["phases"]["libraries"]}}))
+    assert list(log["phases"]) == ["libraries", "figures", "transfers"]
+    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": {k: log["phases"][k] for k in ("libraries", "figures")}}))
     killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
@@ -102,7 +103,7 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     protocol.run_protocol(preset, tmp_path, progress=True)
-    assert [name for name, _ in ran] == ["libraries", "transfers", "figures"]
+    assert [name for name, _ in ran] == ["libraries", "figures", "transfers"]
     assert all(p is protocol.PRESETS[preset] for _, p in ran)
     assert protocol.phase_steps(protocol.PRESETS[preset])["libraries"] > 0
     assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
@@ -118,7 +119,7 @@ def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "\r" not in err
     started = [line.split(":")[0] for line in err.splitlines() if line.startswith("protocol [")]
-    assert started == ["protocol [1/3] libraries", "protocol [2/3] transfers", "protocol [3/3] figures"]
+    assert started == ["protocol [1/3] libraries", "protocol [2/3] figures", "protocol [3/3] transfers"]
 
 
 @pytest.fixture
@@ -145,7 +146,7 @@ def stubbed_gpu_driver(monkeypatch):
     return events
 
 
-PHASE_NAMES = ["libraries", "transfers", "figures"]
+PHASE_NAMES = ["libraries", "figures", "transfers"]
 
 
 @pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
@@ -165,7 +166,7 @@ def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(
 
 def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gpu_driver):
     """--until libraries trains the libraries alone (nothing compiled for transfers it will not run);
-    --resume then runs the transfers (their programs compiled first) and the figures."""
+    --resume then runs the figures and the transfers (their programs compiled first)."""
     from sfjax import run
 
     events, out = stubbed_gpu_driver, str(tmp_path / "p")
@@ -173,7 +174,8 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
     assert events == ["libraries"]
     assert list(json.loads((tmp_path / "p" / "protocol.json").read_text())["phases"]) == ["libraries"]
     assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--resume"]) == 0
-    assert events == ["libraries", "compiled", "transfers", "figures"]
+    assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES and events.count("compiled") == 1
+    assert events.index("compiled") < events.index("transfers")  # joined before the transfers
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
 

@@ -157,7 +157,7 @@ PHASES = {"libraries": libraries_phase, "figures": figures_phase, "transfers": t
 
 def phase_steps(preset: Preset) -> dict[str, int]:
     """Each phase's training steps (its share of the progress bar)."""
-    return {"libraries": config.Config(**preset.library).steps, "transfers": preset.transfer_steps, "figures": 0}
+    return {"libraries": config.Config(**preset.library).steps, "figures": 0, "transfers": preset.transfer_steps}
 
 
 def _preset_args(preset: Preset) -> list[str]:

@@ -195,8 +195,8 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
     ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
-    train and the figures draw (off where the host's cores are better spent on the libraries); never when this run
-    stops before the transfers."""
+    train and the figures draw (off where the host's cores are better spent on those); never when
+    this run stops before the transfers."""
     if until is not None and until not in PHASES:
         raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
     names = list(PHASES)

@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
     progress.add_flags(proto)
     proto.add_argument("--no-compile-ahead", action="store_true",
-                       help="on a GPU, do not compile the transfers' programs beside the libraries' training")
+                       help="on a GPU, do not compile the transfers' programs beside the libraries and figures")
     proto.add_argument("--until", choices=["libraries", "figures", "transfers"],
                        help="stop after this phase (say, the libraries on a GPU); --resume runs the rest, here or elsewhere")
 

@@ -48,7 +48,7 @@ def library_cmd() -> list[str]:
 @pytest.fixture(scope="session")
 def library_reference(tmp_path_factory, worker_id, library_cmd, child_env) -> pathlib.Path:
     """The output folder of library_cmd run uninterrupted, which the resume, SIGTERM and sharding
-    tests compare against: run once a session, by whichever pytest-xdist worker asks first (the
+    tests compare against and the transfer restore test transfers from: run once a session, by whichever pytest-xdist worker asks first (the
     others wait on a file lock in the session's shared temporary folder). Read it, never write it."""
     shared = tmp_path_factory.getbasetemp() if worker_id == "master" else tmp_path_factory.getbasetemp().parent
     out = shared / "library-reference"

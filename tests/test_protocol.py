@@ -28,7 +28,8 @@ def protocol_runs(tmp_path_factory, child_env, killed_once):
         shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under library-d8
     log = json.loads((ref / protocol.LOG).read_text())
     assert list(log["phases"]) == ["libraries", "figures", "transfers"]
-    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": {k: log["phases"][k] for k in ("libraries", "figures")}}))
+    done = {k: log["phases"][k] for k in ("libraries", "figures")}
+    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": done}))
     killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
@@ -178,6 +179,8 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
     assert events.index("compiled") < events.index("transfers")  # joined before the transfers
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
+    for phase in protocol.PHASES:  # run.py names the phases itself (it imports the protocol lazily)
+        assert run.build_parser().parse_args(["protocol", "--until", phase]).until == phase
 
 
 def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed_gpu_driver, monkeypatch):

@@ -155,10 +155,13 @@ class RunCheckpoints:
         return jax.tree_util.tree_unflatten(treedef, [leaf(p, x) for p, x in paths])
 
     def save(self, chunk: int, state, metrics) -> None:
+        """Start writing the chunk's checkpoint; orbax writes it in a thread while the next chunk
+        trains (the next save, or close, waits for it). It writes host copies, so that the next
+        chunk may donate the state's buffers and the runner fill in the metrics array."""
+        host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
         self.manager.save(chunk, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(self._flat(state)), history=ocp.args.StandardSave(self._flat(metrics)),
+            state=ocp.args.StandardSave(host(state)), history=ocp.args.StandardSave(host(metrics)),
             meta=ocp.args.JsonSave(self.meta)))
-        self.manager.wait_until_finished()
 
     def restore(self, chunk: int, like_state, like_metrics):
         try:

@@ -52,6 +52,25 @@ def test_checkpoint_from_an_incompatible_run_names_the_mismatch(tmp_path):
     np.testing.assert_array_equal(state["w"], small_state()["w"])
 
 
+def test_a_checkpoint_holds_the_state_as_saved_while_the_next_chunk_overwrites_it(tmp_path):
+    """The save writes in the background while training goes on: the next chunk donates the
+    state's buffers and the runner fills in the metrics array in place."""
+    big = {"w": jnp.arange(4_000_000.0).reshape(2, -1), "step": jnp.array(4, jnp.int32)}  # a write that takes a while
+    expect = jax.tree.map(np.array, big)
+    history = {"m": np.arange(3.0)}
+    ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
+    ckpt.save(1, big, history)
+    overwrite = jax.jit(lambda s: jax.tree.map(lambda x: x * 0 - 1, s), donate_argnums=0)
+    jax.block_until_ready(overwrite(big))
+    history["m"][:] = -1
+    ckpt.close()
+    state, m = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1}).restore(1, small_state() | {"w": expect["w"]},
+                                                                                {"m": np.zeros(3)})
+    for key in expect:
+        np.testing.assert_array_equal(state[key], expect[key])
+    np.testing.assert_array_equal(m["m"], np.arange(3.0))
+
+
 def test_corrupted_checkpoint_is_an_error_not_a_restart(tmp_path):
     ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
     ckpt.save(1, small_state(), {"m": np.zeros(3)})

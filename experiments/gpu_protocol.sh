@@ -10,7 +10,8 @@
 # So the protocol can take two calls on two machines: the first with PROTOCOL_ARGS="--until libraries",
 # then its protocol-paper.tgz.* copied to runs/ and carried (23 MB; with the tree and wheels, 52 of 64 MiB).
 # KERNELS=0: no kernel count after the protocol; PROBE=1: experiments/probe_iteration.py's 1000-seed
-# split of an iteration after it, where 200 s of the call are left (a resume that finishes early).
+# split of an iteration after it, where 200 s of the call are left (a resume that finishes early);
+# where 260 s are left, experiments/bench_save.py first.
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
 # the call needs a minute beyond it. Run folders come back as one archive in 15 MB parts (orbax folders nest
 # deeper than the device tool returns).
@@ -45,6 +46,10 @@ ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
 if [ "${KERNELS:-1}" = 1 ] && [ "$left" -gt 40 ]; then  # KERNELS=0: no kernel count
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"
+fi
+left=$(( 570 - $(date +%s) + start ))
+if [ "$left" -gt 260 ]; then  # what a chunk's checkpoint costs the loop on this machine (about 40 s)
+  timeout 60 python experiments/bench_save.py 2>&1 | grep --line-buffered '^{' | tee "$OUT/bench-save.jsonl"
 fi
 left=$(( 570 - $(date +%s) + start ))
 if [ "${PROBE:-0}" = 1 ] && [ "$left" -gt 200 ]; then  # PROBE=1: the 1000-seed iteration split, if time is left

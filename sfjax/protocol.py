@@ -101,6 +101,11 @@ def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
     return out
 
 
+def precompile_libraries(preset: Preset) -> None:
+    """Compile the libraries phase's program ahead, so the phase picks it up (``sfjax.ahead``)."""
+    runner.precompile(libraries_program(preset.library)[1], preset.seeds)
+
+
 def precompile_transfers(preset: Preset) -> threading.Thread:
     """Compile the transfers phase's programs in a thread (``sfjax.ahead``) while the libraries
     train and the figures draw: their shapes follow from the configs alone. The compiles run side
@@ -195,8 +200,8 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
     ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
-    train and the figures draw (off where the host's cores are better spent on those); never when
-    this run stops before the transfers."""
+    train and the figures draw, once the libraries' program has compiled (off where the host's
+    cores are better spent on those); never when this run stops before the transfers."""
     if until is not None and until not in PHASES:
         raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
     names = list(PHASES)
@@ -211,11 +216,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     shown = progress_lib.mode(progress)
     bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
                                initial=sum(steps[name] for name in log["phases"] if name in names))
+    # on a 2-core CPU a compile beside the phases would only take cores from training
+    ahead = compile_ahead and "transfers" in names and "transfers" not in log["phases"] and jax.default_backend() != "cpu"
     compiling = None
-    if compile_ahead and "transfers" in names and "transfers" not in log["phases"] and jax.default_backend() != "cpu":
-        # beside the phases before the transfers, or (resumed after them) the transfers' programs
-        # side by side; on a 2-core CPU it would only take cores from training
-        compiling = precompile_transfers(preset)
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"] or name not in names:
             continue
@@ -223,6 +226,12 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
+        if ahead and compiling is None:
+            # the transfers' programs compile in a thread beside the phases before them (or, resumed
+            # after those, side by side); the libraries' program first, with the host's cores to itself
+            if name == "libraries":
+                precompile_libraries(preset)
+            compiling = precompile_transfers(preset)
         if name == "transfers" and compiling is not None:
             compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
         waited_s = time.perf_counter() - start

@@ -144,6 +144,7 @@ def stubbed_gpu_driver(monkeypatch):
         return thread
 
     monkeypatch.setattr(protocol, "precompile_transfers", precompile)
+    monkeypatch.setattr(protocol, "precompile_libraries", lambda preset: events.append("libraries compiled"))
     return events
 
 
@@ -152,17 +153,18 @@ PHASE_NAMES = ["libraries", "figures", "transfers"]
 
 @pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
 def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(flags, tmp_path, stubbed_gpu_driver):
-    """The thread that compiles the transfers' programs starts before the libraries and ends before
-    the transfers, or never starts."""
+    """The libraries' program compiles first, alone; then the thread that compiles the transfers'
+    programs starts, before the libraries train, and ends before the transfers; or neither runs."""
     from sfjax import run
 
     events = stubbed_gpu_driver
     assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path / "p"), "--no-progress", *flags]) == 0
     assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES
     if flags:
-        assert "compiled" not in events
+        assert "compiled" not in events and "libraries compiled" not in events
     else:
         assert events.count("compiled") == 1 and events.index("compiled") < events.index("transfers")
+        assert events[0] == "libraries compiled" and events.count("libraries compiled") == 1
 
 
 def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gpu_driver):
@@ -177,6 +179,7 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
     assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--resume"]) == 0
     assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES and events.count("compiled") == 1
     assert events.index("compiled") < events.index("transfers")  # joined before the transfers
+    assert "libraries compiled" not in events  # the resumed run had no libraries to compile
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
     for phase in protocol.PHASES:  # run.py names the phases itself (it imports the protocol lazily)

@@ -74,6 +74,25 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     assert not np.allclose(together[0]["losses"][0], together[0]["losses"][1])  # the weights differ by variant
 
 
+def test_a_program_compiled_ahead_from_shapes_is_the_one_its_phase_runs(monkeypatch):
+    """runner.precompile, then run_phase of the same groups: the phase runs the executable compiled
+    ahead, not one of its own (on a GPU the protocol compiles its phases' programs this way)."""
+    from sfjax import ahead
+
+    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
+    groups = runner.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    ran, executable = [], ahead.executable
+    monkeypatch.setattr(ahead, "executable", lambda *args: ran.append(executable(*args)) or ran[-1])
+    ahead.clear()
+    try:
+        runner.precompile(groups, 2)
+        [ready] = [exe for entries in ahead._READY.values() for _, exe in entries]
+        runner.run_phase(groups, [runner.seed_keys(2, len(g.names)) for g in groups], progress=False)
+    finally:
+        ahead.clear()
+    assert ran == [ready]
+
+
 def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     """Two groups of one config on two task families of one shape, merged into one group (the
     tasks become data of each variant), give what each gives apart."""

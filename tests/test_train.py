@@ -57,12 +57,16 @@ def test_cadences_must_be_whole_episodes_of_the_env():
         make_train(CFG, STUB, LIB, LIB, identity_mask(3))
 
 
+def three_agents_in_two_groups() -> list[runner.Group]:
+    """Two learnt-feature variants in one group, reward features in another, on the stub env."""
+    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
+    return runner.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+
+
 def test_groups_in_one_program_learn_as_each_group_alone():
     """Two groups of different configs in one program (one batched env step) give each agent what
     its group gives run alone: the same episodes, the same losses."""
-    make_phase = lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2))
-    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
-    groups = runner.groups_by_config(configs, make_phase)
+    groups = three_agents_in_two_groups()
     assert [g.names for g in groups] == [["representation", "no-aux"], ["reward"]]
     keys = [runner.seed_keys(2, len(g.names)) for g in groups]
     _, together = runner.run_phase(groups, keys, progress=False)
@@ -79,8 +83,7 @@ def test_a_program_compiled_ahead_from_shapes_is_the_one_its_phase_runs(monkeypa
     ahead, not one of its own (on a GPU the protocol compiles its phases' programs this way)."""
     from sfjax import ahead
 
-    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
-    groups = runner.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = three_agents_in_two_groups()
     ran, executable = [], ahead.executable
     monkeypatch.setattr(ahead, "executable", lambda *args: ran.append(executable(*args)) or ran[-1])
     ahead.clear()

@@ -5,6 +5,7 @@ Prints one JSON line per part, in microseconds per iteration (one action of ever
 - env-mjx: the same with MJX's iterative solver (reacher.step's solver="mjx");
 - env-no-warmstart: MJX's solver with its warm start disabled;
 - env-unrolled: the two physics substeps unrolled instead of a fori_loop;
+- env-stages-looped: the RK4 stages of each substep as a loop (the CPU's default), not unrolled;
 - update: one gradient step of the representation agent alone (batch 32), vmapped over seeds;
 - chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench;
 - chunk-split: chunks of --reps and 2 x --reps steps, each ending in one greedy evaluation, so
@@ -52,7 +53,7 @@ def libraries(seeds: int, steps: int, stamp: dict) -> tuple[float, float]:
     return lower_s + compile_s, chunk_s / steps * 1e6
 
 
-PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "update", "chunk", "chunk-split", "libraries")
+PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "env-stages-looped", "update", "chunk", "chunk-split", "libraries")
 
 
 def main() -> None:
@@ -72,6 +73,8 @@ def main() -> None:
             c, us = bench.env_step_us(args.seeds, args.reps, model=no_warmstart_model(), solver="mjx")
         elif part == "env-unrolled":
             c, us = bench.env_step_us(args.seeds, args.reps, unroll=True)
+        elif part == "env-stages-looped":
+            c, us = bench.env_step_us(args.seeds, args.reps, unroll_stages=False)
         elif part == "update":
             c, us = 0.0, bench.update_us(args.seeds, args.reps)
         elif part == "chunk":

@@ -37,13 +37,14 @@ NUM_SKILLS = tasks.num_tasks(LIB)
 
 
 def env_step_us(n: int, actions: int = 200, model=None, unroll: int | bool = False,
-                repeats: int = 1, solver: str = "exact") -> tuple[float, float]:
+                repeats: int = 1, solver: str = "exact", unroll_stages: bool | None = None) -> tuple[float, float]:
     """(compile s, us per action, the median of ``repeats`` timed runs) of the Reacher step vmapped
-    over ``n`` envs in a scan of ``actions`` actions; ``model``, ``unroll`` and ``solver`` as in
-    reacher.step."""
+    over ``n`` envs in a scan of ``actions`` actions; ``model``, ``unroll``, ``solver`` and
+    ``unroll_stages`` as in reacher.step."""
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.PRNGKey(0), n))
     acts = jax.random.randint(jax.random.PRNGKey(1), (actions, n), 0, ENV.num_actions)
-    step = jax.vmap(lambda s, a: reacher.step(s, a, model=model, solver=solver, unroll=unroll))
+    step = jax.vmap(lambda s, a: reacher.step(s, a, model=model, solver=solver, unroll=unroll,
+                                                unroll_stages=unroll_stages))
     t0 = time.perf_counter()
     run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (step(s, a), None), s, acts)[0].obs).lower(states).compile()
     compile_s = time.perf_counter() - t0

@@ -48,12 +48,13 @@ def gym_env():
     env.close()
 
 
+@pytest.mark.parametrize("unroll_stages", [False, True], ids=["stages-looped", "stages-unrolled"])  # CPU's, GPU's
 @pytest.mark.parametrize("kind", [random_states, limit_states])
-def test_one_action_lands_where_gymnasium_reacher_v5_lands(kind, gym_env):
+def test_one_action_lands_where_gymnasium_reacher_v5_lands(kind, unroll_stages, gym_env):
     qpos, qvel, actions = kind(np.random.default_rng(0), N)
-    ours = jax.jit(jax.vmap(reacher.step))(jax.vmap(reacher.make_state)(jnp.asarray(qpos, jnp.float32),
-                                                                        jnp.asarray(qvel, jnp.float32)),
-                                           jnp.asarray(actions))
+    step = jax.vmap(lambda s, a: reacher.step(s, a, unroll_stages=unroll_stages))
+    ours = jax.jit(step)(jax.vmap(reacher.make_state)(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32)),
+                         jnp.asarray(actions))
     tips, vels = zip(*(gymnasium_step(gym_env, qpos[i], qvel[i], actions[i]) for i in range(N)))
     tip_error = np.linalg.norm(np.asarray(jax.vmap(reacher.fingertip)(ours)) - np.stack(tips), axis=-1)
     vel_error = np.abs(np.asarray(ours.data.qvel) - np.stack(vels))

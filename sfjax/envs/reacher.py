@@ -152,38 +152,50 @@ def _forward(model: mjx.Model, data: mjx.Data) -> mjx.Data:
             return data.replace(qacc=exact_qacc(model, data))
 
 
+RK4_OFFSETS = (0.0, 0.5, 0.5, 1.0)  # each stage's offset along the previous stage's slope
+RK4_WEIGHTS = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+
 @jax.named_scope("exact_step")
-def exact_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+def exact_step(model: mjx.Model, data: mjx.Data, unroll: bool = True) -> mjx.Data:
     """One RK4 step of ``model.opt.timestep``, MuJoCo's tableau, every stage through ``_forward``.
 
-    The Reacher's joints are hinges, so positions integrate as plain sums of velocities.
+    The Reacher's joints are hinges, so positions integrate as plain sums of velocities. With
+    ``unroll=False`` the four stages run as a loop: the same arithmetic (XLA may round the last bit
+    of a few states otherwise), a quarter of the forward passes to compile, but no fusion across
+    stages (1,232 operations an action against 862 on the CPU, results/PERFORMANCE.md).
     """
     dt, q0, v0 = model.opt.timestep, data.qpos, data.qvel
-    velocities, accelerations, stage = [], [], data
-    for a in (0.0, 0.5, 0.5, 1.0):  # the stage's offset along the previous stage's slope
-        if velocities:
-            stage = stage.replace(qpos=q0 + a * dt * velocities[-1], qvel=v0 + a * dt * accelerations[-1])
-        stage = _forward(model, stage)
-        velocities.append(stage.qvel)
-        accelerations.append(stage.qacc)
-    weights = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
-    qvel = v0 + dt * sum(w * a for w, a in zip(weights, accelerations))
-    qpos = q0 + dt * sum(w * v for w, v in zip(weights, velocities))
-    return stage.replace(qpos=qpos, qvel=qvel, time=data.time + dt)
+    offsets, weights = jnp.asarray(RK4_OFFSETS), jnp.asarray(RK4_WEIGHTS)
+
+    def stage(i, carry):
+        data, slope_q, slope_v, sum_q, sum_v = carry  # slope_*: the previous stage's (zero at the first)
+        data = _forward(model, data.replace(qpos=q0 + offsets[i] * dt * slope_q, qvel=v0 + offsets[i] * dt * slope_v))
+        return data, data.qvel, data.qacc, sum_q + weights[i] * data.qvel, sum_v + weights[i] * data.qacc
+
+    zero = jnp.zeros_like(v0)
+    last, _, _, sum_q, sum_v = jax.lax.fori_loop(0, len(RK4_OFFSETS), stage, (data, zero, zero, zero, zero),
+                                                 unroll=unroll)
+    return last.replace(qpos=q0 + dt * sum_q, qvel=v0 + dt * sum_v, time=data.time + dt)
 
 
 SOLVERS = {"exact": exact_step, "mjx": mjx.step}
 
 
 def step(state: State, action: jax.Array, model: mjx.Model | None = None, solver: str = "exact",
-         unroll: int | bool = False) -> State:
+         unroll: int | bool = False, unroll_stages: bool | None = None) -> State:
     """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS physics steps.
 
     ``model`` (default: ours, closed over as a constant), ``solver`` (a key of SOLVERS) and
-    ``unroll`` let probes time the real step under other settings.
+    ``unroll`` (of the substeps' loop) let probes time the real step under other settings.
+    ``unroll_stages``: the exact step's RK4 stages unrolled (fewer kernels an action: a GPU's
+    cost, which is launches) or a loop (less to compile: a CPU's cost, whose programs spend
+    longer compiling than running in tests and short runs); None: a loop on the CPU only.
     """
     model = mjx_model() if model is None else model
-    substep = SOLVERS[solver]
+    if unroll_stages is None:
+        unroll_stages = jax.default_backend() != "cpu"
+    substep = functools.partial(exact_step, unroll=unroll_stages) if solver == "exact" else SOLVERS[solver]
     data = state.data.replace(ctrl=jnp.asarray(ACTIONS)[action])
     # a loop rather than an unrolled pair: half the code for XLA to compile
     data = jax.lax.fori_loop(0, SUBSTEPS, lambda _, d: substep(model, d), data, unroll=unroll)

@@ -6,7 +6,8 @@ reads the optimised HLO, and counts the kernels one action launches: every fusio
 around it, each attributed to the MJX stage its metadata's name stack names (kinematics and
 inertia, velocity dynamics, actuation, acceleration, constraint solver, integration, other).
 Prints one JSON line; on a GPU each counted op is one kernel launch.
-Usage: python experiments/count_kernels.py [--envs 10] [--solver exact|mjx]
+Usage: python experiments/count_kernels.py [--envs 10] [--solver exact|mjx] [--stages unrolled|looped]
+(--stages: the exact step's RK4 stages; by default as reacher.step lays them out on this device)
 """
 
 import argparse
@@ -75,11 +76,14 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", type=int, default=10)
     parser.add_argument("--solver", choices=sorted(reacher.SOLVERS), default="exact")
+    parser.add_argument("--stages", choices=["unrolled", "looped"])
     args = parser.parse_args()
+    unroll_stages = None if args.stages is None else args.stages == "unrolled"
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), args.envs))
 
     def run(states):
-        step = lambda s, a: (jax.vmap(functools.partial(reacher.step, solver=args.solver))(s, a), None)
+        step = lambda s, a: (jax.vmap(functools.partial(reacher.step, solver=args.solver, unroll_stages=unroll_stages))(s, a),
+                              None)
         return jax.lax.scan(step, states, jnp.zeros((ACTIONS, args.envs), jnp.int32))[0]
 
     hlo = jax.jit(run).lower(states).compile().as_text()
@@ -88,7 +92,7 @@ def main():
     kernels, unknown = collections.Counter(), []
     count(comps, entry, kernels, 1, unknown)
     per_action = {stage: n / ACTIONS for stage, n in kernels.most_common()}
-    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver,
+    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver, "stages": args.stages,
                       "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
                       "loops_of_unknown_trip_count_counted_once": unknown}))
 

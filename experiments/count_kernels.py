@@ -81,9 +81,10 @@ def main():
     unroll_stages = None if args.stages is None else args.stages == "unrolled"
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), args.envs))
 
+    one_step = functools.partial(reacher.step, solver=args.solver, unroll_stages=unroll_stages)
+
     def run(states):
-        step = lambda s, a: (jax.vmap(functools.partial(reacher.step, solver=args.solver, unroll_stages=unroll_stages))(s, a),
-                              None)
+        step = lambda s, a: (jax.vmap(one_step)(s, a), None)
         return jax.lax.scan(step, states, jnp.zeros((ACTIONS, args.envs), jnp.int32))[0]
 
     hlo = jax.jit(run).lower(states).compile().as_text()
@@ -92,8 +93,8 @@ def main():
     kernels, unknown = collections.Counter(), []
     count(comps, entry, kernels, 1, unknown)
     per_action = {stage: n / ACTIONS for stage, n in kernels.most_common()}
-    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver, "stages": args.stages,
-                      "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
+    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver,
+                      "stages": args.stages, "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
                       "loops_of_unknown_trip_count_counted_once": unknown}))
 
 

@@ -53,7 +53,8 @@ def libraries(seeds: int, steps: int, stamp: dict) -> tuple[float, float]:
     return lower_s + compile_s, chunk_s / steps * 1e6
 
 
-PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "env-stages-looped", "update", "chunk", "chunk-split", "libraries")
+PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "env-stages-looped", "update", "chunk", "chunk-split",
+         "libraries")
 
 
 def main() -> None:

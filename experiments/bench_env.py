@@ -1,37 +1,61 @@
-"""Benchmark (not a test): microseconds per action of the MJX Reacher at 1 and 40 vmapped envs.
+"""Benchmark (not a test): the Reacher's step, us per action and compile s, at each vmapped env count.
 
-Prints our setting (RK4, the elbow limit solved in closed form) beside MJX's iterative solver
-(one Newton iteration, then MuJoCo's defaults) and Euler, each as the median of 5 timed scans of
-200 actions, compile excluded; the real ``reacher.step`` runs with each model and solver.
-Usage: python experiments/bench_env.py [--envs 1 40]
+Prints sfjax's closed-form arm beside MJX's general step (``reacher.mjx_step``: the model's solver
+settings, then MuJoCo's defaults), and, with ``--against COMMIT``, beside the env step of that
+commit of sfjax, loaded from git into the same process. Each cell is the compile of a scan of 200
+actions and the median of 5 timed runs of it.
+Usage: python experiments/bench_env.py [--envs 1 10 40 1000] [--against 6b8afb7] [--no-mjx]
 """
 
 import argparse
+import functools
+import importlib.util
+import pathlib
+import subprocess
+import sys
+import tempfile
 
 import jax
-import mujoco
 
 from sfjax import bench
 from sfjax.envs import reacher
 
-SETTINGS = {  # name: (MuJoCo options, reacher.step's solver)
-    "RK4, limit in closed form (sfjax)": ({}, "exact"),
-    "RK4, MJX solver, iterations=1, ls_iterations=4": ({}, "mjx"),
-    "RK4, MJX solver, MuJoCo's defaults": ({"iterations": 100, "ls_iterations": 50}, "mjx"),
-    "Euler, MJX solver, iterations=1": ({"integrator": mujoco.mjtIntegrator.mjINT_EULER}, "mjx"),
-}
+
+def env_of_commit(commit: str):
+    """The ``sfjax.envs.reacher`` module (and its reacher.xml) of ``commit``, as a fresh module."""
+    folder = pathlib.Path(tempfile.mkdtemp())
+    root = pathlib.Path(__file__).resolve().parents[1]
+    for name in ("reacher.py", "reacher.xml"):
+        source = subprocess.run(["git", "show", f"{commit}:sfjax/envs/{name}"], cwd=root, check=True,
+                                capture_output=True).stdout
+        (folder / name).write_bytes(source)
+    spec = importlib.util.spec_from_file_location(f"reacher_{commit}", folder / "reacher.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--envs", type=int, nargs="+", default=[1, 40])
+    parser.add_argument("--envs", type=int, nargs="+", default=[1, 10, 40, 1000])
+    parser.add_argument("--against", metavar="COMMIT", help="also time the env step of this commit")
+    parser.add_argument("--no-mjx", action="store_true", help="leave out MJX's general step")
     args = parser.parse_args()
-    print(f"device: {jax.devices()[0].device_kind}; us per action (2 substeps)")
-    print(f"{'setting':46s}" + "".join(f"{n:>10d} env" for n in args.envs))
-    for name, (options, solver) in SETTINGS.items():
-        model = reacher.make_model(**options)
-        print(f"{name:46s}" + "".join(f"{bench.env_step_us(n, model=model, solver=solver, repeats=5)[1]:13.0f} "
-                                      for n in args.envs))
+    settings = {"closed-form arm (sfjax)": (reacher.step, reacher.reset)}
+    if args.against:
+        old = env_of_commit(args.against)
+        settings[f"env step of {args.against}"] = (old.step, old.reset)
+    if not args.no_mjx:
+        settings["mjx.step, iterations=1, ls_iterations=4"] = (reacher.mjx_step, reacher.reset)
+        defaults = reacher.make_model(iterations=100, ls_iterations=50)
+        settings["mjx.step, MuJoCo's default solver"] = (functools.partial(reacher.mjx_step, model=defaults),
+                                                          reacher.reset)
+    print(f"device: {jax.devices()[0].device_kind}; us per action (2 substeps) / compile s", flush=True)
+    print(f"{'step':44s}" + "".join(f"{n:>12d} env" for n in args.envs), flush=True)
+    for name, (step, reset) in settings.items():
+        cells = [bench.env_step_us(n, step=step, reset=reset, repeats=5) for n in args.envs]
+        print(f"{name:44s}" + "".join(f"{us:9.1f} /{c:5.1f}" for c, us in cells), flush=True)
 
 
 if __name__ == "__main__":

@@ -1,18 +1,18 @@
-"""Where one action of the MJX Reacher goes: the kernels of its compiled step, by MJX stage.
+"""Where one action of the Reacher goes: the kernels of its compiled step, by MJX stage.
 
-Compiles ``reacher.step`` vmapped over --envs envs inside a ``lax.scan`` (as training runs it),
+Compiles the env step (--step: the closed-form arm, ``reacher.step``, or MJX's general
+``reacher.mjx_step``) vmapped over --envs envs inside a ``lax.scan`` (as training runs it),
 reads the optimised HLO, and counts the kernels one action launches: every fusion, custom call
 (cuBLAS, cuSolver, ...) and unfused operation that does work, times the trip counts of the loops
 around it, each attributed to the MJX stage its metadata's name stack names (kinematics and
-inertia, velocity dynamics, actuation, acceleration, constraint solver, integration, other).
+inertia, velocity dynamics, actuation, acceleration, constraint solver, integration, other: the
+closed form's operations are all "other").
 Prints one JSON line; on a GPU each counted op is one kernel launch.
-Usage: python experiments/count_kernels.py [--envs 10] [--solver exact|mjx] [--stages unrolled|looped]
-(--stages: the exact step's RK4 stages; by default as reacher.step lays them out on this device)
+Usage: python experiments/count_kernels.py [--envs 10] [--step closed-form|mjx]
 """
 
 import argparse
 import collections
-import functools
 import json
 import re
 
@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from sfjax.envs import reacher
 
 ACTIONS = 16  # the scan's length; counts are divided by it
+STEPS = {"closed-form": reacher.step, "mjx": reacher.mjx_step}
 
 # MJX's named scopes (in each op's metadata) by the stage of a step they compute
 STAGES = {"fwd_position": "kinematics and inertia", "fwd_velocity": "velocity dynamics",
@@ -75,13 +76,10 @@ def count(comps: dict, name: str, kernels: collections.Counter, times: int, unkn
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", type=int, default=10)
-    parser.add_argument("--solver", choices=sorted(reacher.SOLVERS), default="exact")
-    parser.add_argument("--stages", choices=["unrolled", "looped"])
+    parser.add_argument("--step", choices=sorted(STEPS), default="closed-form")
     args = parser.parse_args()
-    unroll_stages = None if args.stages is None else args.stages == "unrolled"
     states = jax.vmap(reacher.reset)(jax.random.split(jax.random.key(0), args.envs))
-
-    one_step = functools.partial(reacher.step, solver=args.solver, unroll_stages=unroll_stages)
+    one_step = STEPS[args.step]
 
     def run(states):
         step = lambda s, a: (jax.vmap(one_step)(s, a), None)
@@ -93,8 +91,8 @@ def main():
     kernels, unknown = collections.Counter(), []
     count(comps, entry, kernels, 1, unknown)
     per_action = {stage: n / ACTIONS for stage, n in kernels.most_common()}
-    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "solver": args.solver,
-                      "stages": args.stages, "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
+    print(json.dumps({"device": jax.devices()[0].device_kind, "envs": args.envs, "step": args.step,
+                      "kernels_per_action": sum(per_action.values()), "by_stage": per_action,
                       "loops_of_unknown_trip_count_counted_once": unknown}))
 
 

@@ -6,8 +6,7 @@
 #   results/probe-h100.jsonl);
 # PLAN compile (default): the protocol's libraries program (3 groups, 60 agents) compiled from an
 #   empty cache under GEMM autotuning settings, with its iteration time; the default twice, first
-#   and last, for the spread of a compile. First the env step with its RK4 stages unrolled (a GPU's
-#   default) and as a loop (the CPU's).
+#   and last, for the spread of a compile. First the env step: the closed-form arm and MJX's.
 # Wheels for mujoco/MJX come in .whl/ (or $WHEELS; experiments/device_wheels.py makes them).
 set -uo pipefail
 OUT=${1:-probe}; PLAN=${2:-compile}; mkdir -p "$OUT"
@@ -23,13 +22,13 @@ probe() {  # probe NAME FLAGS ARGS...
 }
 if [ "$PLAN" = cmdbuf ]; then
   CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
-  probe default "" --parts env env-no-warmstart env-unrolled update chunk
+  probe default "" --parts env env-mjx update chunk
   probe cmdbuf-off "--xla_gpu_enable_command_buffer=" --parts env update chunk
-  probe cmdbuf-while "$CB" --parts env env-unrolled update chunk
+  probe cmdbuf-while "$CB" --parts env update chunk
   probe default "" --parts env update chunk --seeds 1000 --reps 500
 else
   LIB=(--parts libraries --seeds 10 --reps 1000)
-  probe default "" --parts env env-stages-looped  # the RK4 stages as a loop: compile and step time on a GPU
+  probe default "" --parts env env-mjx
   probe default "" "${LIB[@]}"
   probe autotune-0 "--xla_gpu_autotune_level=0" "${LIB[@]}"
   probe no-triton-gemm "--xla_gpu_enable_triton_gemm=false" "${LIB[@]}"

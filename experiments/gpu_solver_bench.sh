@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# One device call: the env step's closed-form limit solve against MJX's iterative solver, on the
-# same card in the same call, then the library rate of this tree and of an older one.
+# One device call: the closed-form arm's env step against MJX's general step, on the same card in
+# the same call, then the library rate of this tree and of an older one.
 # Usage (on the GPU machine): OLD=<folder holding an older sfjax/> experiments/gpu_solver_bench.sh OUT_DIR
 # PARTS (default "env kernels library") and ENVS (default "10 1000") pick what runs, in that order.
 # Wheels for mujoco/MJX come in .whl/ (or $WHEELS; experiments/device_wheels.py makes them).
@@ -17,10 +17,11 @@ LOG="$OUT/solver-bench.jsonl"
 env_rows='
 import json, os
 from sfjax import bench
+from sfjax.envs import reacher
 for envs in map(int, os.environ["ENVS"].split()):
-    for solver in ("exact", "mjx"):
-        compile_s, us = bench.env_step_us(envs, repeats=5, solver=solver)
-        print(json.dumps({"row": "env step", "solver": solver, "envs": envs, "us_per_action": us,
+    for name, step in (("closed-form", reacher.step), ("mjx", reacher.mjx_step)):
+        compile_s, us = bench.env_step_us(envs, repeats=5, step=step)
+        print(json.dumps({"row": "env step", "step": name, "envs": envs, "us_per_action": us,
                           "compile_s": compile_s, "commit": os.environ["COMMIT"]}))
 '
 library_row='
@@ -34,7 +35,7 @@ print(json.dumps({"row": "library", "tree": os.environ["TREE"], "seeds": seeds, 
 quiet() { grep --line-buffered -v -i warp | tee -a "$LOG"; }
 has() { [[ " $PARTS " == *" $1 "* ]]; }
 has env && PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$env_rows" 2>&1 | quiet
-has kernels && PYTHONPATH=/tmp/site:$PWD timeout 60 python experiments/count_kernels.py --envs 10 --solver exact 2>&1 | quiet
+has kernels && PYTHONPATH=/tmp/site:$PWD timeout 60 python experiments/count_kernels.py --envs 10 2>&1 | quiet
 has library && for seeds_steps in "1000 3000" "10 5000"; do
   TREE="$COMMIT" PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet
   [ -n "${OLD:-}" ] && TREE="old: $OLD" PYTHONPATH=/tmp/site:$OLD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet

@@ -1,11 +1,8 @@
 """Where one training iteration's time goes, on whatever device JAX sees (a GPU probe, not a test).
 
 Prints one JSON line per part, in microseconds per iteration (one action of every vmapped agent):
-- env: the MJX Reacher step alone, vmapped over --seeds envs;
-- env-mjx: the same with MJX's iterative solver (reacher.step's solver="mjx");
-- env-no-warmstart: MJX's solver with its warm start disabled;
-- env-unrolled: the two physics substeps unrolled instead of a fori_loop;
-- env-stages-looped: the RK4 stages of each substep as a loop (the CPU's default), not unrolled;
+- env: the Reacher step (the closed-form arm) alone, vmapped over --seeds envs;
+- env-mjx: the same through MJX's general step (reacher.mjx_step), the reference;
 - update: one gradient step of the representation agent alone (batch 32), vmapped over seeds;
 - chunk: the whole library-phase iteration (act, step, store, sample, update), as sfjax.bench;
 - chunk-split: chunks of --reps and 2 x --reps steps, each ending in one greedy evaluation, so
@@ -24,15 +21,9 @@ import json
 import os
 
 import jax
-import mujoco
 
 from sfjax import bench, metrics, protocol
 from sfjax.envs import reacher
-
-
-def no_warmstart_model():
-    flags = reacher.mj_model().opt.disableflags | mujoco.mjtDisableBit.mjDSBL_WARMSTART
-    return reacher.make_model(disableflags=flags)
 
 
 def chunk_rate(seeds: int, steps: int, stamp: dict) -> tuple[float, float, dict]:
@@ -53,8 +44,7 @@ def libraries(seeds: int, steps: int, stamp: dict) -> tuple[float, float]:
     return lower_s + compile_s, chunk_s / steps * 1e6
 
 
-PARTS = ("env", "env-mjx", "env-no-warmstart", "env-unrolled", "env-stages-looped", "update", "chunk", "chunk-split",
-         "libraries")
+PARTS = ("env", "env-mjx", "update", "chunk", "chunk-split", "libraries")
 
 
 def main() -> None:
@@ -69,13 +59,7 @@ def main() -> None:
         if part == "env":
             c, us = bench.env_step_us(args.seeds, args.reps)
         elif part == "env-mjx":
-            c, us = bench.env_step_us(args.seeds, args.reps, solver="mjx")
-        elif part == "env-no-warmstart":
-            c, us = bench.env_step_us(args.seeds, args.reps, model=no_warmstart_model(), solver="mjx")
-        elif part == "env-unrolled":
-            c, us = bench.env_step_us(args.seeds, args.reps, unroll=True)
-        elif part == "env-stages-looped":
-            c, us = bench.env_step_us(args.seeds, args.reps, unroll_stages=False)
+            c, us = bench.env_step_us(args.seeds, args.reps, step=reacher.mjx_step)
         elif part == "update":
             c, us = 0.0, bench.update_us(args.seeds, args.reps)
         elif part == "chunk":

@@ -18,7 +18,7 @@ import json
 import pathlib
 import platform
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -36,17 +36,15 @@ LIB = tasks.family("library")
 NUM_SKILLS = tasks.num_tasks(LIB)
 
 
-def env_step_us(n: int, actions: int = 200, model=None, unroll: int | bool = False,
-                repeats: int = 1, solver: str = "exact", unroll_stages: bool | None = None) -> tuple[float, float]:
-    """(compile s, us per action, the median of ``repeats`` timed runs) of the Reacher step vmapped
-    over ``n`` envs in a scan of ``actions`` actions; ``model``, ``unroll``, ``solver`` and
-    ``unroll_stages`` as in reacher.step."""
-    states = jax.vmap(reacher.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+def env_step_us(n: int, actions: int = 200, step: Callable = reacher.step, reset: Callable = reacher.reset,
+                repeats: int = 1) -> tuple[float, float]:
+    """(compile s, us per action, the median of ``repeats`` timed runs) of an env ``step`` (default:
+    the Reacher's) vmapped over ``n`` envs from ``reset`` in a scan of ``actions`` actions."""
+    states = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(0), n))
     acts = jax.random.randint(jax.random.PRNGKey(1), (actions, n), 0, ENV.num_actions)
-    step = jax.vmap(lambda s, a: reacher.step(s, a, model=model, solver=solver, unroll=unroll,
-                                                unroll_stages=unroll_stages))
     t0 = time.perf_counter()
-    run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (step(s, a), None), s, acts)[0].obs).lower(states).compile()
+    run = jax.jit(lambda s: jax.lax.scan(lambda s, a: (jax.vmap(step)(s, a), None), s, acts)[0].obs)
+    run = run.lower(states).compile()
     compile_s = time.perf_counter() - t0
     run(states).block_until_ready()
     times = []

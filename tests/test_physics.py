@@ -1,6 +1,6 @@
-"""The physics check of the performance issue: one MJX action against gymnasium's Reacher-v5
-stepped by native MuJoCo with its default solver (100 iterations), from random states and from
-states driven against the elbow limit at full torque."""
+"""The physics check: one action of the closed-form arm against gymnasium's Reacher-v5 stepped by
+native MuJoCo with its default solver (100 iterations), from random states and from states driven
+against the elbow limit at full torque."""
 
 import gymnasium
 import jax
@@ -48,19 +48,16 @@ def gym_env():
     env.close()
 
 
-@pytest.mark.parametrize("unroll_stages", [False, True], ids=["stages-looped", "stages-unrolled"])  # CPU's, GPU's
 @pytest.mark.parametrize("kind", [random_states, limit_states])
-def test_one_action_lands_where_gymnasium_reacher_v5_lands(kind, unroll_stages, gym_env):
+def test_one_action_lands_where_gymnasium_reacher_v5_lands(kind, gym_env):
     qpos, qvel, actions = kind(np.random.default_rng(0), N)
-    step = jax.vmap(lambda s, a: reacher.step(s, a, unroll_stages=unroll_stages))
-    ours = jax.jit(step)(jax.vmap(reacher.make_state)(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32)),
-                         jnp.asarray(actions))
+    start = jax.vmap(reacher.make_state)(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32))
+    ours = jax.jit(jax.vmap(reacher.step))(start, jnp.asarray(actions))
     tips, vels = zip(*(gymnasium_step(gym_env, qpos[i], qvel[i], actions[i]) for i in range(N)))
-    tip_error = np.linalg.norm(np.asarray(jax.vmap(reacher.fingertip)(ours)) - np.stack(tips), axis=-1)
-    vel_error = np.abs(np.asarray(ours.data.qvel) - np.stack(vels))
-    assert tip_error.max() < 1e-4, tip_error.max()
-    assert np.percentile(vel_error, 99) < 2e-2 and vel_error.max() < 0.5, (np.percentile(vel_error, 99), vel_error.max())
-    # the closed-form limit solve is the default solver's minimiser: float32 round-off apart
-    assert tip_error.max() < 1e-6 and vel_error.max() < 1e-4, (tip_error.max(), vel_error.max())
+    tip_error = np.linalg.norm(np.asarray(reacher.fingertip_from_obs(ours.obs)) - np.stack(tips), axis=-1)
+    vel_error = np.abs(np.asarray(ours.qvel) - np.stack(vels))
+    # float32 round-off of gymnasium's float64 solve (the MJX-forward step this replaced: 1.005e-7 m and
+    # 2.3e-6 rad/s on the random states, 6.1e-8 m and 4.1e-6 rad/s on the limit states)
+    assert tip_error.max() < 1.1e-7 and vel_error.max() < 5e-6, (tip_error.max(), vel_error.max())
     if kind is limit_states:  # the limit was met: the elbow velocity changed by the constraint
         assert np.mean(np.abs(np.stack(vels)[:, 1]) < np.abs(qvel[:, 1])) > 0.5

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from sfjax.envs import reacher
-from sfjax.envs.reacher import mjx
 
 N_STATES = 64
 
@@ -35,18 +34,6 @@ def default_solver_model():
     return reacher.native_model(iterations=100, ls_iterations=50)  # MuJoCo's defaults
 
 
-def test_mjx_step_matches_native_mujoco():
-    """The default step (closed-form limit) against native mj_step with MuJoCo's default solver."""
-    qpos, qvel, actions = random_states(0)
-    out = VSTEP(jax.vmap(reacher.make_state)(jnp.asarray(qpos), jnp.asarray(qvel)), jnp.asarray(actions))
-    model = default_solver_model()
-    for i in range(N_STATES):
-        q, v = native_step(model, qpos[i], qvel[i], actions[i])
-        # float32 MJX against float64 MuJoCo, after 2 RK4 substeps
-        np.testing.assert_allclose(out.data.qpos[i], q, atol=1e-4)
-        np.testing.assert_allclose(out.data.qvel[i], v, atol=2e-3)
-
-
 def test_cheap_solver_lands_where_default_solver_lands():
     """One action from the same state: our solver settings against Reacher-v5's defaults."""
     ours, default = reacher.mj_model(), default_solver_model()
@@ -57,43 +44,6 @@ def test_cheap_solver_lands_where_default_solver_lands():
         tip1, tip2 = (np.asarray(reacher.fingertip_from_obs(np.concatenate([q, [0, 0]]))) for q in (q1, q2))
         assert np.linalg.norm(tip1 - tip2) < 1e-5
         np.testing.assert_allclose(v1, v2, atol=1e-2)
-
-
-def test_exact_qacc_is_the_converged_solvers_acceleration():
-    """At the elbow limit the closed form gives what MJX's Newton solver gives run to convergence,
-    and away from it the unconstrained acceleration."""
-    n = 32
-    rng = np.random.default_rng(2)
-    side = rng.choice([-1.0, 1.0], n)
-    qpos = np.stack([rng.uniform(-np.pi, np.pi, n), side * rng.uniform(2.95, 3.05, n)], -1)
-    qvel = np.stack([rng.uniform(-20, 20, n), side * rng.uniform(-5, 20, n)], -1)
-    ctrl = rng.choice([-1.0, 0.0, 1.0], (n, 2))
-    converged = reacher.make_model(iterations=100, ls_iterations=50, tolerance=1e-12)
-
-    @jax.jit
-    @jax.vmap
-    def accelerations(q, v, u):
-        data = reacher.make_state(q, v).data.replace(ctrl=u)
-        data = mjx.forward(converged, data)
-        return data.qacc, reacher.exact_qacc(converged, data), data.qacc_smooth
-
-    solved, exact, smooth = accelerations(jnp.asarray(qpos, jnp.float32), jnp.asarray(qvel, jnp.float32),
-                                          jnp.asarray(ctrl, jnp.float32))
-    limited = np.abs(qpos[:, 1]) > reacher.ELBOW_LIMIT
-    assert 0 < limited.sum() < n
-    # past the limit and not already leaving it fast enough, the limit's force moves the acceleration
-    assert np.mean(np.abs(np.asarray(solved - smooth))[limited].max(-1) > 1.0) > 0.5
-    np.testing.assert_allclose(exact, solved, rtol=1e-4, atol=1e-2)
-    np.testing.assert_array_equal(np.asarray(exact)[~limited], np.asarray(smooth)[~limited])
-
-
-def test_exact_step_refuses_a_model_of_more_constraint_rows():
-    model = reacher.native_model()
-    model.jnt_limited[0], model.jnt_range[0] = 1, [-3.0, 3.0]  # a shoulder limit: two rows
-    two_rows = mjx.put_model(model)
-    state = reacher.make_state(jnp.zeros(2), jnp.zeros(2))
-    with pytest.raises(ValueError, match="2 rows"):
-        reacher.step(state.replace(data=mjx.make_data(two_rows)), jnp.int32(0), model=two_rows)
 
 
 def test_model_is_the_reacher_arm():
@@ -115,7 +65,7 @@ def test_fingertip_matches_mujoco_kinematics():
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
         state = reacher.make_state(q, v)
-        np.testing.assert_allclose(reacher.fingertip(state), d.xpos[tip_id, :2], atol=1e-6)
+        np.testing.assert_allclose(reacher.fingertip_from_obs(state.obs), d.xpos[tip_id, :2], atol=1e-6)
 
 
 def test_action_table():
@@ -157,7 +107,7 @@ def test_full_speed_spin_wraps_theta1():
     state = reacher.make_state(jnp.zeros(2), jnp.zeros(2))
     for _ in range(60):
         state = STEP(state, jnp.int32(1))  # full positive shoulder torque
-    assert abs(float(state.data.qpos[0])) > np.pi  # the arm went past half a turn
+    assert abs(float(state.qpos[0])) > np.pi  # the arm went past half a turn
     assert -np.pi <= float(state.obs[0]) < np.pi
 
 

@@ -2,7 +2,8 @@
 # One device call: the closed-form arm's env step against MJX's general step, on the same card in
 # the same call, then the library rate of this tree and of an older one.
 # Usage (on the GPU machine): OLD=<folder holding an older sfjax/> experiments/gpu_solver_bench.sh OUT_DIR
-# PARTS (default "env kernels library") and ENVS (default "10 1000") pick what runs, in that order.
+# PARTS (default "env kernels library") and ENVS (default "10 1000") pick what runs, in that order;
+# RUNS (default "1000:3000 10:5000") the library rows' seeds:steps.
 # Wheels for mujoco/MJX come in .whl/ (or $WHEELS; experiments/device_wheels.py makes them).
 # Every measurement is one JSON line in OUT/solver-bench.jsonl, written as it finishes, so a call
 # cut short keeps what it measured.
@@ -36,7 +37,7 @@ quiet() { grep --line-buffered -v -i warp | tee -a "$LOG"; }
 has() { [[ " $PARTS " == *" $1 "* ]]; }
 has env && PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$env_rows" 2>&1 | quiet
 has kernels && PYTHONPATH=/tmp/site:$PWD timeout 60 python experiments/count_kernels.py --envs 10 2>&1 | quiet
-has library && for seeds_steps in "1000 3000" "10 5000"; do
-  TREE="$COMMIT" PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet
-  [ -n "${OLD:-}" ] && TREE="old: $OLD" PYTHONPATH=/tmp/site:$OLD timeout 150 python -c "$library_row" $seeds_steps 2>&1 | quiet
+has library && for run in ${RUNS:-1000:3000 10:5000}; do
+  TREE="$COMMIT" PYTHONPATH=/tmp/site:$PWD timeout 150 python -c "$library_row" ${run/:/ } 2>&1 | quiet
+  [ -n "${OLD:-}" ] && TREE="old: $OLD" PYTHONPATH=/tmp/site:$OLD timeout 150 python -c "$library_row" ${run/:/ } 2>&1 | quiet
 done

@@ -1,14 +1,13 @@
 """Benchmark (not a test): the Reacher's step, us per action and compile s, at each vmapped env count.
 
-Prints sfjax's closed-form arm beside MJX's general step (``reacher.mjx_step``: the model's solver
-settings, then MuJoCo's defaults), and, with ``--against COMMIT``, beside the env step of that
+Prints sfjax's closed-form arm beside MJX's general step (``reacher.mjx_step``, the model's solver
+settings: one Newton iteration, four line searches), and, with ``--against COMMIT``, beside the env step of that
 commit of sfjax, loaded from git into the same process. Each cell is the compile of a scan of 200
 actions and the median of 5 timed runs of it.
 Usage: python experiments/bench_env.py [--envs 1 10 40 1000] [--against 6b8afb7] [--no-mjx]
 """
 
 import argparse
-import functools
 import importlib.util
 import pathlib
 import subprocess
@@ -48,9 +47,6 @@ def main():
         settings[f"env step of {args.against}"] = (old.step, old.reset)
     if not args.no_mjx:
         settings["mjx.step, iterations=1, ls_iterations=4"] = (reacher.mjx_step, reacher.reset)
-        defaults = reacher.make_model(iterations=100, ls_iterations=50)
-        settings["mjx.step, MuJoCo's default solver"] = (functools.partial(reacher.mjx_step, model=defaults),
-                                                          reacher.reset)
     print(f"device: {jax.devices()[0].device_kind}; us per action (2 substeps) / compile s", flush=True)
     print(f"{'step':44s}" + "".join(f"{n:>12d} env" for n in args.envs), flush=True)
     for name, (step, reset) in settings.items():

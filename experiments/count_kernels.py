@@ -37,7 +37,7 @@ def stage_of(line: str) -> str:
     found = re.findall(r"forward/(\w+)", name)
     if found and found[-1] in STAGES:
         return STAGES[found[-1]]
-    return "integration" if any(k in name for k in ("rungekutta4", "euler", "exact_step")) else "other"
+    return "integration" if any(k in name for k in ("rungekutta4", "euler")) else "other"
 
 
 def computations(hlo: str) -> dict[str, list[str]]:

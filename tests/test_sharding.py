@@ -19,7 +19,8 @@ def test_two_devices_match_one(tmp_path, library_cmd, library_reference, child_e
                          capture_output=True, text=True)
     assert "devices 2" in out.stdout
     a, b = (json.loads((p / "library-d32" / "metrics.json").read_text())["representation"] for p in (one, two))
-    np.testing.assert_array_equal(a["episode_return"], b["episode_return"])
-    # the per-device program fuses reductions differently: equal up to float32 rounding
+    # the per-device program (half the batch) vectorises and fuses otherwise: equal up to float32
+    # rounding (measured: 2 of 90 episode returns 1 ulp apart, losses within 3e-7 relative)
+    np.testing.assert_allclose(a["episode_return"], b["episode_return"], rtol=1e-6, atol=0)
     np.testing.assert_allclose(a["losses"], b["losses"], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(a["eval_return"], b["eval_return"], atol=0.05)

@@ -1,1 +1,1 @@
-"""Environments as values (``base.Env``): the MJX Reacher (``reacher.ENV``)."""
+"""Environments as values (``base.Env``): the Reacher (``reacher.ENV``), its arm in closed form (``arm``)."""

@@ -2,7 +2,7 @@
 
 A domain is its pure ``reset(key) -> state`` and ``step(state, action) -> state`` (a state is
 any pytree with an ``obs`` field), the sizes the networks need, and the state quantities tasks
-reward. ``sfjax.envs.reacher.ENV`` is the MJX Reacher's; a test steps a stub of another shape.
+reward. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape.
 """
 
 from __future__ import annotations

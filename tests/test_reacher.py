@@ -25,7 +25,7 @@ def native_step(model, qpos, qvel, action):
     return data.qpos.copy(), data.qvel.copy()
 
 
-# compiled once for the whole file: an MJX compile costs 10 to 20 s on the CPU
+# compiled once for the whole file
 STEP = jax.jit(reacher.step)
 VSTEP = jax.jit(jax.vmap(reacher.step))
 

@@ -19,7 +19,7 @@ from flax import struct
 
 MINVAL = 1e-15  # MuJoCo's mjMINVAL
 MINIMP, MAXIMP = 1e-4, 0.9999  # MuJoCo's clamp of solimp's impedances
-RK4_OFFSETS = (0.5, 0.5, 1.0)  # stages 2-4: their offset along the previous stage's slope (MuJoCo's RK4_A)
+RK4_OFFSETS = (0.0, 0.5, 0.5, 1.0)  # each stage's offset along the previous stage's slope (MuJoCo's RK4_A)
 RK4_WEIGHTS = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 # Options that change nothing here: the solver's warm start, and contacts (refused below anyway).
 HARMLESS_FLAGS = mujoco.mjtDisableBit.mjDSBL_WARMSTART | mujoco.mjtDisableBit.mjDSBL_CONTACT
@@ -178,8 +178,8 @@ def impedance(solimp: jax.Array, violation: jax.Array) -> jax.Array:
 def acceleration(arm: Arm, q: tuple, v: tuple, ctrl: tuple) -> tuple:
     """The joints' accelerations (rad/s^2) at positions ``q``, velocities ``v`` and controls ``ctrl``,
     each a (shoulder, elbow) pair, the joint limit's soft constraint included. Written on scalars:
-    under vmap every operation is elementwise over the batch, so XLA fuses the step into a few
-    loops (2-vector products and stacks would each be a kernel of their own)."""
+    under vmap every operation is elementwise over the batch (2-vector products and stacks would
+    each add kernels of their own)."""
     cos2, sin2 = jnp.cos(q[1]), jnp.sin(q[1])
     g = arm.coupling[0] * cos2 + arm.coupling[1] * sin2
     dg = arm.coupling[1] * cos2 - arm.coupling[0] * sin2  # dg / dq2
@@ -215,7 +215,7 @@ def step(arm: Arm, q: jax.Array, v: jax.Array, ctrl: jax.Array) -> tuple[jax.Arr
     The four stages run as a loop: XLA fuses each consumer of a cheap elementwise value with its
     own copy of the value's computation, so four unrolled stages recompute one another many times
     over (7-9 ms against about 0.5 ms a step at 1000 envs on the 2-core CPU)."""
-    dt, offsets, weights = arm.timestep, jnp.asarray((0.0, *RK4_OFFSETS)), jnp.asarray(RK4_WEIGHTS)
+    dt, offsets, weights = arm.timestep, jnp.asarray(RK4_OFFSETS), jnp.asarray(RK4_WEIGHTS)
     q0, v0, ctrl = (q[0], q[1]), (v[0], v[1]), (ctrl[0], ctrl[1])
     axpy = lambda x, a, y: tuple(xi + a * yi for xi, yi in zip(x, y))  # x + a y, pairwise
 

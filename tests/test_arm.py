@@ -49,7 +49,9 @@ def states(rng, n, limits: tuple[float, float]):
     each with an action whose elbow torque pushes it there."""
     half = n // 2
     side = rng.choice([0, 1], n - half)
-    elbow = np.concatenate([rng.uniform(*limits, half), np.asarray(limits)[side] + np.where(side, -1, 1) * rng.uniform(0, 0.1, n - half)])
+    anywhere = rng.uniform(*limits, half)
+    near_limit = np.asarray(limits)[side] + np.where(side, -1, 1) * rng.uniform(0, 0.1, n - half)
+    elbow = np.concatenate([anywhere, near_limit])
     qpos = np.stack([rng.uniform(-np.pi, np.pi, n), elbow], -1)
     qvel = rng.uniform(-20, 20, (n, 2))
     qvel[half:, 1] = np.where(side, 1, -1) * rng.uniform(0, 20, n - half)
@@ -120,8 +122,7 @@ def test_arm_variants_vmap():
 
 @pytest.mark.parametrize("edits, problem", [
     ({'limited="false" name="joint0"': 'limited="true" range="-3 3" name="joint0"'}, "more than one joint limit"),
-    ({'name="joint1" pos="0 0 0" range="-3.0 3.0" type="hinge"': 'name="joint1" pos="0 0 0" range="-3.0 3.0" type="slide"'},
-     "not two hinges"),
+    ({'range="-3.0 3.0" type="hinge"': 'range="-3.0 3.0" type="slide"'}, "not two hinges"),
     ({'axis="0 0 1" limited="true" name="joint1"': 'axis="0 1 0" limited="true" name="joint1"'}, "planar"),
     ({'<geom contype="0"': '<geom contype="1"'}, "collide"),
     ({'integrator="RK4"': 'integrator="Euler"'}, "not RK4"),

@@ -107,7 +107,8 @@ def test_episodes_stay_with_native_mujoco():
         angles.append(np.asarray(ours.qpos))
     native = native_episode(model_from({}, **CONVERGED), qpos, qvel, actions)[..., :2]
     assert np.mean(np.abs(native[:, 32:, 1]) > 3.0) > 0.3  # the pushed half spends time beyond the limit
-    # float32 accumulation over 100 actions; the MJX-forward step this replaced reached 3.6e-5
+    # float32 accumulation over 100 actions, which the arm's chaos grows: on this draw 4.2e-5, the MJX-forward
+    # step this replaced 3.6e-5; on three other draws 1.1e-4 to 1.9e-4 and 4.3e-5 to 1.9e-4
     assert np.abs(np.stack(angles) - native).max() < 1e-4, np.abs(np.stack(angles) - native).max()
 
 

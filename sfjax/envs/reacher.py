@@ -71,7 +71,7 @@ def mj_model() -> mujoco.MjModel:
 ARM = arm_lib.from_model(mj_model())  # the closed form's constants, read from reacher.xml
 LINK_LENGTHS = tuple(float(x) for x in ARM.link_lengths)  # shoulder to elbow, elbow to fingertip (m)
 REACH = sum(LINK_LENGTHS)
-ELBOW_LIMIT = float(mj_model().jnt_range[1, 1])
+ELBOW_LIMIT = float(ARM.limit_range[1])
 
 
 def make_model(**options) -> mjx.Model:

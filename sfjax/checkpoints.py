@@ -4,20 +4,27 @@ A library folder holds one orbax checkpoint with two items: ``params`` ({agent: 
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds);
 ``load_library`` returns it as a typed ``Library``. Format 1 (before per-agent configs) stored
 one config for every agent; it loads unchanged, each agent's feature kind taken from its name.
+
+Every saved array has a CRC-32 stored beside it (a library's in its meta, with one of the meta
+itself; a run checkpoint's in its ``integrity`` item, with the code that wrote it), checked on
+load: a flipped bit is refused, never restored as data. Libraries saved before digests load unchecked.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import pathlib
+import sys
+import zlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-from sfjax import config
+from sfjax import config, metrics, rundir
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 
@@ -30,6 +37,39 @@ class LibraryError(ValueError):
 
 class CheckpointError(ValueError):
     """A run checkpoint that is partial, corrupt or written by another config."""
+
+
+class DamagedCheckpoint(CheckpointError):
+    """A checkpoint that cannot be read back as written: partial, or an array unlike its digest."""
+
+
+def brief(err: BaseException) -> str:
+    """An error from orbax or tensorstore in one short line (their texts can run to pages)."""
+    first = (str(err).strip().splitlines() or [""])[0]
+    return f"{type(err).__name__}: {first[:200]}{'...' if len(first) > 200 else ''}"
+
+
+def digests(flat: dict) -> dict[str, str]:
+    """CRC-32 of each array's dtype, shape and bytes, by its path."""
+    def crc(x):
+        x = np.ascontiguousarray(x)
+        return f"{zlib.crc32(memoryview(x).cast('B'), zlib.crc32(f'{x.dtype}{x.shape}'.encode())):08x}"
+    return {k: crc(v) for k, v in flat.items()}
+
+
+def mismatch(flat: dict, saved: dict[str, str]) -> str | None:
+    """The first array of flat whose digest is not the saved one (or is missing), or None."""
+    now = digests(flat)
+    return next((k for k in sorted(set(now) | set(saved)) if now.get(k) != saved.get(k)), None)
+
+
+def _flat_params(params) -> dict:
+    return {jax.tree_util.keystr(p): np.asarray(x) for p, x in jax.tree_util.tree_flatten_with_path(params)[0]}
+
+
+def _meta_digest(meta: dict) -> str:
+    body = {k: v for k, v in meta.items() if k != "digest"}
+    return f"{zlib.crc32(json.dumps(body, sort_keys=True).encode()):08x}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,13 +112,12 @@ def save_library(path: pathlib.Path, library: Library) -> None:
         "seeds": library.seeds,
         "first_seed": library.first_seed,
     }
-    params = library.params
-    with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
-        ckpt.save(
-            pathlib.Path(path).absolute(), force=True,  # a resumed run writes its library again
-            args=ocp.args.Composite(params=ocp.args.StandardSave(jax.device_get(params)),
-                                    meta=ocp.args.JsonSave(meta)),
-        )
+    params = jax.device_get(library.params)
+    meta["arrays"] = digests(_flat_params(params))
+    meta["digest"] = _meta_digest(meta)
+    # into a new folder renamed over the old: a failed write leaves the previous library whole
+    with rundir.replaced(pathlib.Path(path).absolute()) as tmp, ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
+        ckpt.save(tmp, args=ocp.args.Composite(params=ocp.args.StandardSave(params), meta=ocp.args.JsonSave(meta)))
 
 
 def load_library(path: pathlib.Path) -> Library:
@@ -91,7 +130,17 @@ def load_library(path: pathlib.Path) -> Library:
             meta = ckpt.restore(path, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
             params = ckpt.restore(path, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
     except Exception as err:  # orbax raises many types for a partial or corrupt folder
-        raise LibraryError(f"the skill library at {path} is partial or corrupt ({type(err).__name__}: {err})") from err
+        raise LibraryError(f"the skill library at {path} is partial or corrupt ({brief(err)}); train it again "
+                           "(--force) or restore a copy") from None
+    damaged = None
+    if "digest" in meta and meta["digest"] != _meta_digest(meta):
+        damaged = "its meta (configs, tasks, seeds)"
+    elif "arrays" in meta:
+        damaged = mismatch(_flat_params(params), meta["arrays"])
+        damaged = damaged and f"its array params{damaged}"
+    if damaged:
+        raise LibraryError(f"the skill library at {path} is damaged: {damaged} does not match the digest saved "
+                           "with it; train it again (--force) or restore a copy")
     if meta.get("format") not in (1, FORMAT):
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
@@ -114,15 +163,19 @@ class RunCheckpoints:
     states, keys, step) and its metrics so far, saved atomically by orbax after each chunk.
 
     ``meta`` (the config and what else must match) is stored beside; restoring under another
-    meta raises a CheckpointError that names the differing fields.
+    meta raises a CheckpointError that names the differing fields. The ``integrity`` item holds
+    each array's digest and the code and host that wrote it: ``restore_latest`` falls back from a
+    damaged checkpoint to the one before, and refuses one written by other code unless ``any_code``.
     """
 
-    def __init__(self, path: pathlib.Path, meta: dict):
+    def __init__(self, path: pathlib.Path, meta: dict, any_code: bool = False):
         self.path = pathlib.Path(path).absolute()
         self.meta = json.loads(json.dumps(meta))  # as JSON will give it back
+        self.any_code = any_code
+        self.pending_bytes = 0  # the size of the save in flight, for a message if it fails
         self.manager = ocp.CheckpointManager(
             self.path, options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True),
-            item_names=("state", "history", "meta"),  # "metrics" is reserved by orbax
+            item_names=("state", "history", "meta", "integrity"),  # "metrics" is reserved by orbax
         )
 
     def latest_chunk(self) -> int | None:
@@ -154,32 +207,83 @@ class RunCheckpoints:
 
         return jax.tree_util.tree_unflatten(treedef, [leaf(p, x) for p, x in paths])
 
-    def save(self, chunk: int, state, metrics) -> None:
+    def _written(self, call) -> None:
+        """Run an orbax call that writes (or waits for a write), its failure to write one line."""
+        try:
+            call()
+        except Exception as err:
+            why = rundir.write_failure(err)
+            if why is None:
+                raise
+            raise rundir.WriteError(f"cannot write the checkpoint under {self.path}: {why} (a checkpoint "
+                                    f"needs about {self.pending_bytes / 2**20:,.0f} MiB); free space and "
+                                    "continue with --resume") from None
+
+    def save(self, chunk: int, state, history) -> None:
         """Start writing the chunk's checkpoint; orbax writes it in a thread while the next chunk
         trains (the next save, or close, waits for it). It writes host copies, so that the next
         chunk may donate the state's buffers and the runner fill in the metrics array."""
         host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
-        self.manager.save(chunk, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(host(state)), history=ocp.args.StandardSave(host(metrics)),
-            meta=ocp.args.JsonSave(self.meta)))
+        state, history = host(state), host(history)
+        integrity = {"state": digests(state), "history": digests(history), "code": code_identity(),
+                     "host": metrics.host()}
+        self._written(self.manager.wait_until_finished)  # the previous save's failure, named as its own
+        self.pending_bytes = sum(x.nbytes for x in (*state.values(), *history.values()))
+        self._written(lambda: self.manager.save(chunk, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(state), history=ocp.args.StandardSave(history),
+            meta=ocp.args.JsonSave(self.meta), integrity=ocp.args.JsonSave(integrity))))
+
+    def _restore_json(self, chunk: int, item: str) -> dict:
+        try:
+            return getattr(self.manager.restore(chunk, args=ocp.args.Composite(**{item: ocp.args.JsonRestore()})), item)
+        except Exception as err:
+            raise DamagedCheckpoint(f"checkpoint {self.path}/{chunk} is partial or corrupt ({brief(err)})") from None
 
     def restore(self, chunk: int, like_state, like_metrics):
-        try:
-            meta = self.manager.restore(chunk, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
-        except Exception as err:
-            raise CheckpointError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
-        diff = sorted(k for k in set(meta) | set(self.meta) if meta.get(k) != self.meta.get(k))
+        """(state, metrics, the integrity record: the code and host that wrote it) of ``chunk``."""
+        meta = self._restore_json(chunk, "meta")
+        diff = rundir.differences(meta, self.meta)
         if diff:
-            detail = "; ".join(f"{k}: saved {meta.get(k)!r}, now {self.meta.get(k)!r}" for k in diff)
-            raise CheckpointError(f"checkpoint {self.path} was written by an incompatible run ({detail})")
+            raise CheckpointError(f"checkpoint {self.path} was written by an incompatible run ({'; '.join(diff)}); "
+                                  "resume with the flags it was started with, or start again with --force")
+        integrity = self._restore_json(chunk, "integrity")
+        code = integrity.get("code", {})
+        if code.get("source") != code_identity()["source"] and not self.any_code:
+            raise CheckpointError(
+                f"checkpoint {self.path}/{chunk} was written by other code (sources {code.get('source')}, commit "
+                f"{code.get('commit')}; now {code_identity()['source']}, {code_identity()['commit']}): its resume "
+                "would not equal an uninterrupted run of either; pass --resume-any-code to go on anyway, or --force")
         abstract = lambda tree: jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
         try:
             out = self.manager.restore(chunk, args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(abstract(self._flat(like_state))),
                 history=ocp.args.StandardRestore(abstract(self._flat(like_metrics)))))
         except Exception as err:
-            raise CheckpointError(f"checkpoint {self.path}/{chunk} is partial or corrupt ({type(err).__name__}: {err})") from err
-        return self._unflat(out.state, like_state), self._unflat(out.history, like_metrics)
+            raise DamagedCheckpoint(f"checkpoint {self.path}/{chunk} is partial or corrupt ({brief(err)})") from None
+        for item in ("state", "history"):
+            bad = mismatch(getattr(out, item), integrity.get(item, {}))
+            if bad is not None:
+                raise DamagedCheckpoint(f"checkpoint {self.path}/{chunk} is damaged: its {item} array {bad} does not "
+                                        "match the digest saved with it")
+        return self._unflat(out.state, like_state), self._unflat(out.history, like_metrics), integrity
+
+    def restore_latest(self, like_state, like_metrics):
+        """(chunk, state, metrics, integrity) of the newest checkpoint that reads back as written,
+        with a warning naming each damaged one passed over; CheckpointError if none does."""
+        damaged = []
+        for chunk in sorted(self.manager.all_steps(), reverse=True):
+            try:
+                return (chunk, *self.restore(chunk, like_state, like_metrics))
+            except DamagedCheckpoint as err:
+                print(f"sfjax: warning: {err}; trying the checkpoint before it", file=sys.stderr, flush=True)
+                damaged.append(str(chunk))
+        raise DamagedCheckpoint(f"every checkpoint under {self.path} is damaged (chunks {', '.join(damaged)}); "
+                                "start again with --force")
 
     def close(self) -> None:
-        self.manager.close()
+        self._written(self.manager.close)
+
+
+@functools.cache  # the code this process imported, whatever is edited while it runs
+def code_identity() -> dict:
+    return {"source": metrics.source_digest(), "commit": metrics.commit()}

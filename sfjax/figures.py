@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sfjax import metrics, rollout  # noqa: E402
+from sfjax import metrics, plots, rollout  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
 from sfjax.checkpoints import Library  # noqa: E402
@@ -174,8 +174,7 @@ def plot_figure5(data: dict[str, dict], path: pathlib.Path) -> None:
         ax_r.legend(fontsize=8)
     fig.suptitle("Figure 5: learnt features, speed task vector and reward prediction (d = 8, one seed)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plots.save(fig, path, dpi=110)
 
 
 def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
@@ -203,8 +202,7 @@ def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
         axes[1, c].legend(fontsize=8)
     fig.suptitle("Figure 6: action-wise consistency of the learnt features (d = 8, one seed)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plots.save(fig, path, dpi=110)
 
 
 def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:

@@ -34,12 +34,13 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
 
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path,
-                progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0) -> dict:
+                progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0,
+                any_code: bool = False) -> dict:
     """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
     from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
-    arguments, recorded in metrics.json."""
+    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code."""
     configs, groups = library_groups(cfg, agents)
     params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress,
-                                           state_dir=run_dir / "state", first_seed=first_seed)
+                                           state_dir=run_dir / "state", first_seed=first_seed, any_code=any_code)
     write_library(run_dir, configs, seeds, params, by_agent, command, first_seed)
     return by_agent

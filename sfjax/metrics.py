@@ -6,14 +6,16 @@ import csv
 import dataclasses
 import hashlib
 import importlib.metadata
-import json
 import os
 import pathlib
+import platform
 import shlex
 import subprocess
 
 import numpy as np
 from scipy import stats
+
+from sfjax import rundir
 
 
 PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
@@ -41,6 +43,19 @@ def source_digest(package: pathlib.Path = pathlib.Path(__file__).parent) -> str:
     return digest.hexdigest()[:12]
 
 
+def host() -> dict:
+    """The CPUs a run's numbers depend on: XLA's CPU programs split work by the core count, so bit
+    for bit equality holds on one machine kind and core count."""
+    try:
+        lines = pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+                 platform.processor() or "unknown")
+    return {"cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+            "cpu_model": model}
+
+
 def command_line(args: list[str]) -> str:
     """``python -m sfjax.run ARGS``, or ``python SCRIPT ARGS`` where args[0] is a script (an
     experiment's sys.argv), as a shell would take it."""
@@ -61,7 +76,7 @@ def provenance(command: list[str] | None, configs: dict) -> dict:
 
     return {"command": command_line(command) if command is not None else "python API",
             "commit": commit(), "source": source_digest(), "versions": {p: version(p) for p in PACKAGES},
-            "device": jax.devices()[0].device_kind,
+            "device": jax.devices()[0].device_kind, **host(),
             "matmul_precision": jax.config.jax_default_matmul_precision or "default",
             "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}
 
@@ -98,12 +113,12 @@ FINAL_EPISODES = "final_episodes"  # an agent's train.Trace of its last evaluati
 
 def write_json(path: pathlib.Path, data: dict) -> None:
     drop = lambda v: {k: x for k, x in v.items() if k != FINAL_EPISODES} if isinstance(v, dict) else v
-    path.write_text(json.dumps(to_jsonable({k: drop(v) for k, v in data.items()}), indent=1))
+    rundir.write_json(path, to_jsonable({k: drop(v) for k, v in data.items()}))
 
 
 def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: list[str]) -> None:
     """One row per agent, seed, evaluation step and task: greedy and random-agent returns."""
-    with path.open("w", newline="") as f:
+    with rundir.replaced(path) as tmp, tmp.open("w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["agent", "seed", "step", "task", "greedy_return", "random_return"])
         for agent, m in by_agent.items():
@@ -127,4 +142,4 @@ def write_final_table(path: pathlib.Path, by_agent: dict, task_names: list[str])
             rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
         rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{mean_ci(final.mean(-1))[1]:.3f},"
                     f"{nmse[0].mean():.4f},{nmse[1].mean():.4f}")
-    path.write_text("\n".join(rows) + "\n")
+    rundir.write_text(path, "\n".join(rows) + "\n")

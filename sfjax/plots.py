@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sfjax import rundir  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
 from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
 
@@ -49,5 +50,11 @@ def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> No
     n_seeds = next(iter(by_agent.values()))["eval_return"].shape[0] if by_agent else 0
     fig.suptitle(f"{title}: mean and 95% CI over {n_seeds} seeds, averaged over tasks")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save(fig, path, dpi=120)
+
+
+def save(fig, path: pathlib.Path, dpi: int) -> None:
+    """Write the figure whole or not at all (a failed write keeps the previous file), then close it."""
+    with rundir.replaced(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
     plt.close(fig)

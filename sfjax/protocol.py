@@ -25,7 +25,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from sfjax import checkpoints, config, measure, metrics, report, runner
+from sfjax import checkpoints, config, measure, metrics, report, rundir, runner
 from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
@@ -51,6 +51,8 @@ PRESETS = {
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
 FAMILIES = ("goal", "speed")
 LOG = "protocol.json"  # the finished phases, with their timings
+# what a protocol writes in its --out (glob patterns): all that --force there removes
+OUTPUTS = ["library-d32", "library-d8", "transfer-*-finetune", "state", LOG, "REPORT.md", "summary.json", "figure4_*.png"]
 COMPILE_THREADS = 8
 
 
@@ -67,10 +69,10 @@ def libraries_program(library: dict) -> tuple[dict[int, dict], list[runner.Group
     return configs, groups
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
     configs, groups = libraries_program(preset.library)
     params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
-                                           state_dir=out / "state" / "libraries")
+                                           state_dir=out / "state" / "libraries", any_code=any_code)
     commands = []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
@@ -129,10 +131,11 @@ def precompile_transfers(preset: Preset) -> threading.Thread:
     return thread
 
 
-def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
     libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
-    results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers")
+    results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers",
+                              any_code=any_code)
     commands = []
     for (spec, task_set), result in zip(specs, results):
         args = transfer_args(preset, out, task_set.name, spec.library.d)
@@ -147,7 +150,7 @@ def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> lis
             "--steps", str(preset.transfer_steps)]
 
 
-def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool) -> list[str]:
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
     from sfjax.figures import make_figures
 
     library = checkpoints.load_library(out / "library-d8" / "library")
@@ -196,7 +199,7 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = True, command: list[str] | None = None,
-                 compile_ahead: bool = True, until: str | None = None) -> str:
+                 compile_ahead: bool = True, until: str | None = None, any_code: bool = False) -> str:
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
     ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
@@ -235,11 +238,11 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         if name == "transfers" and compiling is not None:
             compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
         waited_s = time.perf_counter() - start
-        commands = run(preset, out, bar)  # off: a disabled bar, which the phases advance silently
+        commands = run(preset, out, bar, any_code=any_code)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
         log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": waited_s + _compile_s(out, name),
                                "waited_for_ahead_s": waited_s, "device": where["device"], "commit": where["commit"]}
-        log_path.write_text(json.dumps(log, indent=1))
+        rundir.write_json(log_path, log)
     bar.close()
     prov = metrics.provenance(command, {})
     header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"

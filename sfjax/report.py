@@ -15,7 +15,7 @@ import pathlib
 
 import numpy as np
 
-from sfjax import metrics, plots
+from sfjax import metrics, plots, rundir
 
 SCRATCH = "from scratch"
 FINETUNED = plots.FINETUNED
@@ -157,7 +157,7 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     """Figure 4's panels and summary.json ({claim key: measured}) under root; returns the claims."""
     rows = claims(root)
     plot_figure4(root)
-    (root / "summary.json").write_text(json.dumps({key: ours for key, _, _, ours in rows}, indent=1))
+    rundir.write_json(root / "summary.json", {key: ours for key, _, _, ours in rows})
     return rows
 
 
@@ -196,5 +196,5 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
                   "compile ahead; a wall time includes the same wait.")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
     text += w_study_sections(root)
-    (root / "REPORT.md").write_text(text)
+    rundir.write_text(root / "REPORT.md", text)
     return text

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
-import shutil
 import pathlib
 import sys
 import time
 
-from sfjax import config, inputs, progress, tasks
+from sfjax import config, inputs, progress, rundir, signals, tasks
 from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
@@ -69,6 +69,12 @@ def _pair(kind: str):
     return parse
 
 
+def add_any_code(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--resume-any-code", action="store_true",
+                        help="with --resume, continue checkpoints written by other code (the result then equals an "
+                             "uninterrupted run of neither; metrics.json records both)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sfjax.run", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -82,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
         p.add_argument("--resume", action="store_true",
                        help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
+        add_any_code(p)
         progress.add_flags(p)
         p.add_argument("--no-video", action="store_true",
                        help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
@@ -133,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--force", action="store_true", help="delete an existing protocol folder and start again")
     proto.add_argument("--resume", action="store_true",
                        help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
+    add_any_code(proto)
     progress.add_flags(proto)
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries and figures")
@@ -180,22 +188,15 @@ def transfer_tasks(args) -> tasks.TaskSet:
     return tasks.named_family(args.family)
 
 
-def _run_dir(args, name: str) -> pathlib.Path:
+def _run_dir(args, name: str, settings: dict, owned: list[str] | None = None) -> pathlib.Path:
+    """args.out/name (args.out itself where name is ""), claimed for this command (sfjax.rundir)."""
     run_dir = args.out / name if name else args.out
-    if args.force and args.resume:
-        raise UsageError("--force starts again and --resume continues: pass one of them")
-    if run_dir.exists() and any(run_dir.iterdir()):
-        if args.force:
-            shutil.rmtree(run_dir)
-        elif not args.resume:
-            raise UsageError(f"run folder {run_dir} exists; pass --resume to continue it or --force to start again")
-    parent = run_dir.parent if name else run_dir
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UsageError(f"cannot create output folder {parent}: {err.strerror}")
-    if not os.access(parent, os.W_OK):
-        raise UsageError(f"output folder {parent} is not writable")
+    if args.resume_any_code and not args.resume:
+        raise UsageError("--resume-any-code goes with --resume")
+    removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned)
+    if removed:
+        what = ", ".join(p.name for p in removed) if owned is not None else "its previous run"
+        print(f"sfjax: --force removed from {run_dir}: {what}", file=sys.stderr, flush=True)
     return run_dir
 
 
@@ -229,14 +230,15 @@ def library_command(args) -> None:
     except ValueError as err:
         raise UsageError(str(err))
     seeds = args.seeds or config.PRESET_SEEDS[args.preset]
-    run_dir = _run_dir(args, f"library-d{args.d}")
+    run_dir = _run_dir(args, f"library-d{args.d}", {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds,
+                                                    "first_seed": args.first_seed})
 
     full_float32_matmuls()  # imports JAX: after the checks
     from sfjax.library import run_library
 
     start = time.perf_counter()
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=args.progress, command=args.argv,
-                           first_seed=args.first_seed)
+                           first_seed=args.first_seed, any_code=args.resume_any_code)
     if not args.no_video:
         _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
@@ -274,10 +276,13 @@ def transfer_command(args) -> None:
         raise UsageError(str(err))
     fit = ("-lstsq" if args.w_fit == "lstsq" else "") + (f"-wlr{args.w_lr:g}" if args.w_lr is not None else "")
     fit += "".join(f"-{name}{value}" for name, value in sorted(overrides.items()))
-    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}")
+    settings = {"library": str(library_dir.absolute()), "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
+                "w_fit": args.w_fit, "w_lr": args.w_lr, "overrides": overrides}
+    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}", settings)
     start = time.perf_counter()
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
-                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides)
+                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,
+                            any_code=args.resume_any_code)
     if not args.no_video:
         _video(by_agent, run_dir, task_set, library_dir)
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
@@ -285,14 +290,14 @@ def transfer_command(args) -> None:
 
 
 def protocol_command(args) -> None:
-    args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
-    out = _run_dir(args, "")
-    full_float32_matmuls()
-    from sfjax.protocol import run_protocol
+    from sfjax.protocol import OUTPUTS, run_protocol
 
+    args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
+    out = _run_dir(args, "", {"preset": args.preset}, owned=OUTPUTS)
+    full_float32_matmuls()
     start = time.perf_counter()
     run_protocol(args.preset, out, progress=args.progress, command=args.argv,
-                 compile_ahead=not args.no_compile_ahead, until=args.until)
+                 compile_ahead=not args.no_compile_ahead, until=args.until, any_code=args.resume_any_code)
     done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
     print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
@@ -389,16 +394,22 @@ def use_compilation_cache() -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    with signals.handled():
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     args.argv = argv
     use_compilation_cache()
+    logging.getLogger("absl").setLevel(logging.CRITICAL)  # orbax logs each failed write's traceback; ours is one line
     from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
     try:
         {"library": library_command, "transfer": transfer_command, "protocol": protocol_command,
          "figures": figures_command, "show": show_command}[args.command](args)
-    except (inputs.InputError, LibraryError, CheckpointError) as err:
+    except (inputs.InputError, LibraryError, CheckpointError, rundir.RunDirError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 2
     except Interrupted as err:
@@ -407,6 +418,13 @@ def main(argv=None) -> int:
     except NumericalError as err:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 3
+    except Exception as err:
+        why = rundir.write_failure(err)
+        if why is None:
+            raise
+        print(f"sfjax: error: a write under {getattr(args, 'out', None) or 'the run folder'} failed: {why}; "
+              "free space or pick another --out, then continue with --resume", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -7,11 +7,9 @@ and ``train_groups`` (the driver every phase uses) names what it returns by agen
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import pathlib
-import signal
-import threading
+import sys
 import time
 from typing import Callable, Sequence
 
@@ -21,7 +19,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import ahead, config
+from sfjax import ahead, config, metrics as metrics_lib, signals
 from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
@@ -59,21 +57,6 @@ class Interrupted(Exception):
 
 class NumericalError(Exception):
     """A NaN or Inf in the losses or parameters; the last good checkpoint is kept."""
-
-
-@contextlib.contextmanager
-def stop_requests():
-    """Turn SIGINT and SIGTERM into a flag read between chunks (the main thread only)."""
-    received: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield received
-        return
-    old = {sig: signal.signal(sig, lambda signum, _: received.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield received
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
 
 
 def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence[str]) -> None:
@@ -190,11 +173,11 @@ def run_phase(
     n_chunks = cfg.steps // cfg.eval_every
     shapes = [m._replace(trace=None) for m in jax.eval_shape(chunk, state, weights)[1]]  # traces: the last only
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
-    first = 0
+    first, resumed = 0, None
     if checkpoints is not None and checkpoints.latest_chunk() is not None:
-        first = checkpoints.latest_chunk()
-        state, history = checkpoints.restore(first, state, history)
+        first, state, history, written = checkpoints.restore_latest(state, history)
         history = jax.tree.map(np.asarray, history)
+        resumed = _resumed(first * cfg.eval_every, written)
     agents = len(names) * seeds
     bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
                                                        desc=desc, unit="step")
@@ -206,36 +189,56 @@ def run_phase(
     # one device: an executable compiled ahead for this program, if any (sfjax.ahead); seeds sharded
     # over devices: the jitted chunk, which follows the shardings its outputs come back with
     program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
-    with stop_requests() as stop:
+    with signals.chunk_loop() as stop:
+        if first:
+            stop.saved = f"the checkpoint of step {first * cfg.eval_every} under {checkpoints.path} is kept"
         for i in range(first, n_chunks):
+            since_first = i - first - 1  # chunks run since the first (which compiled)
+            stop.chunk((time.perf_counter() - start - compile_s) / since_first if since_first > 0 else None)
             state, metrics = program(state, weights)
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             if i == first:
                 compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
+                stop.chunk_s = compile_s  # from now on a stop waits for the chunk in flight
             done = (i + 1) * cfg.eval_every
             for g, ts, m in zip(groups, state, metrics):
                 check_finite(m, ts.params, done, g.names)
             jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
             if checkpoints is not None:
                 checkpoints.save(i + 1, state, history)
+                stop.saved = (f"the newest complete checkpoint under {checkpoints.path} is kept (step {done}, "
+                              "or the one before while its write finishes)")
             bar.set_postfix(
                 agent_steps_s=f"{agents * (done - first * cfg.eval_every) / (time.perf_counter() - start):,.0f}",
                 eval=f"{np.mean([float(np.mean(m.eval_return[:, :, 0])) for m in metrics]):.1f}", refresh=False,
             )
             bar.update(cfg.eval_every)  # shows the postfix too
-            if stop and i + 1 < n_chunks:
+            if stop.requested:  # the last chunk too: the outputs are then written by --resume
                 if not shared:
                     bar.close()
                 saved = "saved" if checkpoints is not None else "not saved (no checkpoints)"
-                raise Interrupted(f"stopped by signal {stop[0]} at step {done}; state {saved}")
+                raise Interrupted(f"stopped by {signals.name(stop.requested[0])} at step {done}; "
+                                  f"state {saved}")
     if not shared:
         bar.close()
     wall = time.perf_counter() - start
     traces = jax.device_get(traces)
     timing = {"wall_s": wall, "first_chunk_s": compile_s,
-              "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9)}
+              "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9), "resumed": resumed}
     return state, [_as_metrics(h, cfg.eval_every, timing, t) for h, t in zip(history, traces)]
+
+
+def _resumed(step: int, written: dict) -> dict:
+    """Where a run resumed and what wrote the checkpoint it resumed from (recorded in its metrics),
+    with a warning where the host differs (bit for bit holds on one machine kind and core count)."""
+    here = metrics_lib.host()
+    there = written.get("host", {})
+    if there and there != here:
+        print(f"sfjax: warning: resuming on {here['cpus']} x {here['cpu_model']} a checkpoint written on "
+              f"{there.get('cpus')} x {there.get('cpu_model')}: the run will not equal an uninterrupted one bit "
+              "for bit", file=sys.stderr, flush=True)
+    return {"step": step, "written_by": {**written.get("code", {}), **there}}
 
 
 def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Trace | None) -> dict:
@@ -255,12 +258,13 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Tra
 
 
 def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | str | tqdm = True,
-                 state_dir: pathlib.Path | None = None, first_seed: int = 0) -> tuple[dict, dict]:
+                 state_dir: pathlib.Path | None = None, first_seed: int = 0, any_code: bool = False) -> tuple[dict, dict]:
     """Train every group in one compiled program, seed s of every agent from the same key; the
     seeds are first_seed, ..., first_seed + seeds - 1.
 
     With ``state_dir``, the program's whole training state is checkpointed there after every
-    chunk, and a run that finds checkpoints there resumes from them.
+    chunk, and a run that finds checkpoints there resumes from them (written by other code only
+    with ``any_code``).
     Returns ({agent: final params (seeds, ...)}, {agent: metrics}), the timings shared.
     """
     ckpt = None
@@ -268,7 +272,7 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
         meta = {"seeds": seeds, "first_seed": first_seed, "groups": [
             {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": g.names,
              "families": task_to_json(g.families), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
-        ckpt = RunCheckpoints(state_dir, meta)
+        ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
         states, ms = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,
                                progress=progress, checkpoints=ckpt)

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from sfjax import rollout  # noqa: E402
+from sfjax import rollout, rundir  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
 from sfjax.checkpoints import Library  # noqa: E402
@@ -159,7 +159,8 @@ def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, colu
         for artist in update(t):
             artist.axes.draw_artist(artist)
         images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
+    with rundir.replaced(path) as tmp:
+        images[0].save(tmp, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
     if animation.writers.is_available("ffmpeg"):
         animation.FuncAnimation(fig, update, frames=frames).save(path.with_suffix(".mp4"),
                                                                   writer=animation.FFMpegWriter(fps=fps), dpi=DPI)

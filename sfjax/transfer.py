@@ -85,7 +85,7 @@ def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict], l
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
-                    desc: str = "transfer", measured: bool = True) -> list[Transferred]:
+                    desc: str = "transfer", measured: bool = True, any_code: bool = False) -> list[Transferred]:
     """Train every spec's transfer in one compiled program, then, unless not ``measured``, measure
     both reward-prediction errors of its GPI and fine-tuned agents and the best single skill's
     return on each task in one more (``sfjax.measure``); one Transferred per spec, named without
@@ -96,7 +96,7 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
         raise ValueError("transfers in one program need libraries of the same seeds")
     groups, configs, families = program_groups(specs)
     params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
-                                           first_seed=first.first_seed)
+                                           first_seed=first.first_seed, any_code=any_code)
     if measured:
         skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
         measure.measure(by_agent, measure.error_batches(groups, params), skills, first.first_seed, first.seeds)
@@ -160,11 +160,12 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
                  progress: bool | str = True, finetune: bool = False, command: list[str] | None = None,
-                 w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None) -> dict:
+                 w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None,
+                 any_code: bool = False) -> dict:
     """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)
     result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
-                              desc=f"{tasks.name} transfer")
+                              desc=f"{tasks.name} transfer", any_code=any_code)
     write_transfer(run_dir, result, library, tasks, command)
     return result.metrics
 

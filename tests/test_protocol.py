@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from sfjax import metrics, protocol, report
+from sfjax import metrics, protocol, report, rundir
 
 CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
 
@@ -30,6 +30,7 @@ def protocol_runs(tmp_path_factory, child_env, killed_once):
     assert list(log["phases"]) == ["libraries", "figures", "transfers"]
     done = {k: log["phases"][k] for k in ("libraries", "figures")}
     (killed / protocol.LOG).write_text(json.dumps({**log, "phases": done}))
+    shutil.copy(ref / rundir.MARKER, killed / rundir.MARKER)  # the protocol's claim on its folder
     killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
@@ -92,7 +93,7 @@ def test_an_existing_protocol_folder_needs_resume_or_force(protocol_runs, capsys
     assert run.main(["protocol", "--preset", "tiny", "--out", str(ref)]) == 2
     assert "--resume" in capsys.readouterr().err
     assert run.main(["protocol", "--preset", "quick", "--out", str(ref), "--resume"]) == 2
-    assert "preset tiny" in capsys.readouterr().err
+    assert "preset: was 'tiny', now 'quick'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("preset", ["paper", "quick", "tiny"])
@@ -100,7 +101,7 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
     sets no step count of its own, which once broke the progress bar before any phase ran."""
     ran = []
-    stub = lambda name: lambda p, out, progress: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
+    stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     protocol.run_protocol(preset, tmp_path, progress=True)
@@ -113,7 +114,7 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
 
 def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
     """--progress lines (for log files): a line as each phase starts, none carriage-returned."""
-    stub = lambda p, out, progress: ["python -m sfjax.run stub"]
+    stub = lambda p, out, progress, **_: ["python -m sfjax.run stub"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     protocol.run_protocol("tiny", tmp_path, progress="lines")
@@ -132,7 +133,7 @@ def stubbed_gpu_driver(monkeypatch):
     from sfjax import run
 
     events = []
-    stub = lambda name: lambda p, out, progress: events.append(name) or [f"python -m sfjax.run {name}"]
+    stub = lambda name: lambda p, out, progress, **_: events.append(name) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     monkeypatch.setattr(protocol.jax, "default_backend", lambda: "gpu")

@@ -141,6 +141,27 @@ def test_a_shared_progress_bar_advances_by_each_phase():
         assert bar.n == 2 * CFG.steps
 
 
+def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
+    """The signal lands as the phase's last chunk ends (the display's update sends it): the phase
+    stops with Interrupted, where it once returned as if none had come."""
+    import io
+    import os
+    import signal
+
+    from tqdm import tqdm
+
+    class Signalling(tqdm):
+        def update(self, n=1):
+            if n:  # not the phase's update by the steps it resumed at (none)
+                os.kill(os.getpid(), signal.SIGTERM)
+            return super().update(n)
+
+    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(runner.Interrupted, match="SIGTERM at step 50"):
+        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
+
+
 def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     """For log files: a newline-ended line at the start and after each chunk, with its steps and
     rate; no carriage returns."""

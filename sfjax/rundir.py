@@ -1,0 +1,203 @@
+"""Run folders: one writer at a time, only what a command made is removed, outputs written whole.
+
+A command that writes a run folder first ``claim``s it: it takes the folder's advisory lock (held
+until the process ends; the kernel releases the lock of a dead process, so a stale one is simply
+taken), checks --force and --resume against the folder's ``run.json`` (which command wrote it,
+with which settings), and records its own. Every finished output is written under a temporary
+name and renamed into place (``replaced``), so a failed write leaves the previous file whole.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import fnmatch
+import json
+import os
+import pathlib
+import re
+import shutil
+
+MARKER = "run.json"  # the command and settings that wrote a run folder
+LOCK = ".lock"  # the advisory lock of the folder's writer, holding its pid
+_held: dict[pathlib.Path, int] = {}  # folder -> the open descriptor of its lock, for the process's life
+
+
+class RunDirError(ValueError):
+    """A run folder this command may not write as asked; the message names what was found and the fix."""
+
+
+class WriteError(RunDirError):
+    """A write the file system refused (full, read-only, a size limit), in one line."""
+
+
+def lock(folder: pathlib.Path) -> None:
+    """Hold folder's lock for the rest of the process; RunDirError naming the holder if another has it."""
+    folder = pathlib.Path(folder).absolute()
+    if folder in _held:
+        return
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as err:
+        raise RunDirError(f"cannot write in output folder {folder}: {err.strerror}; pick another --out") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise RunDirError(f"run folder {folder} is in use by process {holder}; wait for it to end or stop it "
+                          "(kill -INT), or pick another --out")
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    _held[folder] = fd
+
+
+def unlock(folder: pathlib.Path) -> None:
+    fd = _held.pop(pathlib.Path(folder).absolute(), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def read_marker(folder: pathlib.Path) -> dict | None:
+    try:
+        return json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _flat(tree, path: str = "") -> dict:
+    if isinstance(tree, dict):
+        items = [(f"{path}.{key}" if path else str(key), sub) for key, sub in tree.items()]
+    elif isinstance(tree, list):
+        items = [(f"{path}[{i}]", sub) for i, sub in enumerate(tree)]
+    else:
+        return {path: tree}
+    return {k: v for key, sub in items for k, v in _flat(sub, key).items()}
+
+
+def differences(old: dict, new: dict, most: int = 4) -> list[str]:
+    """'field: was X, now Y' for the first ``most`` leaves (dotted paths) where two settings trees
+    differ, and how many more."""
+    a, b = _flat(old), _flat(new)
+    diff = [f"{k}: was {a.get(k)!r}, now {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return diff[:most] + ([f"{len(diff) - most} more"] if len(diff) > most else [])
+
+
+def contents(folder: pathlib.Path) -> list[pathlib.Path]:
+    return sorted(p for p in folder.iterdir() if p.name != LOCK) if folder.is_dir() else []
+
+
+def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resume: bool,
+          owned: list[str] | None = None) -> list[pathlib.Path]:
+    """Take ``folder`` for ``command`` run with ``settings`` (JSON-able); returns what --force removed.
+
+    ``owned``: glob patterns of the names the command writes inside a folder it may share with
+    other files (the protocol's --out); None: the folder is the command's own, and --force empties it.
+    """
+    folder = pathlib.Path(folder)
+    if force and resume:
+        raise RunDirError("--force starts again and --resume continues: pass one of them")
+    if folder.exists() and not folder.is_dir():
+        raise RunDirError(f"{folder} is a file, not a run folder; pass a folder as --out")
+    lock(folder)
+    found = contents(folder)
+    marker = read_marker(folder)
+    removed = []
+    if force:
+        removed = [p for p in found if owned is None or p.name == MARKER
+                   or any(fnmatch.fnmatch(p.name, pattern) for pattern in owned)]
+        for p in removed:
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+    elif resume:
+        if marker is None:
+            what = "is empty" if not found else f"holds no {command} run ({MARKER} is missing)"
+            hint = "drop --resume to start it" if not found else "pick another --out, or --force to start again there"
+            raise RunDirError(f"nothing to resume: {folder} {what}; {hint}")
+        if marker.get("command") != command:
+            raise RunDirError(f"{folder} holds a {marker.get('command')} run, not a {command} run; "
+                              "pick another --out, or --force to start again there")
+        diff = differences(marker.get("settings", {}), json.loads(json.dumps(settings)))
+        if diff:
+            raise RunDirError(f"{folder} was started with other settings ({'; '.join(diff)}); resume it with the "
+                              "flags it was started with, or start again with --force")
+    elif found:
+        raise RunDirError(f"run folder {folder} exists; pass --resume to continue it or --force to start again")
+    check_writable(folder)
+    write_json(folder / MARKER, {"command": command, "settings": settings})
+    return removed
+
+
+def check_writable(folder: pathlib.Path) -> None:
+    """RunDirError unless a file can be created in folder (as root, permission bits tell nothing)."""
+    try:
+        probe = folder / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise RunDirError(f"cannot write in output folder {folder}: {err.strerror}; pick another --out") from None
+
+
+def _partial(path: pathlib.Path) -> pathlib.Path:
+    return path.with_name(f".{path.stem}.partial{path.suffix}")  # the suffix kept: writers pick a format by it
+
+
+@contextlib.contextmanager
+def replaced(path: pathlib.Path):
+    """Yields a temporary path beside ``path`` to write the new file or folder into; on success it
+    replaces ``path`` (a folder: by two renames, the old one deleted after), on failure it is removed."""
+    path = pathlib.Path(path)
+    tmp = _partial(path)
+    _remove(tmp)
+    try:
+        yield tmp
+        if tmp.is_dir():
+            old = path.with_name(f".{path.name}.old")
+            _remove(old)
+            if path.exists():
+                path.rename(old)
+            tmp.rename(path)
+            _remove(old)
+        else:
+            os.replace(tmp, path)
+    finally:
+        _remove(tmp)
+
+
+def _remove(path: pathlib.Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+def write_text(path: pathlib.Path, text: str) -> None:
+    with replaced(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_json(path: pathlib.Path, data) -> None:
+    write_text(path, json.dumps(data, indent=1))
+
+
+# errors of a write that could not complete: the message a user can act on, by errno
+WRITE_ERRORS = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded",
+                errno.EFBIG: "file too large for this system's limit", errno.EROFS: "read-only file system",
+                errno.EACCES: "permission denied"}
+
+
+def write_failure(err: BaseException) -> str | None:
+    """What failed, if err (or an error it came from) is a write the file system refused; orbax's
+    tensorstore reports those as a ValueError that carries the OS error code in its text."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        code = getattr(err, "errno", None) if isinstance(err, OSError) else None
+        if code is None:
+            match = re.search(r"os_error_code='?(\d+)", str(err))
+            code = int(match.group(1)) if match else None
+        if code in WRITE_ERRORS:
+            return WRITE_ERRORS[code]
+        err = err.__cause__ or err.__context__
+    return None

@@ -1,0 +1,141 @@
+"""Run folders: only what a command made is removed, one writer at a time, outputs written whole."""
+
+import errno
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from sfjax import metrics, rundir, run
+
+
+def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
+    """--force in a folder shared with other runs deletes the protocol's own outputs and names them."""
+    out = tmp_path / "runs"
+    (out / "library-d32").mkdir(parents=True)
+    (out / "transfer-goal-d32-finetune").mkdir()
+    (out / "REPORT.md").write_text("old report")
+    keep = [out / "my-notes.txt", out / "transfer-goal-d32" / "metrics.json", out / "library-d16" / "x"]
+    for path in keep:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("precious")
+    from sfjax.protocol import OUTPUTS
+
+    removed = rundir.claim(out, "protocol", {"preset": "tiny"}, force=True, resume=False, owned=OUTPUTS)
+    assert sorted(p.name for p in removed) == ["REPORT.md", "library-d32", "transfer-goal-d32-finetune"]
+    assert all(path.read_text() == "precious" for path in keep)
+    assert json.loads((out / rundir.MARKER).read_text()) == {"command": "protocol", "settings": {"preset": "tiny"}}
+
+
+def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, monkeypatch):
+    from sfjax import protocol
+
+    monkeypatch.setattr(protocol, "run_protocol", lambda *a, **k: None)
+    (tmp_path / "library-d8").mkdir()
+    (tmp_path / "unrelated.csv").write_text("keep")
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path), "--force", "--no-progress"]) == 0
+    assert "--force removed from" in capsys.readouterr().err
+    assert not (tmp_path / "library-d8").exists() and (tmp_path / "unrelated.csv").read_text() == "keep"
+
+
+@pytest.mark.parametrize("found, message", [
+    ({}, "nothing to resume: .* is empty; drop --resume"),
+    ({"library-d32/metrics.json": "{}"}, "holds no protocol run"),
+    ({rundir.MARKER: json.dumps({"command": "library", "settings": {}})}, "holds a library run, not a protocol run"),
+    ({rundir.MARKER: json.dumps({"command": "protocol", "settings": {"preset": "quick"}})},
+     "other settings \\(preset: was 'quick', now 'tiny'\\)"),
+])
+def test_resume_refuses_a_folder_another_command_or_config_or_nothing_wrote(tmp_path, found, message):
+    for name, text in found.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    with pytest.raises(rundir.RunDirError, match=message):
+        rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=True)
+    rundir.unlock(tmp_path)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.name != rundir.LOCK} == before
+
+
+def test_library_resume_with_another_config_names_the_field_before_compiling(tmp_path, capsys, monkeypatch):
+    """The finished run stays whole (its state/ gone, as in the defect's report), and nothing trains."""
+    import numpy as np
+
+    from sfjax import library
+
+    trained = []
+    fake = {"representation": {"eval_return": np.zeros((1, 1, 5)), "random_return": np.zeros((1, 1, 5))}}
+    monkeypatch.setattr(library, "run_library", lambda *a, **k: trained.append(k) or fake)
+    flags = ["library", "--agents", "representation", "--out", str(tmp_path), "--no-video"]
+    assert run.main(flags + ["--set", "hidden=64"]) == 0
+    rundir.unlock(tmp_path / "library-d32")  # as the finished process would have
+    (tmp_path / "library-d32" / "metrics.json").write_text("finished")
+    assert run.main(flags + ["--set", "hidden=128", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "started with other settings (config.hidden: was 64, now 128)" in err and "--force" in err
+    assert (tmp_path / "library-d32" / "metrics.json").read_text() == "finished" and len(trained) == 1
+
+
+def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
+    """The first process holds the folder's lock; a second claim exits 2 naming its pid. Once the
+    holder is dead its lock is free (the kernel drops it), and the folder can be taken."""
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        from sfjax import rundir
+        rundir.claim(__import__("pathlib").Path({str(tmp_path)!r}), "library", {{}}, False, False)
+        print("held", flush=True)
+        time.sleep(600)""")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(rundir.RunDirError, match=f"in use by process {holder.pid}"):
+            rundir.claim(tmp_path, "library", {}, force=True, resume=False)
+        assert (tmp_path / rundir.MARKER).exists()  # --force deleted nothing under the holder
+    finally:
+        holder.kill()
+        holder.wait()
+    rundir.claim(tmp_path, "library", {}, force=False, resume=True)  # the stale lock is taken over
+    assert (tmp_path / rundir.LOCK).read_text() == str(os.getpid())
+    rundir.unlock(tmp_path)
+
+
+def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
+    path, folder = tmp_path / "metrics.json", tmp_path / "library"
+    path.write_text("old")
+    folder.mkdir()
+    (folder / "params").write_text("old params")
+    for target in (path, folder):
+        with pytest.raises(OSError):
+            with rundir.replaced(target) as tmp:
+                if target is folder:
+                    tmp.mkdir()
+                (tmp / "params" if target is folder else tmp).write_text("half")
+                raise OSError(errno.ENOSPC, "No space left on device")
+    assert path.read_text() == "old" and (folder / "params").read_text() == "old params"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]  # no partial left
+    rundir.write_json(path, {"new": 1})
+    with rundir.replaced(folder) as tmp:
+        tmp.mkdir()
+        (tmp / "params").write_text("new params")
+    assert json.loads(path.read_text()) == {"new": 1} and (folder / "params").read_text() == "new params"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]
+
+
+def test_write_failures_are_named_from_os_errors_and_tensorstore_texts():
+    assert rundir.write_failure(OSError(errno.EROFS, "ro")) == "read-only file system"
+    wrapped = ValueError("RESOURCE_EXHAUSTED: Failed to write 1514555 bytes to file 8: No space left on device "
+                         "[os_error_code='28']")
+    try:
+        try:
+            raise wrapped
+        except ValueError as err:
+            raise RuntimeError("orbax") from err
+    except RuntimeError as outer:
+        assert rundir.write_failure(outer) == "no space left on the device"
+    assert rundir.write_failure(ValueError("shapes differ")) is None
+
+
+def test_provenance_names_the_cpus():
+    host = metrics.host()
+    assert host["cpus"] >= 1 and host["cpu_model"]

@@ -66,8 +66,7 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
     ``fields``: Config fields of every transferring agent, say batch_size=64."""
     from sfjax.transfer import Spec, train_transfers
 
-    if steps <= 1_000 or steps % 1_000:
-        raise ValueError(f"transfer steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
+    steps = inputs.transfer_steps(steps)
     spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
     result, = train_transfers([spec], progress, measured=baselines)
     stored = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed)

@@ -58,6 +58,18 @@ def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple
     return steps, eval_every
 
 
+TRANSFER_RANDOM_STEPS = 1_000  # a transfer's buffer fills with this many random steps first
+
+
+def transfer_steps(steps: int) -> int:
+    """A transfer's steps: a multiple of TRANSFER_RANDOM_STEPS above it (its evaluation period)."""
+    count("steps", steps)
+    if steps <= TRANSFER_RANDOM_STEPS or steps % TRANSFER_RANDOM_STEPS:
+        raise InputError(f"transfer steps must be a multiple of {TRANSFER_RANDOM_STEPS} above {TRANSFER_RANDOM_STEPS} "
+                         f"({TRANSFER_RANDOM_STEPS} random steps come first), got {steps}")
+    return steps
+
+
 def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dict:
     """``--set NAME=VALUE`` pairs as {field: value}, each a Config field typed as the field is;
     Config's own validation then checks the values together."""
@@ -161,12 +173,26 @@ def _reject(constant: str):
     raise ValueError(f"{constant} is not a JSON number")
 
 
+def json_error(err: json.JSONDecodeError) -> str:
+    """Where and what, in one line: the line and column, the problem (a trailing comma named as
+    such), and the line's text."""
+    before = err.doc[:err.pos].rstrip()
+    what = err.msg
+    if before.endswith(",") and err.doc[err.pos:err.pos + 1] in ("]", "}"):
+        what = f"a trailing comma before '{err.doc[err.pos]}' (JSON allows none)"
+    line = err.doc.splitlines()[err.lineno - 1].strip() if err.doc.strip() else ""
+    shown = line if len(line) <= 80 else line[max(0, err.colno - 40):][:80]
+    return f"line {err.lineno}, column {err.colno}: {what}" + (f": {shown}" if shown else "")
+
+
 def tasks_from_text(text: str, source: str) -> list[tuple[tasks_lib.Task, str]]:
     """(task, name) for each task of a JSON list of tasks; ``source`` names it in errors and names."""
     try:
         specs = json.loads(text, parse_constant=_reject)
     except RecursionError:
         raise InputError(f"task file {source} nests too deep for the JSON reader (sums nest at most {MAX_DEPTH} deep)")
+    except json.JSONDecodeError as err:
+        raise InputError(f"cannot read task file {source}: {json_error(err)}")
     except ValueError as err:
         raise InputError(f"cannot read task file {source}: {str(err).splitlines()[0]}")
     if not isinstance(specs, list) or not 1 <= len(specs) <= MAX_TASKS:

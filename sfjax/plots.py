@@ -10,12 +10,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sfjax import rundir  # noqa: E402
+from sfjax import config, rundir  # noqa: E402
 from sfjax.envs import reacher  # noqa: E402
 from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
 
 FINETUNED = " fine-tuned"  # as sfjax.transfer names fine-tuned agents
+SCRATCH = "from scratch"  # as sfjax.transfer names the learner from scratch
 EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
+# one colour per agent in every plot (a fine-tuned agent: its agent's, dotted); others take the rest
+COLORS = {name: f"C{i}" for i, name in enumerate([*config.AGENTS, SCRATCH])}
+
+
+def agent_color(agent: str) -> str:
+    base = agent.removesuffix(FINETUNED)
+    if base in COLORS:
+        return COLORS[base]
+    return f"C{len(COLORS) + sum(map(ord, base)) % (10 - len(COLORS))}"
 
 
 def _band(ax, x, per_seed, label, **style):
@@ -26,13 +36,10 @@ def _band(ax, x, per_seed, label, **style):
 
 def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> None:
     """Left: returns of training episodes; right: greedy evaluation. Both averaged over tasks."""
-    fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(13, 4), sharey=True, layout="constrained")
     random_ref = []
-    colors = {}  # a fine-tuned agent ("<agent> fine-tuned") gets its agent's colour, dotted
     for agent, m in by_agent.items():
-        base = agent.removesuffix(FINETUNED)
-        color = colors.setdefault(base, f"C{len(colors)}")
-        style = {"color": color, "linestyle": ":" if base != agent else "-"}
+        style = {"color": agent_color(agent), "linestyle": ":" if agent.endswith(FINETUNED) else "-"}
         episodes = smooth_episodes(np.asarray(m["episode_return"]), EPISODES_PER_POINT)
         steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * reacher.EPISODE_LENGTH
         _band(ax_train, steps, episodes, agent, **style)
@@ -46,10 +53,9 @@ def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> No
     ax_train.set_ylabel(f"return per episode (T = {reacher.EPISODE_LENGTH})")
     ax_train.set_title("training episodes (epsilon-greedy)")
     ax_eval.set_title("greedy evaluation")
-    ax_eval.legend(loc="lower right", fontsize=8)
+    fig.legend(*ax_eval.get_legend_handles_labels(), loc="outside right center", fontsize=8)  # off the curves
     n_seeds = next(iter(by_agent.values()))["eval_return"].shape[0] if by_agent else 0
     fig.suptitle(f"{title}: mean and 95% CI over {n_seeds} seeds, averaged over tasks")
-    fig.tight_layout()
     save(fig, path, dpi=120)
 
 

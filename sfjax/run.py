@@ -1,4 +1,4 @@
-"""Command line: ``python -m sfjax.run library|transfer|protocol|figures ...``; ``--help`` on each lists its flags.
+"""Command line: ``python -m sfjax.run library|transfer|protocol|show|figures ...``; ``--help`` on each lists its flags.
 
 Every input is checked before anything compiles; a bad one ends the run with one line that
 names it and exit code 2.
@@ -79,11 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sfjax.run", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def common(p, what):
+    def common(p, what, rule):
         p.add_argument("--preset", choices=sorted(config.PRESETS), default="quick",
                        help="quick: minutes on a laptop CPU; paper: the paper's protocol (default: quick)")
         p.add_argument("--steps", type=_count("steps"),
-                       help=f"environment steps of the {what} phase, a multiple of 100 in {_range('steps')} (default: the preset's)")
+                       help=f"environment steps of the {what} phase, {rule} (default: the preset's)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
         p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
         p.add_argument("--resume", action="store_true",
@@ -105,12 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
     lib.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                      help="any other config field, say --set hidden=128 --set batch_size=64 (repeatable; "
                           "recorded with the run's configs in metrics.json)")
-    common(lib, "library")
+    common(lib, "library", f"a multiple of {reacher.EPISODE_LENGTH} (an episode), at most {inputs.RANGES['steps'][1]}")
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
     tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")
     tr.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
-                    help="a goal-reaching task of your own (metres; repeatable)")
+                    help=f"a goal-reaching task of your own (metres, at a distance from the arm's base in "
+                         f"[{tasks.REACH_MIN:.3f}, {reacher.REACH:.3f}], what the arm reaches; repeatable)")
     tr.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
                     help="a speed task of your own: reward m1*dtheta1/10 + m2*dtheta2/10 (repeatable)")
     tr.add_argument("--tasks", type=pathlib.Path, metavar="FILE",
@@ -130,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a config field of every transferring agent, say --set batch_size=64 (repeatable; "
                          "not the networks, which the library fixes)")
-    common(tr, "transfer")
+    common(tr, "transfer", f"a multiple of {inputs.TRANSFER_RANDOM_STEPS} above {inputs.TRANSFER_RANDOM_STEPS} "
+                           f"(its random steps come first), at most {inputs.RANGES['steps'][1]}")
 
     proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, figures, transfers, REPORT.md")
     proto.add_argument("--preset", choices=["paper", "quick", "tiny"], default="quick",
@@ -149,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")
     show.add_argument("--library", type=pathlib.Path,
-                      help="library run folder (default: the transfer's library, else the newest library-* under --out)")
+                      help=f"library run folder (default: the transfer's library, else the newest library-* under {DEFAULT_OUT})")
     show.add_argument("--transfer", type=pathlib.Path, help="a transfer run folder: act on its tasks by GPI with its w'")
     show.add_argument("--agent", action="append", default=[], help="an agent to draw, one row each (repeatable; default: all)")
     show.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
@@ -157,15 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the tasks drawn: the library's own (default), or a transfer's family")
     show.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
                       help="draw only this task of the transfer (repeatable), as --speed and --tasks")
-    show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2")
-    show.add_argument("--tasks", type=pathlib.Path, metavar="FILE")
+    show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
+                      help="draw only this speed task of the transfer (repeatable)")
+    show.add_argument("--tasks", type=pathlib.Path, metavar="FILE", help="draw only the tasks of this task file")
     show.add_argument("--out", type=pathlib.Path, metavar="FILE",
                       help="the GIF (default: show.gif in the transfer's or library's run folder)")
 
     fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
     fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
-    fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
+    fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT,
+                     help="the folder whose library-d8 is read without --library (default: runs); the figures "
+                          "are written in the library's folder, under figures/")
     return parser
 
 
@@ -256,9 +261,7 @@ def _latest_library(out: pathlib.Path) -> pathlib.Path:
 def transfer_command(args) -> None:
     task_set = transfer_tasks(args)
     library_dir = args.library or _latest_library(args.out)
-    steps, _ = _steps(args, config.TRANSFER_STEPS[args.preset], 1_000)
-    if steps <= 1_000 or steps % 1_000:
-        raise UsageError(f"transfer --steps must be a multiple of 1000 above 1000 (1K random steps come first), got {steps}")
+    steps = inputs.transfer_steps(args.steps or config.TRANSFER_STEPS[args.preset])
 
     from sfjax import checkpoints
     from sfjax.transfer import run_transfer

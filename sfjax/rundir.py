@@ -101,6 +101,8 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         raise RunDirError("--force starts again and --resume continues: pass one of them")
     if folder.exists() and not folder.is_dir():
         raise RunDirError(f"{folder} is a file, not a run folder; pass a folder as --out")
+    if resume and not folder.exists():
+        raise RunDirError(f"nothing to resume: {folder} does not exist; drop --resume to start it")
     lock(folder)
     found = contents(folder)
     marker = read_marker(folder)

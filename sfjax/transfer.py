@@ -24,7 +24,7 @@ from sfjax.checkpoints import Library
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
 
-SCRATCH = "from scratch"
+SCRATCH = plots.SCRATCH
 FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
 ENV = reacher.ENV
 PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents

@@ -134,6 +134,19 @@ def test_cli_refuses_bad_task_files_before_compiling(tmp_path, capsys, content, 
     assert re.search(message, err), err
 
 
+@pytest.mark.parametrize("text, message", [
+    ('[{"goal": [0.1, 0.05]},]', r"line 1, column 24: a trailing comma before '\]' \(JSON allows none\): \[\{\"goal"),
+    ('[\n {"speed": [1, 0],}\n]', r"line 2, column 19: a trailing comma before '\}'.*: \{\"speed\": \[1, 0\],\}"),
+    ('[{"goal": [0.1 0.05]}]', r"line 1, column 16: Expecting ',' delimiter"),
+])
+def test_task_file_syntax_errors_say_where_and_what(tmp_path, text, message):
+    path = tmp_path / "tasks.json"
+    path.write_text(text)
+    with pytest.raises(inputs.InputError, match=message) as err:
+        inputs.tasks_from_file(path)
+    assert "\n" not in str(err.value)
+
+
 def test_cli_refuses_an_agent_named_twice(tmp_path, capsys):
     assert run.main(["library", "--agents", "representation,representation", "--out", str(tmp_path)]) == 2
     assert "named more than once" in capsys.readouterr().err
@@ -208,3 +221,42 @@ def test_commands_keep_compiled_programs_in_a_persistent_cache(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env={**env, "XDG_CACHE_HOME": str(tmp_path)},
                          capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == str(tmp_path / "sfjax" / "xla")
+
+
+def help_of(command: str, flag: str) -> str:
+    sub = next(a for a in run.build_parser()._actions if a.dest == "command").choices[command]
+    return " ".join(next(a for a in sub._actions if flag in a.option_strings).help.split())
+
+
+def test_the_step_rules_the_help_states_are_the_rules_the_commands_apply():
+    """Each --steps help states 'a multiple of N' (and for a transfer 'above N'): the command's rule
+    takes multiples of N and refuses what lies between them, so help and rule cannot drift apart."""
+    from sfjax.envs import reacher
+
+    rules = {"library": lambda s: inputs.steps_and_cadence(s, 1000, reacher.EPISODE_LENGTH)[0],
+             "transfer": inputs.transfer_steps}
+    for command, rule in rules.items():
+        text = help_of(command, "--steps")
+        n = int(re.search(r"a multiple of (\d+)", text).group(1))
+        above = re.search(r"above (\d+)", text)
+        low = int(above.group(1)) + n if above else n
+        assert rule(low) == low and rule(5 * low) == 5 * low, text
+        for bad in (low + n // 2, low + 1, *([int(above.group(1))] if above else [])):
+            with pytest.raises(inputs.InputError):
+                rule(bad)
+    parser = run.build_parser()
+    assert "show" in parser.format_help() and "show" in run.__doc__.splitlines()[0]
+    for command in ("show", "transfer"):
+        sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+        assert all(a.help for a in sub._actions), [a.dest for a in sub._actions if not a.help]
+
+
+def test_the_goal_help_gives_the_reachable_range():
+    from sfjax import tasks
+
+    lo, hi = map(float, re.search(r"\[([\d.]+), ([\d.]+)\]", help_of("transfer", "--goal")).groups())
+    assert inputs.task_from_spec({"goal": [0.0, (lo + hi) / 2]}) is not None
+    for radius in (lo - 0.002, hi + 0.002):
+        with pytest.raises(inputs.InputError):
+            inputs.task_from_spec({"goal": [radius, 0.0]})
+    assert abs(lo - tasks.REACH_MIN) < 1e-3

@@ -59,6 +59,13 @@ def test_resume_refuses_a_folder_another_command_or_config_or_nothing_wrote(tmp_
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.name != rundir.LOCK} == before
 
 
+def test_resume_of_a_folder_that_does_not_exist_creates_nothing(tmp_path, capsys):
+    assert run.main(["library", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to resume" in err and "does not exist; drop --resume" in err
+    assert not (tmp_path / "none").exists()
+
+
 def test_library_resume_with_another_config_names_the_field_before_compiling(tmp_path, capsys, monkeypatch):
     """The finished run stays whole (its state/ gone, as in the defect's report), and nothing trains."""
     import numpy as np
@@ -136,6 +143,13 @@ def test_write_failures_are_named_from_os_errors_and_tensorstore_texts():
     assert rundir.write_failure(ValueError("shapes differ")) is None
 
 
-def test_provenance_names_the_cpus():
+def test_provenance_names_the_cpus_and_a_resume_on_others_warns(monkeypatch, capsys):
+    from sfjax import runner
+
     host = metrics.host()
     assert host["cpus"] >= 1 and host["cpu_model"]
+    written = {"code": {"source": "abc", "commit": "c1"}, "host": host}
+    assert runner._resumed(1500, written) == {"step": 1500, "written_by": {"source": "abc", "commit": "c1", **host}}
+    assert capsys.readouterr().err == ""
+    runner._resumed(1500, {**written, "host": {**host, "cpus": host["cpus"] + 1}})
+    assert "will not equal an uninterrupted one bit for bit" in capsys.readouterr().err

@@ -18,7 +18,7 @@ import pathlib
 
 import numpy as np
 
-from sfjax import checkpoints, config, inputs
+from sfjax import checkpoints, config, inputs, rundir
 from sfjax.envs import reacher
 from sfjax import show as show_lib
 from sfjax import tasks as tasks_lib
@@ -38,15 +38,18 @@ class TransferResult:
 def load_library(path: str | pathlib.Path) -> Library:
     """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder."""
     path = pathlib.Path(path)
-    return checkpoints.load_library(path / "library" if (path / "library").is_dir() else path)
+    return checkpoints.load_library(path) if (path / "meta").is_dir() else checkpoints.run_library(path)
 
 
 def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 20_000, d: int = 32,
-                  out: str | pathlib.Path = "runs", progress: bool | str = True, **fields) -> Library:
+                  out: str | pathlib.Path = "runs", progress: bool | str = True, force: bool = False,
+                  resume: bool = False, **fields) -> Library:
     """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
-    ``out/library-d<d>`` (resumed if a killed run left checkpoints there) and return it loaded.
+    ``out/library-d<d>`` and return it loaded. As on the command line, an existing run folder needs
+    ``resume`` (continue a killed run with the same arguments) or ``force`` (start again); a
+    ValueError with the command line's message otherwise.
     ``fields``: any other Config field, say hidden=128 (the quick preset's buffer by default)."""
-    from sfjax.library import run_library
+    from sfjax.library import library_settings, run_library
 
     names = inputs.agent_names(agents if isinstance(agents, str) else ",".join(agents))
     preset = {**config.PRESETS["quick"], **fields}
@@ -54,7 +57,12 @@ def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 
     preset.pop("steps", None)
     cfg = config.Config(d=d, steps=steps, eval_every=eval_every, **preset)
     run_dir = pathlib.Path(out) / f"library-d{d}"
-    run_library(cfg, names, inputs.count("seeds", seeds), run_dir, progress=progress)
+    seeds = inputs.count("seeds", seeds)
+    rundir.claim(run_dir, "library", library_settings(cfg, names, seeds, 0), force, resume)
+    try:
+        run_library(cfg, names, seeds, run_dir, progress=progress)
+    finally:
+        rundir.unlock(run_dir)
     return load_library(run_dir)
 
 

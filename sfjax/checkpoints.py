@@ -120,11 +120,31 @@ def save_library(path: pathlib.Path, library: Library) -> None:
         ckpt.save(tmp, args=ocp.args.Composite(params=ocp.args.StandardSave(params), meta=ocp.args.JsonSave(meta)))
 
 
+def run_library(run_dir: pathlib.Path) -> Library:
+    """The library of a library run folder (``runs/library-d32``); a LibraryError that says what
+    the folder is instead (a file, a transfer, an unfinished library) and what to pass."""
+    run_dir = pathlib.Path(run_dir)
+    if run_dir.is_file():
+        raise LibraryError(f"{run_dir} is a file; pass a library's run folder, say runs/library-d32")
+    if (run_dir / "params").is_dir() and not (run_dir / "library").exists():
+        raise LibraryError(f"{run_dir} is a transfer's run folder, not a library's: pass it as --transfer "
+                           "(show), or pass the library it transferred from")
+    if not (run_dir / "library").exists() and (run_dir / "state").is_dir():
+        raise LibraryError(f"the library in {run_dir} is unfinished (its training stopped before the end): "
+                           f"continue it with `python -m sfjax.run library --resume --out {run_dir.parent}` "
+                           "and the flags it was started with")
+    if not run_dir.is_dir():
+        raise LibraryError(f"no run folder at {run_dir}; run `python -m sfjax.run library` first, or pass the "
+                           "run folder it wrote (say runs/library-d32)")
+    return load_library(run_dir / "library")
+
+
 def load_library(path: pathlib.Path) -> Library:
     """Raises LibraryError naming what is wrong."""
     path = pathlib.Path(path).absolute()
     if not path.is_dir():
-        raise LibraryError(f"no skill library at {path}; run `python -m sfjax.run library` first")
+        raise LibraryError(f"no skill library in {path.parent} (it has no library/ folder); pass a library's "
+                           "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
     try:
         with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
             meta = ckpt.restore(path, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import pathlib
 
@@ -19,6 +20,11 @@ def library_groups(cfg: config.Config, agents: list[str], suffix: str = "") -> t
     make_phase = functools.partial(make_train, env=reacher.ENV, library=LIBRARY.tasks, family=LIBRARY.tasks,
                                    skill_mask=identity_mask(len(LIBRARY.names)))
     return configs, runner.groups_by_config(configs, make_phase, suffix=suffix)
+
+
+def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:
+    """What a library run folder's run.json records (sfjax.rundir): a resume must repeat it."""
+    return {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds, "first_seed": first_seed}
 
 
 def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,

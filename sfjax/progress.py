@@ -7,6 +7,9 @@ or a display a caller already made (the protocol's, shared by its phases).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import threading
+import time
 
 from tqdm import std
 from tqdm.auto import tqdm
@@ -35,6 +38,43 @@ class Lines(tqdm):
         self.fp.write(self.__str__() + "\n")
         self.fp.flush()
         return True
+
+
+LINES_EVERY_S = 30  # a log file gets a compile line this often, not every second
+
+
+@contextlib.contextmanager
+def compiling(bar: tqdm, every_s: float = 1.0):
+    """'compiling ..., N s' on the display while the body (a program's first call, which compiles
+    it) runs, so that a wait of a minute before the first step does not look hung: the bar's
+    postfix from the start, a line every LINES_EVERY_S in a log."""
+    if bar.disable:
+        yield
+        return
+    done, start = threading.Event(), time.monotonic()
+    lines = isinstance(bar, Lines)
+
+    def say():
+        text = f"compiling the program: {time.monotonic() - start:.0f} s"
+        if lines:
+            bar.fp.write(f"{bar.desc}{text}\n")
+            bar.fp.flush()
+        else:
+            bar.set_postfix_str(text)
+
+    def tick():
+        while not done.wait(LINES_EVERY_S if lines else every_s):
+            say()
+
+    if not lines:
+        say()
+    thread = threading.Thread(target=tick, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
 
 
 def mode(progress: bool | str) -> str:

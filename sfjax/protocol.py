@@ -245,7 +245,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         rundir.write_json(log_path, log)
     bar.close()
     prov = metrics.provenance(command, {})
-    header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n"
+    smoke = ("**The tiny preset checks that every phase runs: its numbers mean nothing about the paper's claims** "
+             "(2 seeds, 1K library steps, narrow networks). The paper preset tests them.\n\n") if preset_name == "tiny" else ""
+    header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n{smoke}"
               f"Written by `{prov['command']}` at commit `{prov['commit']}` on {prov['device']} "
               f"(matmul precision {prov['matmul_precision']}); "
               f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "

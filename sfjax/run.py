@@ -163,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="draw only this speed task of the transfer (repeatable)")
     show.add_argument("--tasks", type=pathlib.Path, metavar="FILE", help="draw only the tasks of this task file")
     show.add_argument("--out", type=pathlib.Path, metavar="FILE",
-                      help="the GIF (default: show.gif in the transfer's or library's run folder)")
+                      help="the GIF (default: show-seedN.gif in the transfer's or library's run folder, beside "
+                           "the show.gif its own command drew)")
 
     fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
     fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
@@ -198,11 +199,33 @@ def _run_dir(args, name: str, settings: dict, owned: list[str] | None = None) ->
     run_dir = args.out / name if name else args.out
     if args.resume_any_code and not args.resume:
         raise UsageError("--resume-any-code goes with --resume")
-    removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned)
+    try:
+        removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned)
+    except rundir.RunDirError as err:
+        flags = sorted({_flag_of(field, old) for field, old, _ in err.fields})
+        raise UsageError(str(err) + (f" ({' '.join(flags)})" if flags else "")) from None
     if removed:
         what = ", ".join(p.name for p in removed) if owned is not None else "its previous run"
         print(f"sfjax: --force removed from {run_dir}: {what}", file=sys.stderr, flush=True)
     return run_dir
+
+
+# a run.json settings field -> the flag that sets it (sfjax.rundir); config fields without one: --set
+FLAGS = {"config.d": "--d", "config.steps": "--steps", "config.eval_every": "--steps", "config.features": "--agents",
+         "agents": "--agents", "seeds": "--seeds", "first_seed": "--first-seed", "library": "--library",
+         "tasks": "--family/--goal/--speed/--tasks", "steps": "--steps", "finetune": "--finetune", "w_fit": "--w-fit",
+         "w_lr": "--w-lr", "preset": "--preset"}
+
+
+def _flag_of(field: str, old) -> str:
+    """The flag (with the run's value) that gives ``field`` the value a run was started with."""
+    root = field.split("[")[0]
+    if root in FLAGS:
+        flag = FLAGS[root]
+        return flag if root in ("agents", "tasks", "config.eval_every", "config.features") or old is None else (
+            flag if old is True else f"{flag} {old}")
+    name = field.split(".", 1)[1] if "." in field else field
+    return f"--set {name}={old}"
 
 
 def full_float32_matmuls() -> None:
@@ -235,8 +258,9 @@ def library_command(args) -> None:
     except ValueError as err:
         raise UsageError(str(err))
     seeds = args.seeds or config.PRESET_SEEDS[args.preset]
-    run_dir = _run_dir(args, f"library-d{args.d}", {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds,
-                                                    "first_seed": args.first_seed})
+    from sfjax.library import library_settings
+
+    run_dir = _run_dir(args, f"library-d{args.d}", library_settings(cfg, agents, seeds, args.first_seed))
 
     full_float32_matmuls()  # imports JAX: after the checks
     from sfjax.library import run_library
@@ -269,7 +293,7 @@ def transfer_command(args) -> None:
     full_float32_matmuls()
 
     overrides = inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE)
-    library = checkpoints.load_library(library_dir / "library")
+    library = checkpoints.run_library(library_dir)
     if args.w_fit == "lstsq" and args.w_lr is not None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
     try:
@@ -315,7 +339,7 @@ def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, libra
 
     if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif"):
         return
-    library = checkpoints.load_library(library_dir / "library")
+    library = checkpoints.run_library(library_dir)
     transfer = None if run_dir == library_dir else load_transferred(run_dir)[0]
     stored = transfer or library
     n = tasks.num_tasks(stored.tasks)
@@ -339,13 +363,25 @@ def show_command(args) -> None:
         picked = None if wanted is None else _tasks_of(transfer.tasks, wanted, args.transfer)
     else:
         library_dir = args.library or _latest_library(DEFAULT_OUT)
-    library = checkpoints.load_library(library_dir / "library")
-    path = args.out or (args.transfer or library_dir) / "show.gif"
+    library = checkpoints.run_library(library_dir)
+    path = args.out or (args.transfer or library_dir) / f"show-seed{args.seed}.gif"
+    _check_output_file(path)
     try:
         drawn = show(library, path, args.agent or None, args.seed, transfer, picked, names)
     except ValueError as err:
         raise UsageError(str(err))
     print(f"show: {drawn['panels']} panels x {drawn['frames']} frames written to {path}")
+
+
+def _check_output_file(path: pathlib.Path) -> None:
+    """UsageError, before any work, unless a file can be written at path."""
+    if path.is_dir():
+        raise UsageError(f"--out {path} is a folder; name the file to write, say {path / 'show.gif'}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rundir.check_writable(path.parent)
+    except (OSError, rundir.RunDirError) as err:
+        raise UsageError(f"cannot write {path}: {getattr(err, 'strerror', None) or err}")
 
 
 def _tasks_of(stored, wanted, where) -> list[int]:
@@ -360,7 +396,10 @@ def _tasks_of(stored, wanted, where) -> list[int]:
     return [have.index(d) for d in rows(wanted)]
 
 
-FIGURES_LIBRARY = "python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper"
+FIGURES_LIBRARY = ("`python -m sfjax.run library --agents representation,no-aux --d 8 --preset paper` (the paper's: "
+                   "10 seeds x 100K steps, over an hour on a 2-core CPU), or for a first look without it "
+                   "`python -m sfjax.run library --agents representation,no-aux --d 8` (3 seeds x 20K steps, "
+                   "about 6 minutes on a 2-core CPU)")
 
 
 def figures_command(args) -> None:
@@ -368,13 +407,14 @@ def figures_command(args) -> None:
     from sfjax import checkpoints
 
     try:
-        library = checkpoints.load_library(library_dir / "library")
+        library = checkpoints.run_library(library_dir)
     except checkpoints.LibraryError as err:
         raise UsageError(f"{err}; the figures need d = 8 libraries: {FIGURES_LIBRARY}")
     missing = [a for a in ("representation", "no-aux") if a not in library.params]
     if library.d != 8 or missing:
-        raise UsageError(f"{library_dir} has d = {library.d} and lacks {missing or 'nothing'}; "
-                         f"the figures need d = 8 libraries with and without auxiliary tasks: {FIGURES_LIBRARY}")
+        found = f"has d = {library.d}" if library.d != 8 else f"lacks the agents {', '.join(missing)}"
+        raise UsageError(f"the library in {library_dir} {found}; the figures need a d = 8 library with and without "
+                         f"auxiliary tasks: {FIGURES_LIBRARY}")
     if not 0 <= args.seed < library.seeds:
         raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library_dir}, got {args.seed}")
     from sfjax.figures import make_figures
@@ -413,7 +453,8 @@ def _main(argv: list[str]) -> int:
         {"library": library_command, "transfer": transfer_command, "protocol": protocol_command,
          "figures": figures_command, "show": show_command}[args.command](args)
     except (inputs.InputError, LibraryError, CheckpointError, rundir.RunDirError) as err:
-        print(f"sfjax: error: {err}", file=sys.stderr)
+        print(f"sfjax: error: {err}", file=sys.stderr, flush=True)
+        _quiet_exit[0] = isinstance(err, rundir.WriteError)
         return 2
     except Interrupted as err:
         print(f"sfjax: {err}; continue with --resume", file=sys.stderr)
@@ -426,10 +467,19 @@ def _main(argv: list[str]) -> int:
         if why is None:
             raise
         print(f"sfjax: error: a write under {getattr(args, 'out', None) or 'the run folder'} failed: {why}; "
-              "free space or pick another --out, then continue with --resume", file=sys.stderr)
+              "free space or pick another --out, then continue with --resume", file=sys.stderr, flush=True)
+        _quiet_exit[0] = True
         return 2
     return 0
 
 
+# after a failed orbax write, tensorstore's callbacks still in flight print tracebacks of a closed
+# event loop as the interpreter exits: the command's one line says all there is
+_quiet_exit = [False]
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if _quiet_exit[0]:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stderr.fileno())
+    sys.exit(code)

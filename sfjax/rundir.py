@@ -25,7 +25,12 @@ _held: dict[pathlib.Path, int] = {}  # folder -> the open descriptor of its lock
 
 
 class RunDirError(ValueError):
-    """A run folder this command may not write as asked; the message names what was found and the fix."""
+    """A run folder this command may not write as asked; the message names what was found and the fix.
+    ``fields``: for settings that differ from the run's, (dotted field, the run's value, the new value)."""
+
+    def __init__(self, message: str, fields: list | None = None):
+        super().__init__(message)
+        self.fields = fields or []
 
 
 class WriteError(RunDirError):
@@ -77,11 +82,15 @@ def _flat(tree, path: str = "") -> dict:
     return {k: v for key, sub in items for k, v in _flat(sub, key).items()}
 
 
-def differences(old: dict, new: dict, most: int = 4) -> list[str]:
-    """'field: was X, now Y' for the first ``most`` leaves (dotted paths) where two settings trees
-    differ, and how many more."""
+def changed(old: dict, new: dict) -> list[tuple[str, object, object]]:
+    """(dotted field, old, new) for each leaf where two settings trees differ."""
     a, b = _flat(old), _flat(new)
-    diff = [f"{k}: was {a.get(k)!r}, now {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return [(k, a.get(k), b.get(k)) for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
+def differences(old: dict, new: dict, most: int = 4) -> list[str]:
+    """'field: was X, now Y' for the first ``most`` leaves where two settings trees differ, and how many more."""
+    diff = [f"{k}: was {a!r}, now {b!r}" for k, a, b in changed(old, new)]
     return diff[:most] + ([f"{len(diff) - most} more"] if len(diff) > most else [])
 
 
@@ -120,10 +129,10 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         if marker.get("command") != command:
             raise RunDirError(f"{folder} holds a {marker.get('command')} run, not a {command} run; "
                               "pick another --out, or --force to start again there")
-        diff = differences(marker.get("settings", {}), json.loads(json.dumps(settings)))
-        if diff:
-            raise RunDirError(f"{folder} was started with other settings ({'; '.join(diff)}); resume it with the "
-                              "flags it was started with, or start again with --force")
+        old, new = marker.get("settings", {}), json.loads(json.dumps(settings))
+        if changed(old, new):
+            raise RunDirError(f"{folder} was started with other settings ({'; '.join(differences(old, new))}); resume "
+                              "it with the flags it was started with, or start again with --force", changed(old, new))
     elif found:
         raise RunDirError(f"run folder {folder} exists; pass --resume to continue it or --force to start again")
     check_writable(folder)

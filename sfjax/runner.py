@@ -7,6 +7,7 @@ and ``train_groups`` (the driver every phase uses) names what it returns by agen
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import pathlib
 import sys
@@ -195,7 +196,8 @@ def run_phase(
         for i in range(first, n_chunks):
             since_first = i - first - 1  # chunks run since the first (which compiled)
             stop.chunk((time.perf_counter() - start - compile_s) / since_first if since_first > 0 else None)
-            state, metrics = program(state, weights)
+            with progress_lib.compiling(bar) if i == first else contextlib.nullcontext():
+                state, metrics = program(state, weights)  # the first call compiles (the run is asynchronous)
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             if i == first:

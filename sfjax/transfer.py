@@ -174,6 +174,11 @@ def load_transferred(run_dir: pathlib.Path) -> tuple[Library, list[str], pathlib
     """A transfer run folder's stored agents (a Library of the transfer's tasks, w' as each agent's
     "w"), its task names, and the path of the library it transferred from. Raises LibraryError."""
     run_dir = pathlib.Path(run_dir)
+    if (run_dir / "library").is_dir() and not (run_dir / PARAMS).exists():
+        raise checkpoints.LibraryError(f"{run_dir} is a library's run folder, not a transfer's: pass it as --library")
+    if not (run_dir / PARAMS).is_dir() or not (run_dir / "metrics.json").is_file():
+        raise checkpoints.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
+                                       "transfer's run folder, say runs/transfer-speed-d32")
     stored = checkpoints.load_library(run_dir / PARAMS)
     meta = json.loads((run_dir / "metrics.json").read_text())
     return stored, meta["tasks"], pathlib.Path(meta["library"])

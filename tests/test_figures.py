@@ -1,4 +1,5 @@
 import json
+import re
 
 import jax
 import numpy as np
@@ -76,5 +77,10 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
 
 
 def test_figures_command_names_the_missing_library(tmp_path, capsys):
+    """The paper's d = 8 library with its cost, and a cheaper one that the figures accept."""
     assert run.main(["figures", "--out", str(tmp_path)]) == 2
-    assert "--d 8" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    paper, cheap = re.findall(r"`(python -m sfjax.run library [^`]*)`", err)
+    assert "--preset paper" in paper and "over an hour" in err and "minutes" in err
+    args = run.build_parser().parse_args(cheap.split()[3:])
+    assert args.d == 8 and set(args.agents.split(",")) == {"representation", "no-aux"} and args.preset == "quick"

@@ -109,7 +109,9 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert all(p is protocol.PRESETS[preset] for _, p in ran)
     assert protocol.phase_steps(protocol.PRESETS[preset])["libraries"] > 0
     assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
-    assert f"preset {preset}" in (tmp_path / "REPORT.md").read_text()
+    report_md = (tmp_path / "REPORT.md").read_text()
+    assert f"preset {preset}" in report_md
+    assert ("numbers mean nothing" in report_md.split("## Phases")[0]) == (preset == "tiny")
 
 
 def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):

@@ -21,6 +21,16 @@ def library_result(out):
     return metrics, checkpoints.load_library(out / "library-d32" / "library").params
 
 
+def assert_same_run(out, ref, keys=("episode_return", "eval_return", "losses")):
+    """The library runs under out and ref have equal metrics and parameters, bit for bit."""
+    (m_out, p_out), (m_ref, p_ref) = library_result(out), library_result(ref)
+    for key in keys:
+        np.testing.assert_array_equal(m_out[key], m_ref[key])
+    for a, b in zip(jax.tree.leaves(p_out), jax.tree.leaves(p_ref)):
+        np.testing.assert_array_equal(a, b)
+    return m_out
+
+
 @pytest.mark.slow
 def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd, library_reference, child_env,
                                                           killed_once):
@@ -30,11 +40,7 @@ def test_resumed_run_equals_uninterrupted_run_bit_for_bit(tmp_path, library_cmd,
     killed_once(library_cmd + ["--out", str(killed)], killed / "library-d32" / "state" / "1", deadline_s=300)
     assert not (killed / "library-d32" / "library").exists()
     subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
-    (m_ref, p_ref), (m_res, p_res) = map(library_result, (ref, killed))
-    for key in ("episode_return", "eval_return", "losses", "random_return"):
-        np.testing.assert_array_equal(m_res[key], m_ref[key])
-    for a, b in zip(jax.tree.leaves(p_ref), jax.tree.leaves(p_res)):
-        np.testing.assert_array_equal(a, b)
+    assert_same_run(killed, ref, ("episode_return", "eval_return", "losses", "random_return"))
 
 
 def small_state():
@@ -136,11 +142,7 @@ def test_sigterm_stops_cleanly_wherever_it_lands(tmp_path, library_cmd, library_
         assert max(int(p.name) for p in state.iterdir() if p.name.isdigit()) >= 1
         subprocess.run(library_cmd + ["--out", str(killed), "--resume"], check=True, env=child_env,
                        capture_output=True)
-    (m_res, p_res), (m_ref, p_ref) = library_result(killed), library_result(ref)
-    for key in ("episode_return", "eval_return", "losses"):
-        np.testing.assert_array_equal(m_res[key], m_ref[key])
-    for a, b in zip(jax.tree.leaves(p_res), jax.tree.leaves(p_ref)):
-        np.testing.assert_array_equal(a, b)
+    assert_same_run(killed, ref)
 
 
 def random_state(seed=0):
@@ -410,11 +412,7 @@ def test_a_second_ctrl_c_stops_at_once_and_resume_under_other_code_needs_its_fla
     assert refused.returncode == 2 and "--resume-any-code" in refused.stderr, refused.stderr
     subprocess.run(library_cmd + ["--out", str(out), "--resume", "--resume-any-code"], env=env, cwd=other, check=True,
                    capture_output=True)
-    (m_res, p_res), (m_ref, p_ref) = library_result(out), library_result(library_reference)
-    for key in ("episode_return", "eval_return", "losses"):
-        np.testing.assert_array_equal(m_res[key], m_ref[key])
-    for a, b in zip(jax.tree.leaves(p_res), jax.tree.leaves(p_ref)):
-        np.testing.assert_array_equal(a, b)
+    m_res = assert_same_run(out, library_reference)
     saved = json.loads((out / "library-d32" / "metrics.json").read_text())
     assert m_res["resumed"]["step"] in (1500, 3000) and m_res["resumed"]["written_by"]["source"] == first_source
     assert saved["provenance"]["source"] not in (first_source, "unknown")

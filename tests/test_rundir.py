@@ -82,6 +82,7 @@ def test_library_resume_with_another_config_names_the_field_before_compiling(tmp
     assert run.main(flags + ["--set", "hidden=128", "--resume"]) == 2
     err = capsys.readouterr().err
     assert "started with other settings (config.hidden: was 64, now 128)" in err and "--force" in err
+    assert err.strip().endswith("(--set hidden=64)")
     assert (tmp_path / "library-d32" / "metrics.json").read_text() == "finished" and len(trained) == 1
 
 
@@ -153,3 +154,17 @@ def test_provenance_names_the_cpus_and_a_resume_on_others_warns(monkeypatch, cap
     assert capsys.readouterr().err == ""
     runner._resumed(1500, {**written, "host": {**host, "cpus": host["cpus"] + 1}})
     assert "will not equal an uninterrupted one bit for bit" in capsys.readouterr().err
+
+
+def test_the_api_takes_force_and_resume_as_the_command_line_does(tmp_path, monkeypatch):
+    from sfjax import api, library
+
+    monkeypatch.setattr(library, "run_library", lambda *a, **k: None)
+    monkeypatch.setattr(api, "load_library", lambda path: path)
+    assert api.train_library(["representation"], seeds=1, steps=200, out=tmp_path) == tmp_path / "library-d32"
+    with pytest.raises(ValueError, match="exists; pass --resume to continue it or --force"):
+        api.train_library(["representation"], seeds=1, steps=200, out=tmp_path)
+    with pytest.raises(ValueError, match="other settings \\(seeds: was 1, now 2\\)"):
+        api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, resume=True)
+    api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, resume=True)
+    api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, force=True)

@@ -52,14 +52,35 @@ def test_skill_labels_are_the_argmax_of_the_gpi_values(library):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["show", "--library", "{tmp}/nowhere"], "no skill library"),
+    (["show", "--library", "{tmp}/nowhere"], "no run folder at"),
+    (["show", "--library", "{tmp}/file"], "is a file; pass a library's run folder"),
+    (["show", "--library", "{tmp}/transfer"], "is a transfer's run folder, not a library's: pass it as --transfer"),
+    (["show", "--library", "{tmp}/unfinished"], "is unfinished (its training stopped before the end): continue it "
+                                                "with `python -m sfjax.run library --resume"),
+    (["show", "--transfer", str(LIBRARY_DIR)], "is a library's run folder, not a transfer's: pass it as --library"),
+    (["show", "--library", str(LIBRARY_DIR), "--out", "/proc/x.gif"], "cannot write /proc/x.gif"),
+    (["show", "--library", str(LIBRARY_DIR), "--out", "{tmp}"], "is a folder; name the file to write"),
     (["show", "--library", str(LIBRARY_DIR), "--agent", "dqn"], "unknown agent dqn"),
     (["show", "--library", str(LIBRARY_DIR), "--seed", "10"], "seed 10 out of range"),
     (["show", "--library", str(LIBRARY_DIR), "--family", "speed"], "need --transfer"),
     (["show", "--transfer", "{tmp}/nowhere", "--goal", "0.5,0"], "out of reach"),
-    (["show", "--transfer", "{tmp}/nowhere"], "no skill library"),
+    (["show", "--transfer", "{tmp}/nowhere"], "no finished transfer in"),
 ])
 def test_show_errors_exit_2_with_one_line(argv, message, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    (tmp_path / "transfer" / "params").mkdir(parents=True)
+    (tmp_path / "unfinished" / "state").mkdir(parents=True)
     assert run.main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_show_writes_beside_the_runs_own_gif(monkeypatch, capsys):
+    """show's default GIF is show-seedN.gif in the run folder: the show.gif the library's own command
+    drew stays (the drawing is stubbed: nothing is written into the committed results)."""
+    from sfjax import show as show_module
+
+    drawn = []
+    monkeypatch.setattr(show_module, "show", lambda library, path, *a: drawn.append(path) or {"panels": 1, "frames": 1})
+    assert run.main(["show", "--library", str(LIBRARY_DIR), "--seed", "1"]) == 0
+    assert drawn == [LIBRARY_DIR / "show-seed1.gif"]

@@ -170,12 +170,38 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
-    lines = err.splitlines()
+    lines = [line for line in err.splitlines() if "compiling" not in line]  # a compile over 30 s adds some
     assert [line.split(":")[0] for line in lines] == ["lib"] * 3
     assert [line.split()[1] for line in lines] == ["0/100", "50/100", "100/100"]
     assert all("agent_steps_s=" in line and "eval=" in line for line in lines[1:])
     with pytest.raises(ValueError, match="progress must be one of bar, lines, off"):
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress="verbose")
+
+
+def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, capsys):
+    """The bar's status before the first chunk, and a line in a log while a compile takes long
+    (here every 0.05 s of a compile slowed to 0.3 s)."""
+    import io
+    import time
+
+    from tqdm import tqdm
+
+    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    out = io.StringIO()
+    with tqdm(total=CFG.steps, file=out) as bar:
+        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+    assert "compiling the program: 0 s" in out.getvalue()
+    monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
+    slow = progress.compiling
+
+    def slowed(bar):
+        with slow(bar):
+            time.sleep(0.3)
+            yield
+
+    monkeypatch.setattr(progress, "compiling", __import__("contextlib").contextmanager(slowed))
+    runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
+    assert "lib: compiling the program: 0 s" in capsys.readouterr().err
 
 
 def test_lines_tell_the_last_periods_rate():

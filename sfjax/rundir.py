@@ -13,6 +13,7 @@ import contextlib
 import errno
 import fcntl
 import fnmatch
+import glob
 import json
 import os
 import pathlib
@@ -160,7 +161,10 @@ def replaced(path: pathlib.Path):
     replaces ``path`` (a folder: by two renames, the old one deleted after), on failure it is removed."""
     path = pathlib.Path(path)
     tmp = _partial(path)
-    _remove(tmp)
+    # the temporary path and what its writer made beside it (orbax: a folder of its own, renamed onto it)
+    leftovers = lambda: [tmp, *tmp.parent.glob(f"{glob.escape(tmp.name)}.*")]
+    for p in leftovers():
+        _remove(p)
     try:
         yield tmp
         if tmp.is_dir():
@@ -173,7 +177,8 @@ def replaced(path: pathlib.Path):
         else:
             os.replace(tmp, path)
     finally:
-        _remove(tmp)
+        for p in leftovers():
+            _remove(p)
 
 
 def _remove(path: pathlib.Path) -> None:

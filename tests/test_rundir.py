@@ -119,6 +119,7 @@ def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
                 if target is folder:
                     tmp.mkdir()
                 (tmp / "params" if target is folder else tmp).write_text("half")
+                tmp.with_name(tmp.name + ".writer-tmp").write_text("a writer's own temporary file")
                 raise OSError(errno.ENOSPC, "No space left on device")
     assert path.read_text() == "old" and (folder / "params").read_text() == "old params"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]  # no partial left

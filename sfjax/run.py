@@ -446,6 +446,8 @@ def _main(argv: list[str]) -> int:
     args.argv = argv
     use_compilation_cache()
     logging.getLogger("absl").setLevel(logging.CRITICAL)  # orbax logs each failed write's traceback; ours is one line
+    if not getattr(sys.unraisablehook, "sfjax", False):  # once a process, though main may run many times
+        sys.unraisablehook = _unraisable(sys.unraisablehook)
     from sfjax.checkpoints import CheckpointError, LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
@@ -454,7 +456,6 @@ def _main(argv: list[str]) -> int:
          "figures": figures_command, "show": show_command}[args.command](args)
     except (inputs.InputError, LibraryError, CheckpointError, rundir.RunDirError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr, flush=True)
-        _quiet_exit[0] = isinstance(err, rundir.WriteError)
         return 2
     except Interrupted as err:
         print(f"sfjax: {err}; continue with --resume", file=sys.stderr)
@@ -468,18 +469,21 @@ def _main(argv: list[str]) -> int:
             raise
         print(f"sfjax: error: a write under {getattr(args, 'out', None) or 'the run folder'} failed: {why}; "
               "free space or pick another --out, then continue with --resume", file=sys.stderr, flush=True)
-        _quiet_exit[0] = True
         return 2
     return 0
 
 
-# after a failed orbax write, tensorstore's callbacks still in flight print tracebacks of a closed
-# event loop as the interpreter exits: the command's one line says all there is
-_quiet_exit = [False]
+def _unraisable(hook):
+    """sys.unraisablehook without the closed-event-loop errors of tensorstore writes still in flight
+    when a failed orbax save has closed its loop (dozens of tracebacks after the one line that says
+    what failed); every other unraisable error as before."""
+    def filtered(unraisable):
+        if not (isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed"):
+            hook(unraisable)
+
+    filtered.sfjax = True
+    return filtered
 
 
 if __name__ == "__main__":
-    code = main()
-    if _quiet_exit[0]:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stderr.fileno())
-    sys.exit(code)
+    sys.exit(main())

@@ -289,14 +289,22 @@ class RunCheckpoints:
 
     def restore_latest(self, like_state, like_metrics):
         """(chunk, state, metrics, integrity) of the newest checkpoint that reads back as written,
-        with a warning naming each damaged one passed over; CheckpointError if none does."""
+        with a warning naming each damaged one passed over, which is moved aside (to damaged-CHUNK,
+        so that the run can write that chunk again); CheckpointError if none reads back."""
         damaged = []
         for chunk in sorted(self.manager.all_steps(), reverse=True):
             try:
-                return (chunk, *self.restore(chunk, like_state, like_metrics))
+                found = (chunk, *self.restore(chunk, like_state, like_metrics))
             except DamagedCheckpoint as err:
-                print(f"sfjax: warning: {err}; trying the checkpoint before it", file=sys.stderr, flush=True)
+                print(f"sfjax: warning: {err}; trying the one before it", file=sys.stderr, flush=True)
                 damaged.append(str(chunk))
+                continue
+            for bad in damaged:
+                (self.path / bad).rename(self.path / f"damaged-{bad}")
+                print(f"sfjax: warning: resuming from checkpoint {chunk}; the damaged {bad} is kept as "
+                      f"{self.path}/damaged-{bad}", file=sys.stderr, flush=True)
+            self.manager.reload()
+            return found
         raise DamagedCheckpoint(f"every checkpoint under {self.path} is damaged (chunks {', '.join(damaged)}); "
                                 "start again with --force")
 

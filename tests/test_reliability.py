@@ -196,7 +196,13 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_pa
     assert chunk == 1
     np.testing.assert_array_equal(state["w"], random_state(1)["w"])
     assert f"checkpoint {tmp_path / 's'}/2 is " in capsys.readouterr().err
-    flip_bit(max((tmp_path / "s" / "1" / "state").rglob("d/*"), key=lambda p: p.stat().st_size), 999)
+    assert (tmp_path / "s" / "damaged-2").is_dir() and again.latest_chunk() == 1
+    again.save(2, random_state(3), {"m": np.ones(3)})  # the run writes its chunk 2 again
+    again.close()
+    again = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
+    np.testing.assert_array_equal(again.restore_latest(random_state(), {"m": np.zeros(3)})[1]["w"], random_state(3)["w"])
+    for chunk in ("1", "2"):
+        flip_bit(max((tmp_path / "s" / chunk / "state").rglob("d/*"), key=lambda p: p.stat().st_size), 999)
     with pytest.raises(checkpoints.CheckpointError, match="every checkpoint .* is damaged.*--force"):
         again.restore_latest(random_state(), {"m": np.zeros(3)})
 

@@ -417,6 +417,7 @@ def figures_command(args) -> None:
                          f"auxiliary tasks: {FIGURES_LIBRARY}")
     if not 0 <= args.seed < library.seeds:
         raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library_dir}, got {args.seed}")
+    _check_output_file(library_dir / "figures" / "figure5.png")
     from sfjax.figures import make_figures
 
     data = make_figures(library, library_dir / "figures", seed=args.seed)

@@ -189,15 +189,16 @@ def run_phase(
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
     # one device: an executable compiled ahead for this program, if any (sfjax.ahead); seeds sharded
     # over devices: the jitted chunk, which follows the shardings its outputs come back with
-    program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
     with signals.chunk_loop() as stop:
         if first:
             stop.saved = f"the checkpoint of step {first * cfg.eval_every} under {checkpoints.path} is kept"
+        with progress_lib.compiling(bar):  # the compile (or the pick-up of one compiled ahead)
+            program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
         for i in range(first, n_chunks):
             since_first = i - first - 1  # chunks run since the first (which compiled)
             stop.chunk((time.perf_counter() - start - compile_s) / since_first if since_first > 0 else None)
-            with progress_lib.compiling(bar) if i == first else contextlib.nullcontext():
-                state, metrics = program(state, weights)  # the first call compiles (the run is asynchronous)
+            with progress_lib.compiling(bar) if i == first and program is chunk else contextlib.nullcontext():
+                state, metrics = program(state, weights)  # the jitted chunk's first call compiles it
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             if i == first:

@@ -179,27 +179,23 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
 
 
 def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, capsys):
-    """The bar's status before the first chunk, and a line in a log while a compile takes long
-    (here every 0.05 s of a compile slowed to 0.3 s)."""
+    """The bar's status while the program compiles, and a line in a log while a compile takes long
+    (here a compile slowed by 0.3 s, a line every 0.05 s)."""
     import io
     import time
 
     from tqdm import tqdm
+
+    from sfjax import ahead
 
     groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
+    compile_now = ahead.executable
+    monkeypatch.setattr(ahead, "executable", lambda *a: time.sleep(0.3) or compile_now(*a))
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
-    slow = progress.compiling
-
-    def slowed(bar):
-        with slow(bar):
-            time.sleep(0.3)
-            yield
-
-    monkeypatch.setattr(progress, "compiling", __import__("contextlib").contextmanager(slowed))
     runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err
 

@@ -218,7 +218,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     "argv, message",
     [
         (["transfer", "--family", "speed", "--out", "{tmp}/empty"], "no skill library"),
-        (["transfer", "--family", "speed", "--library", "{tmp}/nowhere"], "no skill library"),
+        (["transfer", "--family", "speed", "--library", "{tmp}/nowhere"], "no run folder at"),
         (["transfer", "--goal", "0.5,0.0", "--out", "{tmp}"], "out of reach"),
         (["transfer", "--out", "{tmp}"], "needs --family"),
         (["library", "--agents", "representation,dqn", "--out", "{tmp}"], "unknown agent dqn"),

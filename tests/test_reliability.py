@@ -352,15 +352,22 @@ def test_a_full_disk_keeps_the_finished_run_whole_and_says_so_in_one_line(tmp_pa
 
 
 @pytest.mark.slow
-def test_a_read_only_output_folder_is_refused_before_anything_trains(tmp_path, library_cmd, child_env, small_disk):
-    disk = small_disk(2**20)
+def test_a_read_only_run_folder_is_refused_before_anything_runs(library_cmd, library_reference, child_env,
+                                                                 small_disk):
+    """--resume of a run on a read-only file system, and a new run there: one line, exit 2, before
+    anything loads or trains (a resume once trained a chunk, then failed with tracebacks)."""
+    import shutil
+
+    size = sum(p.stat().st_size for p in library_reference.rglob("*") if p.is_file())
+    disk = small_disk(2 * size + 2**20)
     if disk is None:
         pytest.skip("no tmpfs to mount read-only here (as root, permission bits do not stop a write)")
+    shutil.copytree(library_reference, disk / "run")
     subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
-    done = subprocess.run(library_cmd + ["--out", str(disk / "runs")], env=child_env, capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0, done.stderr
-    assert "cannot write in output folder" in done.stderr and "Read-only file system" in done.stderr
+    for extra in (["--out", str(disk / "run"), "--resume"], ["--out", str(disk / "new")]):
+        done = subprocess.run(library_cmd + extra, env=child_env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 2 and done.stderr.strip().count("\n") == 0, done.stderr
+        assert "cannot write in output folder" in done.stderr and "Read-only file system" in done.stderr
 
 
 def wait_for(predicate, child, deadline_s=600):

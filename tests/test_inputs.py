@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sfjax import inputs, run, tasks
+from sfjax import commands, inputs, run, tasks
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -158,7 +158,7 @@ def test_custom_runs_are_named_after_their_tasks(tmp_path):
     for i, spec in enumerate([{"speed": [1, 0]}, {"speed": [1, 0]}, {"speed": [0, 1]}]):
         path = tmp_path / f"f{i}.json"
         path.write_text(json.dumps([spec]))
-        names.append(run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(path)])).name)
+        names.append(commands.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(path)])).name)
     assert names[0] == names[1] != names[2] and names[0].startswith("custom-")
 
 

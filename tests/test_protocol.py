@@ -132,14 +132,14 @@ def stubbed_gpu_driver(monkeypatch):
     list of what ran, in order ("compiled" for the thread that compiles the transfers)."""
     import threading
 
-    from sfjax import run
+    from sfjax import commands
 
     events = []
     stub = lambda name: lambda p, out, progress, **_: events.append(name) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     monkeypatch.setattr(protocol.jax, "default_backend", lambda: "gpu")
-    monkeypatch.setattr(run, "full_float32_matmuls", lambda: None)  # it would set a global precision for a "GPU"
+    monkeypatch.setattr(commands, "full_float32_matmuls", lambda: None)  # it would set a global precision for a "GPU"
 
     def precompile(preset):
         thread = threading.Thread(target=lambda: events.append("compiled"))
@@ -185,7 +185,7 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gp
     assert "libraries compiled" not in events  # the resumed run had no libraries to compile
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
-    for phase in protocol.PHASES:  # run.py names the phases itself (it imports the protocol lazily)
+    for phase in protocol.PHASES:  # cli.py names the phases itself (it imports the protocol lazily)
         assert run.build_parser().parse_args(["protocol", "--until", phase]).until == phase
 
 
@@ -221,7 +221,7 @@ def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed
 
 
 def test_the_command_line_offers_the_protocols_own_presets_and_phases():
-    """run.py spells the choices out (importing the protocol would slow every --help): they must
+    """cli.py spells the choices out (importing the protocol would slow every --help): they must
     stay those the protocol runs."""
     import argparse
 

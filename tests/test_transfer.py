@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, metrics, networks, run, show, tasks, transfer
+from sfjax import checkpoints, commands, metrics, networks, run, show, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -246,15 +246,15 @@ def test_task_file(tmp_path):
     good.write_text(json.dumps([{"goal": [0.1, 0.05]}, {"speed": [1, -1]},
                                 {"sum": [[0.5, {"goal": [0.0, 0.12]}], [0.1, {"speed": [0, 1]}]]}]))
     args = run.build_parser().parse_args(["transfer", "--tasks", str(good)])
-    name, family, names = run.transfer_tasks(args)
+    name, family, names = commands.transfer_tasks(args)
     assert name.startswith("custom-") and tasks.num_tasks(family) == 3 and len(names) == 3
     obs = jnp.array([0.2, 0.3, 1.0, -2.0])
     expected = 0.5 * tasks.reward(tasks.goal_task(0.0, 0.12), obs, ENV) + 0.1 * -2.0
     assert float(tasks.rewards(family, obs, ENV)[2]) == pytest.approx(float(expected), abs=1e-6)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps([{"speed": [1, 0, 1]}]))
-    with pytest.raises(run.UsageError, match="task 0 of .*2 entries"):
-        run.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(bad)]))
+    with pytest.raises(commands.UsageError, match="task 0 of .*2 entries"):
+        commands.transfer_tasks(run.build_parser().parse_args(["transfer", "--tasks", str(bad)]))
 
 
 def test_measure_matches_each_agent_rolled_out_alone():

@@ -1,0 +1,191 @@
+"""The commands that train: library, transfer, protocol (the command line's; ``sfjax.run`` dispatches).
+
+Each checks its inputs and claims its run folder (``sfjax.rundir``) before anything compiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+import time
+
+from sfjax import config, inputs, rundir, tasks
+from sfjax.cli import DEFAULT_OUT
+from sfjax.envs import reacher
+
+
+class UsageError(inputs.InputError):
+    """A command line that cannot run as given (flags that conflict, a run folder in the way)."""
+
+
+def transfer_tasks(args) -> tasks.TaskSet:
+    try:
+        custom = [(inputs.task_from_spec({"goal": [x, y]}, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
+        custom += [(inputs.task_from_spec({"speed": [m1, m2]}, "--speed"), f"speed({m1:g},{m2:g})")
+                   for m1, m2 in args.speed]
+        if args.tasks is not None:
+            custom += inputs.tasks_from_file(args.tasks)
+    except ValueError as err:
+        raise UsageError(str(err))
+    if custom and args.family:
+        raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
+    if custom:  # named after its tasks, so a corrected task file starts a run of its own
+        family = tasks.stack([t for t, _ in custom])
+        return tasks.TaskSet(f"custom-{tasks.digest(family)}", family, [name for _, name in custom])
+    if not args.family:
+        raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
+    return tasks.named_family(args.family)
+
+
+def _run_dir(args, name: str, settings: dict, owned: list[str] | None = None) -> pathlib.Path:
+    """args.out/name (args.out itself where name is ""), claimed for this command (sfjax.rundir)."""
+    run_dir = args.out / name if name else args.out
+    if args.resume_any_code and not args.resume:
+        raise UsageError("--resume-any-code goes with --resume")
+    try:
+        removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned)
+    except rundir.RunDirError as err:
+        flags = sorted({_flag_of(field, old) for field, old, _ in err.fields})
+        raise UsageError(str(err) + (f" ({' '.join(flags)})" if flags else "")) from None
+    if removed:
+        what = ", ".join(p.name for p in removed) if owned is not None else "its previous run"
+        print(f"sfjax: --force removed from {run_dir}: {what}", file=sys.stderr, flush=True)
+    return run_dir
+
+
+# a run.json settings field -> the flag that sets it (sfjax.rundir); config fields without one: --set
+FLAGS = {"config.d": "--d", "config.steps": "--steps", "config.eval_every": "--steps", "config.features": "--agents",
+         "agents": "--agents", "seeds": "--seeds", "first_seed": "--first-seed", "library": "--library",
+         "tasks": "--family/--goal/--speed/--tasks", "steps": "--steps", "finetune": "--finetune", "w_fit": "--w-fit",
+         "w_lr": "--w-lr", "preset": "--preset"}
+
+
+def _flag_of(field: str, old) -> str:
+    """The flag (with the run's value) that gives ``field`` the value a run was started with."""
+    root = field.split("[")[0]
+    if root in FLAGS:
+        flag = FLAGS[root]
+        return flag if root in ("agents", "tasks", "config.eval_every", "config.features") or old is None else (
+            flag if old is True else f"{flag} {old}")
+    name = field.split(".", 1)[1] if "." in field else field
+    return f"--set {name}={old}"
+
+
+def full_float32_matmuls() -> None:
+    """On a GPU, float32 matrix products in full float32 ("highest"), not TF32, unless the user
+    chose (JAX_DEFAULT_MATMUL_PRECISION): TF32 has broken MJX training elsewhere, and it would
+    make GPU runs disagree with CPU ones. Recorded in every run's provenance."""
+    import jax
+
+    if jax.default_backend() != "cpu" and jax.config.jax_default_matmul_precision is None:
+        jax.config.update("jax_default_matmul_precision", "highest")
+
+
+def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
+    return inputs.steps_and_cadence(args.steps or default, eval_every, reacher.EPISODE_LENGTH)
+
+
+def _final_returns(by_agent: dict) -> str:
+    """The last greedy evaluation of each agent, averaged over seeds and tasks."""
+    return ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+
+
+def library_command(args) -> None:
+    agents = inputs.agent_names(args.agents)
+    preset = dict(config.PRESETS[args.preset])
+    steps, eval_every = _steps(args, preset.pop("steps", config.Config.steps),
+                               preset.pop("eval_every", config.Config.eval_every))
+    try:
+        cfg = config.Config(**{**preset, "d": args.d, "steps": steps, "eval_every": eval_every,
+                               **inputs.config_overrides(args.set)})
+    except ValueError as err:
+        raise UsageError(str(err))
+    seeds = args.seeds or config.PRESET_SEEDS[args.preset]
+    from sfjax.library import library_settings
+
+    run_dir = _run_dir(args, f"library-d{args.d}", library_settings(cfg, agents, seeds, args.first_seed))
+
+    full_float32_matmuls()  # imports JAX: after the checks
+    from sfjax.library import run_library
+
+    start = time.perf_counter()
+    by_agent = run_library(cfg, agents, seeds, run_dir, progress=args.progress, command=args.argv,
+                           first_seed=args.first_seed, any_code=args.resume_any_code)
+    if not args.no_video:
+        _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
+    random_ref = next(iter(by_agent.values()))["random_return"].mean()
+    print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
+          f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
+
+
+def latest_library(out: pathlib.Path) -> pathlib.Path:
+    found = sorted(out.glob("library-*"), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
+    if not found:
+        raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
+    return found[-1]
+
+
+def transfer_command(args) -> None:
+    task_set = transfer_tasks(args)
+    library_dir = args.library or latest_library(args.out)
+    steps = inputs.transfer_steps(args.steps or config.TRANSFER_STEPS[args.preset])
+
+    from sfjax import checkpoints
+    from sfjax.transfer import run_transfer
+
+    full_float32_matmuls()
+
+    overrides = inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE)
+    library = checkpoints.run_library(library_dir)
+    if args.w_fit == "lstsq" and args.w_lr is not None:
+        raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
+    try:
+        for cfg in library.configs.values():
+            dataclasses.replace(cfg, **overrides)  # Config checks the values
+    except ValueError as err:
+        raise UsageError(str(err))
+    fit = ("-lstsq" if args.w_fit == "lstsq" else "") + (f"-wlr{args.w_lr:g}" if args.w_lr is not None else "")
+    fit += "".join(f"-{name}{value}" for name, value in sorted(overrides.items()))
+    settings = {"library": str(library_dir.absolute()), "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
+                "w_fit": args.w_fit, "w_lr": args.w_lr, "overrides": overrides}
+    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}", settings)
+    start = time.perf_counter()
+    by_agent = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
+                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,
+                            any_code=args.resume_any_code)
+    if not args.no_video:
+        _video(by_agent, run_dir, task_set, library_dir)
+    print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
+          f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
+
+
+def protocol_command(args) -> None:
+    from sfjax.protocol import OUTPUTS, run_protocol
+
+    args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
+    out = _run_dir(args, "", {"preset": args.preset}, owned=OUTPUTS)
+    full_float32_matmuls()
+    start = time.perf_counter()
+    run_protocol(args.preset, out, progress=args.progress, command=args.argv,
+                 compile_ahead=not args.no_compile_ahead, until=args.until, any_code=args.resume_any_code)
+    done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
+    print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
+
+
+def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library_dir: pathlib.Path) -> None:
+    """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
+    0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
+    none, and its GIF comes from fresh greedy episodes of the stored agents instead."""
+    from sfjax import checkpoints, show
+    from sfjax.library import LIBRARY
+    from sfjax.transfer import load_transferred
+
+    if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif"):
+        return
+    library = checkpoints.run_library(library_dir)
+    transfer = None if run_dir == library_dir else load_transferred(run_dir)[0]
+    stored = transfer or library
+    n = tasks.num_tasks(stored.tasks)
+    agents = stored.agents[: max(1, show.MAX_PANELS // n)]
+    show.show(library, run_dir / "show.gif", agents, 0, transfer, list(range(min(n, show.MAX_PANELS))), task_set.names)

@@ -56,10 +56,14 @@ def _pair(kind: str):
     return parse
 
 
-def add_any_code(parser: argparse.ArgumentParser) -> None:
+def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
+    """--force, --resume, --resume-any-code and the progress flags of a command that writes a run."""
+    parser.add_argument("--force", action="store_true", help=force)
+    parser.add_argument("--resume", action="store_true", help=resume)
     parser.add_argument("--resume-any-code", action="store_true",
                         help="with --resume, continue checkpoints written by other code (the result then equals an "
                              "uninterrupted run of neither; metrics.json records both)")
+    progress.add_flags(parser)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,11 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--steps", type=_count("steps"),
                        help=f"environment steps of the {what} phase, {rule} (default: the preset's)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
-        p.add_argument("--force", action="store_true", help="delete an existing run folder and start again")
-        p.add_argument("--resume", action="store_true",
-                       help="continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
-        add_any_code(p)
-        progress.add_flags(p)
+        run_flags(p, "delete the command's existing run folder (nothing else) and start again",
+                  "continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
         p.add_argument("--no-video", action="store_true",
                        help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
 
@@ -126,11 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="paper: 10 seeds, 100K library steps, 10K transfer steps; quick: 3 seeds, 20K and 5K "
                             "(default); tiny: 2 seeds, 1K and 2K, a smoke test whose numbers mean nothing")
     proto.add_argument("--out", type=pathlib.Path, help="output folder (default: runs/protocol-PRESET)")
-    proto.add_argument("--force", action="store_true", help="delete an existing protocol folder and start again")
-    proto.add_argument("--resume", action="store_true",
-                       help="continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
-    add_any_code(proto)
-    progress.add_flags(proto)
+    run_flags(proto, "delete this protocol's outputs in --out (nothing else there) and start again",
+              "continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
     proto.add_argument("--no-compile-ahead", action="store_true",
                        help="on a GPU, do not compile the transfers' programs beside the libraries and figures")
     proto.add_argument("--until", choices=["libraries", "figures", "transfers"],

@@ -75,12 +75,16 @@ def test_show_errors_exit_2_with_one_line(argv, message, tmp_path, capsys):
     assert message in err and len(err.splitlines()) == 1, err
 
 
-def test_show_writes_beside_the_runs_own_gif(monkeypatch, capsys):
+def test_show_writes_beside_the_runs_own_gif(monkeypatch, tmp_path):
     """show's default GIF is show-seedN.gif in the run folder: the show.gif the library's own command
-    drew stays (the drawing is stubbed: nothing is written into the committed results)."""
+    drew stays (the drawing stubbed; a copy of the committed library, which the check of the output
+    folder writes into)."""
+    import shutil
+
     from sfjax import show as show_module
 
+    shutil.copytree(LIBRARY_DIR / "library", tmp_path / "run" / "library")
     drawn = []
     monkeypatch.setattr(show_module, "show", lambda library, path, *a: drawn.append(path) or {"panels": 1, "frames": 1})
-    assert run.main(["show", "--library", str(LIBRARY_DIR), "--seed", "1"]) == 0
-    assert drawn == [LIBRARY_DIR / "show-seed1.gif"]
+    assert run.main(["show", "--library", str(tmp_path / "run"), "--seed", "1"]) == 0
+    assert drawn == [tmp_path / "run" / "show-seed1.gif"]

@@ -121,7 +121,7 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         removed = [p for p in found if owned is None or p.name == MARKER
                    or any(fnmatch.fnmatch(p.name, pattern) for pattern in owned)]
         for p in removed:
-            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+            _remove(p)
     elif resume:
         if marker is None:
             what = "is empty" if not found else f"holds no {command} run ({MARKER} is missing)"

@@ -111,8 +111,3 @@ def chunk_loop():
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
-
-
-def requested() -> list[int]:
-    """The signals received under ``handled()`` so far (a stop asked for while a phase ended)."""
-    return list(_watcher["received"])

@@ -64,12 +64,13 @@ FLAGS = {"config.d": "--d", "config.steps": "--steps", "config.eval_every": "--s
 def _flag_of(field: str, old) -> str:
     """The flag (with the run's value) that gives ``field`` the value a run was started with."""
     root = field.split("[")[0]
-    if root in FLAGS:
-        flag = FLAGS[root]
-        return flag if root in ("agents", "tasks", "config.eval_every", "config.features") or old is None else (
-            flag if old is True else f"{flag} {old}")
-    name = field.split(".", 1)[1] if "." in field else field
-    return f"--set {name}={old}"
+    if root not in FLAGS:
+        return f"--set {field.split('.', 1)[-1]}={old}"
+    flag = FLAGS[root]
+    if isinstance(old, bool):  # a switch
+        return flag if old else f"no {flag}"
+    valueless = old is None or root in ("agents", "tasks", "config.eval_every", "config.features")  # lists, derived
+    return flag if valueless else f"{flag} {old}"
 
 
 def full_float32_matmuls() -> None:
@@ -102,13 +103,10 @@ def library_command(args) -> None:
     except ValueError as err:
         raise UsageError(str(err))
     seeds = args.seeds or config.PRESET_SEEDS[args.preset]
-    from sfjax.library import library_settings
+    from sfjax.library import library_settings, run_library
 
     run_dir = _run_dir(args, f"library-d{args.d}", library_settings(cfg, agents, seeds, args.first_seed))
-
-    full_float32_matmuls()  # imports JAX: after the checks
-    from sfjax.library import run_library
-
+    full_float32_matmuls()
     start = time.perf_counter()
     by_agent = run_library(cfg, agents, seeds, run_dir, progress=args.progress, command=args.argv,
                            first_seed=args.first_seed, any_code=args.resume_any_code)

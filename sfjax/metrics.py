@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import importlib.metadata
 import os
@@ -43,6 +44,7 @@ def source_digest(package: pathlib.Path = pathlib.Path(__file__).parent) -> str:
     return digest.hexdigest()[:12]
 
 
+@functools.cache  # read once a process: every checkpoint records it
 def host() -> dict:
     """The CPUs a run's numbers depend on: XLA's CPU programs split work by the core count, so bit
     for bit equality holds on one machine kind and core count."""

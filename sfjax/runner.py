@@ -195,15 +195,14 @@ def run_phase(
         with progress_lib.compiling(bar):  # the compile (or the pick-up of one compiled ahead)
             program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
         for i in range(first, n_chunks):
-            since_first = i - first - 1  # chunks run since the first (which compiled)
-            stop.chunk((time.perf_counter() - start - compile_s) / since_first if since_first > 0 else None)
+            stop.chunk()
             with progress_lib.compiling(bar) if i == first and program is chunk else contextlib.nullcontext():
                 state, metrics = program(state, weights)  # the jitted chunk's first call compiles it
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
+            stop.chunk_done()  # from now on a stop waits for the chunk in flight
             if i == first:
                 compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
-                stop.chunk_s = compile_s  # from now on a stop waits for the chunk in flight
             done = (i + 1) * cfg.eval_every
             for g, ts, m in zip(groups, state, metrics):
                 check_finite(m, ts.params, done, g.names)

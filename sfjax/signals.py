@@ -31,11 +31,14 @@ class Loop:
     requested: list = dataclasses.field(default_factory=list)
     saved: str = "nothing of this phase was saved yet"
     chunk_started: float | None = None
-    chunk_s: float | None = None  # the last chunk's wall time; None while the first one (the compile) runs
+    chunk_s: float | None = None  # the last chunk's wall time; None until one (the compile's) has run
 
-    def chunk(self, chunk_s: float | None = None) -> None:
-        """A chunk starts; ``chunk_s``: how long the one before took."""
-        self.chunk_started, self.chunk_s = time.monotonic(), chunk_s or self.chunk_s
+    def chunk(self) -> None:
+        """A chunk starts."""
+        self.chunk_started = time.monotonic()
+
+    def chunk_done(self) -> None:
+        self.chunk_s = time.monotonic() - self.chunk_started
 
 
 _watcher: dict = {"on": False, "loop": None, "received": []}  # "on" while handled() is active

@@ -70,25 +70,15 @@ READINGS = {
 MAIN_READING = "mean_abs"
 
 
-def _readings(phi: jax.Array) -> dict[str, jax.Array]:
+def readings(phi: jax.Array) -> dict[str, jax.Array]:
     diff = phi[:, :, None] - phi[:, None, :]
     return {name: reading(diff) for name, reading in READINGS.items()}
 
 
-def distance_matrices(phi: jax.Array) -> dict[str, np.ndarray]:
-    """Every reading's (K, K) matrix for features phi: (n, K, d)."""
-    return {name: np.asarray(m) for name, m in _readings(jnp.asarray(phi)).items()}
-
-
 @functools.partial(jax.jit, static_argnums=0)
-def _action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, jax.Array]:
+def action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, jax.Array]:
     """Every reading for each seed: params and states (seeds, n, obs) with a leading seed axis."""
-    return jax.vmap(lambda p, s: _readings(agent.features(p, s)))(params, states)
-
-
-def action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, np.ndarray]:
-    one = lambda tree: jax.tree.map(lambda x: jnp.asarray(x)[None], tree)
-    return {name: np.asarray(m[0]) for name, m in _action_distances(agent, one(params), one(states)).items()}
+    return jax.vmap(lambda p, s: readings(agent.features(p, s)))(params, states)
 
 
 def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
@@ -238,7 +228,7 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
                 agents[cfg] = make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
             agent = agents[cfg]
             params = library.params[name]
-            distances = jax.device_get(_action_distances(agent, params, batches.obs))
+            distances = jax.device_get(action_distances(agent, params, batches.obs))
             data[name] = figure_data(agent, pick(params), traj_keys[seed], pick(batches), pick(distances))
             over_seeds[name] = summarise_over_seeds(distances)
     out_dir.mkdir(parents=True, exist_ok=True)

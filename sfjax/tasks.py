@@ -71,12 +71,6 @@ def speed_task(m1: float, m2: float) -> Task:
     return Task(jnp.zeros(0), jnp.zeros((0, 2)), jnp.asarray(m, jnp.float32))
 
 
-def speed_task_from(values: Sequence[float]) -> Task:
-    if len(values) != 2:
-        raise ValueError(f"a speed vector has 2 entries (one per joint), got {len(values)}")
-    return speed_task(*values)
-
-
 def weighted_sum(terms: Sequence[tuple[float, Task]]) -> Task:
     """sum_i c_i * r_i as one Task."""
     if not terms:

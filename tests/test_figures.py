@@ -2,6 +2,7 @@ import json
 import re
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -36,7 +37,9 @@ def test_sweep_holds_other_variables_at_s0():
 def test_distance_matrices_are_symmetric_with_zero_diagonal():
     params = AGENT.init_params(jax.random.PRNGKey(3))
     states = jax.random.normal(jax.random.PRNGKey(4), (50, 4))
-    for dist in figures.action_distances(AGENT, params, states).values():
+    one_seed = lambda tree: jax.tree.map(lambda x: x[None], tree)
+    for dist in figures.action_distances(AGENT, one_seed(params), one_seed(states)).values():
+        dist = np.asarray(dist[0])
         assert dist.shape == (reacher.NUM_ACTIONS, reacher.NUM_ACTIONS)
         np.testing.assert_allclose(dist, dist.T, atol=1e-7)
         np.testing.assert_array_equal(np.diag(dist), 0.0)
@@ -48,7 +51,7 @@ def test_distance_readings_on_features_with_a_known_answer():
     """Two states, two actions: phi(s, a1) - phi(s, a0) = (0.3, 0.4), then (0.6, 0.8)."""
     phi = np.zeros((2, 2, 2), np.float32)
     phi[0, 1], phi[1, 1] = [0.3, 0.4], [0.6, 0.8]
-    dist = figures.distance_matrices(phi)
+    dist = jax.device_get(figures.readings(jnp.asarray(phi)))
     expected = {"mean_abs": (0.35 + 0.7) / 2, "euclidean": (0.5 + 1.0) / 2, "max_feature": (0.4 + 0.8) / 2}
     assert set(dist) == set(expected)
     for reading, value in expected.items():
@@ -66,9 +69,10 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     # the drawn seed's distances are over the states its own key draws, as if rolled out alone
     library = checkpoints.load_library(untrained_library / "library")
     alone = rollout.random_transitions(reacher.ENV, figures.seed_keys(2)[0][1], 4)
-    expected = figures.action_distances(AGENT, jax.tree.map(lambda x: x[1], library.params["representation"]), alone.obs)
+    seed_1 = jax.tree.map(lambda x: x[1:2], library.params["representation"])
+    expected = figures.action_distances(AGENT, seed_1, alone.obs[None])
     for reading, dist in data["representation"]["action_distances"].items():
-        np.testing.assert_allclose(dist, expected[reading], rtol=1e-5, err_msg=reading)
+        np.testing.assert_allclose(dist, expected[reading][0], rtol=1e-5, err_msg=reading)
     summary = json.loads((out / "figures.json").read_text())["over_seeds"]["no-aux"]
     assert set(summary) == set(figures.READINGS)
     for reading in summary.values():

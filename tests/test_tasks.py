@@ -88,8 +88,6 @@ def test_stack_pads_goal_terms():
         (lambda: tasks.family("speeds"), "unknown task family"),
         (lambda: tasks.goal_task(0.3, 0.0), "out of reach"),
         (lambda: tasks.goal_task(0.0, 0.0), "out of reach"),
-        (lambda: tasks.speed_task_from([1.0]), "2 entries"),
-        (lambda: tasks.speed_task_from([1.0, 0.0, 1.0]), "2 entries"),
         (lambda: tasks.goal_task(float("nan"), 0.1), "finite"),
         (lambda: tasks.speed_task(1.0, float("inf")), "finite"),
         (lambda: tasks.weighted_sum([]), "at least one"),

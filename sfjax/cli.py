@@ -129,8 +129,6 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--out", type=pathlib.Path, help="output folder (default: runs/protocol-PRESET)")
     run_flags(proto, "delete this protocol's outputs in --out (nothing else there) and start again",
               "continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
-    proto.add_argument("--no-compile-ahead", action="store_true",
-                       help="on a GPU, do not compile the transfers' programs beside the libraries and figures")
     proto.add_argument("--until", choices=["libraries", "figures", "transfers"],
                        help="stop after this phase (say, the libraries on a GPU); --resume runs the rest, here or elsewhere")
 

@@ -165,8 +165,8 @@ def protocol_command(args) -> None:
     out = _run_dir(args, "", {"preset": args.preset}, owned=OUTPUTS)
     full_float32_matmuls()
     start = time.perf_counter()
-    run_protocol(args.preset, out, progress=args.progress, command=args.argv,
-                 compile_ahead=not args.no_compile_ahead, until=args.until, any_code=args.resume_any_code)
+    run_protocol(args.preset, out, progress=args.progress, command=args.argv, until=args.until,
+                 any_code=args.resume_any_code)
     done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
     print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 

@@ -16,7 +16,7 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-from sfjax import ahead, rollout
+from sfjax import rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.buffer import Transition
@@ -34,9 +34,8 @@ KEYS = {"held_out": 10_000, "on_policy": 10_001, "skills": 10_002}  # fixed: mea
 @dataclasses.dataclass
 class Batch:
     """Agents of one kind, measured together over (variants, seeds): ``agent`` acts by
-    ``mask``'s skills; ``params`` have leading axes (variants, seeds) (for a compile ahead of
-    time, zeros of their shapes do), ``families`` (variants,): the tasks each variant's rewards are
-    measured on."""
+    ``mask``'s skills; ``params`` have leading axes (variants, seeds), ``families`` (variants,):
+    the tasks each variant's rewards are measured on."""
 
     names: list[str]
     agent: Agent
@@ -114,12 +113,11 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
     return {"held_out": jax.random.key(KEYS["held_out"]), "on_policy": per_seed("on_policy"), "skills": per_seed("skills")}
 
 
-def error_batches(groups, params: dict | None = None) -> list[Batch]:
+def error_batches(groups, params: dict) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``runner.Group``; the learner from
-    scratch, started fresh, has no w' on library features to measure), with ``params`` by agent
-    name (the trained ones) or, without, the groups' starting ones (for a compile ahead of time)."""
-    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, g.params if params is None else stack_variants([params[n] for n in g.names]),
-                  g.families)
+    scratch, started fresh, has no w' on library features to measure), with their trained
+    ``params`` by agent name."""
+    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, stack_variants([params[n] for n in g.names]), g.families)
             for g in groups if g.params is not None]
 
 
@@ -144,17 +142,12 @@ def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
             [b.families for b in skills], seed_keys(first_seed, seeds))
 
 
-def compile_ahead(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
-    """Compile ``measure``'s program ahead of time (``sfjax.ahead``): only the batches' shapes count."""
-    ahead.compile_ahead(program(errors, skills), *_inputs(errors, skills, first_seed, seeds))
-
-
 def measure(by_agent: dict, errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
     """Into by_agent[name], in one program: "reward_prediction_nmse" and
     "reward_prediction_nmse_on_policy" (seeds, num_tasks) of every errors batch's agents,
     "skill_returns" (seeds, num_skills, num_tasks) and "best_skill_return" (seeds, num_tasks),
     the best skill's return on each task, of every skills batch's."""
-    measured, returns = jax.device_get(ahead.run(program(errors, skills), *_inputs(errors, skills, first_seed, seeds)))
+    measured, returns = jax.device_get(program(errors, skills)(*_inputs(errors, skills, first_seed, seeds)))
     for b, (off, on) in zip(errors, measured):
         for v, name in enumerate(b.names):
             by_agent[name]["reward_prediction_nmse"], by_agent[name]["reward_prediction_nmse_on_policy"] = off[v], on[v]

@@ -16,22 +16,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
-import sys
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 
-import jax
-import numpy as np
 from tqdm.auto import tqdm
 
-from sfjax import checkpoints, config, measure, metrics, report, rundir, runner
+from sfjax import checkpoints, config, metrics, report, rundir, runner
 from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
-from sfjax.agent import make_agent
-from sfjax.envs import reacher
-from sfjax.library import LIBRARY, library_groups, write_library
-from sfjax.transfer import Spec, program_groups, train_transfers, write_transfer
+from sfjax.library import library_groups, write_library
+from sfjax.transfer import Spec, train_transfers, write_transfer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +46,6 @@ FAMILIES = ("goal", "speed")
 LOG = "protocol.json"  # the finished phases, with their timings
 # what a protocol writes in its --out (glob patterns): all that --force there removes
 OUTPUTS = ["library-d32", "library-d8", "transfer-*-finetune", "state", LOG, "REPORT.md", "summary.json", "figure4_*.png"]
-COMPILE_THREADS = 8
 
 
 def _separator(d: int) -> str:
@@ -90,47 +82,6 @@ def transfer_specs(preset: Preset, libraries: dict[int, checkpoints.Library]) ->
             for d, library in libraries.items() for family in FAMILIES]
 
 
-def library_shapes(preset: Preset) -> dict[int, checkpoints.Library]:
-    """Stand-ins for the libraries the first phase trains: zero parameters of their shapes."""
-    out = {}
-    for d, agents in LIBRARIES.items():
-        configs = config.agent_configs(config.Config(d=d, **preset.library), agents)
-        params = {}
-        for a, c in configs.items():
-            shapes = jax.eval_shape(make_agent(c, reacher.ENV, LIBRARY.tasks, len(LIBRARY.names)).init_params, jax.random.key(0))
-            params[a] = jax.tree.map(lambda x: np.zeros((preset.seeds, *x.shape), x.dtype), shapes)
-        out[d] = checkpoints.Library(params, configs, preset.seeds, LIBRARY.name, LIBRARY.tasks)
-    return out
-
-
-def precompile_libraries(preset: Preset) -> None:
-    """Compile the libraries phase's program ahead, so the phase picks it up (``sfjax.ahead``)."""
-    runner.precompile(libraries_program(preset.library)[1], preset.seeds)
-
-
-def precompile_transfers(preset: Preset) -> threading.Thread:
-    """Compile the transfers phase's programs in a thread (``sfjax.ahead``) while the libraries
-    train and the figures draw: their shapes follow from the configs alone. The compiles run side
-    by side (XLA releases the GIL; a GPU machine has the cores)."""
-    specs = [spec for spec, _ in transfer_specs(preset, library_shapes(preset))]
-    groups, _, families = program_groups(specs)
-    skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
-    jobs = [lambda: runner.precompile(groups, preset.seeds),
-            lambda: measure.compile_ahead(measure.error_batches(groups), skills, 0, preset.seeds)]
-
-    def compile_all():
-        with ThreadPoolExecutor(COMPILE_THREADS) as pool:
-            futures = [pool.submit(job) for job in jobs]
-        failed = [f.exception() for f in futures if f.exception() is not None]
-        if failed:  # the phase then compiles those itself
-            print(f"sfjax: {len(failed)} of {len(jobs)} ahead-of-time compiles failed, first: {failed[0]!r}",
-                  file=sys.stderr, flush=True)
-
-    thread = threading.Thread(target=compile_all, daemon=True)
-    thread.start()
-    return thread
-
-
 def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
     libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
@@ -159,7 +110,7 @@ def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_
 
 
 # the figures read the d = 8 library alone: before the transfers, so a kill in the longest phase
-# leaves them done (and on a GPU the transfers' compile ahead runs beside them too)
+# leaves them done
 PHASES = {"libraries": libraries_phase, "figures": figures_phase, "transfers": transfers_phase}
 
 
@@ -199,12 +150,9 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = True, command: list[str] | None = None,
-                 compile_ahead: bool = True, until: str | None = None, any_code: bool = False) -> str:
+                 until: str | None = None, any_code: bool = False) -> str:
     """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
-    rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text.
-    ``compile_ahead``: on a GPU, compile the transfers' programs in a thread while the libraries
-    train and the figures draw, once the libraries' program has compiled (off where the host's
-    cores are better spent on those); never when this run stops before the transfers."""
+    rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text."""
     if until is not None and until not in PHASES:
         raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
     names = list(PHASES)
@@ -219,9 +167,6 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
     shown = progress_lib.mode(progress)
     bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
                                initial=sum(steps[name] for name in log["phases"] if name in names))
-    # on a 2-core CPU a compile beside the phases would only take cores from training
-    ahead = compile_ahead and "transfers" in names and "transfers" not in log["phases"] and jax.default_backend() != "cpu"
-    compiling = None
     for i, (name, run) in enumerate(PHASES.items()):
         if name in log["phases"] or name not in names:
             continue
@@ -229,19 +174,10 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
-        if ahead and compiling is None:
-            # the transfers' programs compile in a thread beside the phases before them (or, resumed
-            # after those, side by side); the libraries' program first, with the host's cores to itself
-            if name == "libraries":
-                precompile_libraries(preset)
-            compiling = precompile_transfers(preset)
-        if name == "transfers" and compiling is not None:
-            compiling.join()  # what the compile ahead has not finished by now is the phase's own compile
-        waited_s = time.perf_counter() - start
         commands = run(preset, out, bar, any_code=any_code)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
-        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": waited_s + _compile_s(out, name),
-                               "waited_for_ahead_s": waited_s, "device": where["device"], "commit": where["commit"]}
+        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": _compile_s(out, name),
+                               "device": where["device"], "commit": where["commit"]}
         rundir.write_json(log_path, log)
     bar.close()
     prov = metrics.provenance(command, {})

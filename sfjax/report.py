@@ -191,9 +191,8 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
         commands = "<br>".join(f"`{c}`" for c in p["commands"])
         timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s | {p.get('device', '')} | "
                       f"{p.get('commit', '')} |")
-    timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or the "
-                  "pick-up of the one compiled ahead of time, and one chunk of steps), with any wait for that "
-                  "compile ahead; a wall time includes the same wait.")
+    timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or its "
+                  "load from JAX's compilation cache, and one chunk of steps).")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
     text += w_study_sections(root)
     rundir.write_text(root / "REPORT.md", text)

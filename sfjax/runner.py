@@ -20,7 +20,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import ahead, config, metrics as metrics_lib, signals
+from sfjax import config, metrics as metrics_lib, signals
 from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
 from sfjax.checkpoints import RunCheckpoints, task_to_json
@@ -133,16 +133,6 @@ def compiled(groups: Sequence[Group]):
     return inits, jax.jit(make_program([g.phase for g in groups]), donate_argnums=0)
 
 
-def precompile(groups: Sequence[Group], seeds: int) -> None:
-    """Compile the groups' program from shapes alone (``sfjax.ahead``), so that a later
-    ``run_phase`` of the same program runs it instead of compiling (say, in a thread while
-    another phase runs)."""
-    inits, chunk = compiled(groups)
-    state = tuple(jax.eval_shape(init, seed_keys(seeds, len(g.names)), *(() if g.params is None else (g.params,)))
-                  for init, g in zip(inits, groups))
-    ahead.compile_ahead(chunk, state, tuple(g.weights for g in groups))
-
-
 def run_phase(
     groups: Sequence[Group],
     keys: Sequence[jax.Array],
@@ -187,17 +177,13 @@ def run_phase(
     start = time.perf_counter()
     compile_s = 0.0
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
-    # one device: an executable compiled ahead for this program, if any (sfjax.ahead); seeds sharded
-    # over devices: the jitted chunk, which follows the shardings its outputs come back with
     with signals.chunk_loop() as stop:
         if first:
             stop.saved = f"the checkpoint of step {first * cfg.eval_every} under {checkpoints.path} is kept"
-        with progress_lib.compiling(bar):  # the compile (or the pick-up of one compiled ahead)
-            program = chunk if sharding is not None or first == n_chunks else ahead.executable(chunk, state, weights)
         for i in range(first, n_chunks):
             stop.chunk()
-            with progress_lib.compiling(bar) if i == first and program is chunk else contextlib.nullcontext():
-                state, metrics = program(state, weights)  # the jitted chunk's first call compiles it
+            with progress_lib.compiling(bar) if i == first else contextlib.nullcontext():
+                state, metrics = chunk(state, weights)  # the first call compiles (or loads from the cache)
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             stop.chunk_done()  # from now on a stop waits for the chunk in flight

@@ -6,7 +6,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -127,97 +126,33 @@ def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
 
 
 @pytest.fixture
-def stubbed_gpu_driver(monkeypatch):
-    """The driver alone on a "GPU" (the phases and the ahead-of-time compile stubbed): returns the
-    list of what ran, in order ("compiled" for the thread that compiles the transfers)."""
-    import threading
-
-    from sfjax import commands
-
+def stubbed_driver(monkeypatch):
+    """The driver alone, its phases stubbed: returns the list of the phases that ran, in order."""
     events = []
     stub = lambda name: lambda p, out, progress, **_: events.append(name) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
-    monkeypatch.setattr(protocol.jax, "default_backend", lambda: "gpu")
-    monkeypatch.setattr(commands, "full_float32_matmuls", lambda: None)  # it would set a global precision for a "GPU"
-
-    def precompile(preset):
-        thread = threading.Thread(target=lambda: events.append("compiled"))
-        thread.start()
-        return thread
-
-    monkeypatch.setattr(protocol, "precompile_transfers", precompile)
-    monkeypatch.setattr(protocol, "precompile_libraries", lambda preset: events.append("libraries compiled"))
     return events
 
 
 PHASE_NAMES = ["libraries", "figures", "transfers"]
 
 
-@pytest.mark.parametrize("flags", [[], ["--no-compile-ahead"]])
-def test_on_a_gpu_the_transfers_compile_beside_the_libraries_unless_told_not_to(flags, tmp_path, stubbed_gpu_driver):
-    """The libraries' program compiles first, alone; then the thread that compiles the transfers'
-    programs starts, before the libraries train, and ends before the transfers; or neither runs."""
+def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_driver):
+    """--until libraries trains the libraries alone; --resume then runs the figures and the
+    transfers, and not the libraries again."""
     from sfjax import run
 
-    events = stubbed_gpu_driver
-    assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path / "p"), "--no-progress", *flags]) == 0
-    assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES
-    if flags:
-        assert "compiled" not in events and "libraries compiled" not in events
-    else:
-        assert events.count("compiled") == 1 and events.index("compiled") < events.index("transfers")
-        assert events[0] == "libraries compiled" and events.count("libraries compiled") == 1
-
-
-def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_gpu_driver):
-    """--until libraries trains the libraries alone (nothing compiled for transfers it will not run);
-    --resume then runs the figures and the transfers (their programs compiled first)."""
-    from sfjax import run
-
-    events, out = stubbed_gpu_driver, str(tmp_path / "p")
+    events, out = stubbed_driver, str(tmp_path / "p")
     assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--until", "libraries"]) == 0
     assert events == ["libraries"]
     assert list(json.loads((tmp_path / "p" / "protocol.json").read_text())["phases"]) == ["libraries"]
     assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--resume"]) == 0
-    assert [e for e in events if e in PHASE_NAMES] == PHASE_NAMES and events.count("compiled") == 1
-    assert events.index("compiled") < events.index("transfers")  # joined before the transfers
-    assert "libraries compiled" not in events  # the resumed run had no libraries to compile
+    assert events == PHASE_NAMES
     with pytest.raises(ValueError, match="no protocol phase"):
         protocol.run_protocol("tiny", tmp_path / "q", until="training")
     for phase in protocol.PHASES:  # cli.py names the phases itself (it imports the protocol lazily)
         assert run.build_parser().parse_args(["protocol", "--until", phase]).until == phase
-
-
-def test_a_phase_waiting_for_its_compile_ahead_counts_the_wait(tmp_path, stubbed_gpu_driver, monkeypatch):
-    """Resumed after the libraries, the transfers' programs compile ahead with nothing beside them:
-    the wait is the phase's own compile, so its wall and compile times include it. (A thread that
-    slept from its start ran partly before the phase began waiting: on a busy machine it measured
-    1.496 s of a 1.5 s sleep.)"""
-    import threading
-
-    from sfjax import run
-
-    delay, out = 1.5, tmp_path / "p"
-    assert run.main(["protocol", "--preset", "tiny", "--out", str(out), "--no-progress", "--until", "libraries"]) == 0
-
-    class SlowCompile(threading.Thread):  # the compile is still running when the phase joins it
-        def join(self, timeout=None):
-            time.sleep(delay)
-            super().join(timeout)
-
-    def slow_precompile(preset):
-        thread = SlowCompile(target=lambda: None)
-        thread.start()
-        return thread
-
-    monkeypatch.setattr(protocol, "precompile_transfers", slow_precompile)
-    assert run.main(["protocol", "--preset", "tiny", "--out", str(out), "--no-progress", "--resume"]) == 0
-    phases = json.loads((out / "protocol.json").read_text())["phases"]
-    assert phases["transfers"]["waited_for_ahead_s"] >= delay
-    assert phases["transfers"]["wall_s"] >= phases["transfers"]["waited_for_ahead_s"]
-    assert phases["transfers"]["compile_s"] >= delay  # the stubbed first chunk adds 0
-    assert phases["figures"]["waited_for_ahead_s"] < delay  # only the transfers wait for it
 
 
 def test_the_command_line_offers_the_protocols_own_presets_and_phases():

@@ -78,24 +78,6 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     assert not np.allclose(together[0]["losses"][0], together[0]["losses"][1])  # the weights differ by variant
 
 
-def test_a_program_compiled_ahead_from_shapes_is_the_one_its_phase_runs(monkeypatch):
-    """runner.precompile, then run_phase of the same groups: the phase runs the executable compiled
-    ahead, not one of its own (on a GPU the protocol compiles its phases' programs this way)."""
-    from sfjax import ahead
-
-    groups = three_agents_in_two_groups()
-    ran, executable = [], ahead.executable
-    monkeypatch.setattr(ahead, "executable", lambda *args: ran.append(executable(*args)) or ran[-1])
-    ahead.clear()
-    try:
-        runner.precompile(groups, 2)
-        [ready] = [exe for entries in ahead._READY.values() for _, exe in entries]
-        runner.run_phase(groups, [runner.seed_keys(2, len(g.names)) for g in groups], progress=False)
-    finally:
-        ahead.clear()
-    assert ran == [ready]
-
-
 def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     """Two groups of one config on two task families of one shape, merged into one group (the
     tasks become data of each variant), give what each gives apart."""
@@ -186,15 +168,18 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
 
     from tqdm import tqdm
 
-    from sfjax import ahead
-
     groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
-    compile_now = ahead.executable
-    monkeypatch.setattr(ahead, "executable", lambda *a: time.sleep(0.3) or compile_now(*a))
+    compiled = runner.compiled
+
+    def slowly_compiled(groups):
+        inits, chunk = compiled(groups)
+        return inits, lambda *args: time.sleep(0.3) or chunk(*args)
+
+    monkeypatch.setattr(runner, "compiled", slowly_compiled)
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
     runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err

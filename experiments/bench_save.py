@@ -15,8 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import protocol, runner
+from sfjax import config, protocol, runner
 from sfjax.checkpoints import RunCheckpoints
+from sfjax.envs import reacher
 
 
 def random_like(state, seed: int = 0):
@@ -32,8 +33,8 @@ def main():
     ap.add_argument("--gap", type=float, default=3.0, help="seconds between saves, standing in for a chunk")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("/tmp/bench-save"))
     args = ap.parse_args()
-    preset = protocol.PRESETS["paper"]
-    _, groups = protocol.libraries_program(preset.library)
+    preset = config.PRESETS["paper"]
+    _, groups = protocol.libraries_program(preset.library, reacher.ENV)
     inits, _ = runner.compiled(groups)
     state = random_like(tuple(init(runner.seed_keys(preset.seeds, len(g.names))) for init, g in zip(inits, groups)))
     history = {"eval_return": np.zeros((20, 60, 40))}

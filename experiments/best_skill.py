@@ -15,8 +15,9 @@ import sys
 
 import numpy as np
 
-from sfjax import checkpoints, measure, metrics
+from sfjax import measure, metrics, stored
 from sfjax import tasks as tasks_lib
+from sfjax.envs import reacher
 
 
 def main(argv=None) -> int:
@@ -26,8 +27,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=pathlib.Path, help="the JSON (default: LIBRARY/best_skill_FAMILY.json)")
     args = parser.parse_args(argv)
     try:
-        library = checkpoints.load_library(args.library / "library")
-    except checkpoints.LibraryError as err:
+        library = stored.load_library(args.library / "library", reacher.ENV)
+    except stored.LibraryError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     family = tasks_lib.named_family(args.family)

@@ -22,7 +22,7 @@ import os
 
 import jax
 
-from sfjax import bench, metrics, protocol
+from sfjax import bench, config, metrics, protocol
 from sfjax.envs import reacher
 
 
@@ -36,8 +36,8 @@ def chunk_rate(seeds: int, steps: int, stamp: dict) -> tuple[float, float, dict]
 
 def libraries(seeds: int, steps: int, stamp: dict) -> tuple[float, float]:
     """(compile s, us per iteration) of the protocol's libraries program, a chunk of ``steps``."""
-    library = {**protocol.PRESETS["paper"].library, "steps": 2 * steps, "eval_every": steps, "learning_starts": 0}
-    _, groups = protocol.libraries_program(library)
+    library = {**config.PRESETS["paper"].library, "steps": 2 * steps, "eval_every": steps, "learning_starts": 0}
+    _, groups = protocol.libraries_program(library, reacher.ENV)
     chunk_s, lower_s, compile_s, _ = bench.chunk_timing(groups, seeds)
     print(json.dumps({"part": "libraries-compile", "seeds": seeds, "groups": len(groups), "lower_s": round(lower_s, 1),
                       "compile_s": round(compile_s, 1), **stamp}), flush=True)

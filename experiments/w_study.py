@@ -22,9 +22,10 @@ import time
 
 import numpy as np
 
-from sfjax import checkpoints, metrics, progress, report
+from sfjax import metrics, progress, report, stored
 from sfjax import tasks as tasks_lib
 from sfjax.transfer import Spec, train_transfers
+from sfjax.envs import reacher
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4 is the paper's single learning rate
 FAMILIES = ("goal", "speed")
@@ -35,7 +36,7 @@ def settings(w_lrs) -> dict[str, dict]:
     return {**{f"adam {lr:g}": dict(w_fit="adam", w_lr=lr) for lr in w_lrs}, "lstsq": dict(w_fit="lstsq")}
 
 
-def study_specs(libraries: list[checkpoints.Library], steps: int, eval_every: int, w_lrs,
+def study_specs(libraries: list[stored.Library], steps: int, eval_every: int, w_lrs,
                 eval_episodes: int) -> list[tuple[dict, Spec]]:
     """(labels of the row, transfer spec) of every library, family and setting: GPI only."""
     return [(dict(d=lib.d, family=family, setting=name),
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
     progress.add_flags(parser)
     args = parser.parse_args(argv)
     try:
-        libraries = [checkpoints.load_library(folder / "library") for folder in args.library]
+        libraries = [stored.load_library(folder / "library", reacher.ENV) for folder in args.library]
         if args.agents != "all":
             keep = args.agents.split(",")  # each library keeps those of them it holds
             libraries = [dataclasses.replace(lib, params={a: p for a, p in lib.params.items() if a in keep},
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
                 raise ValueError(f"a library holds none of the agents {args.agents}")
         w_lrs = [float(x) for x in args.w_lrs.split(",")]
         specs = study_specs(libraries, args.steps, args.eval_every, w_lrs, args.eval_episodes)
-    except (checkpoints.LibraryError, KeyError, ValueError) as e:
+    except (stored.LibraryError, KeyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     start = time.perf_counter()

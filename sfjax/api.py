@@ -18,11 +18,12 @@ import pathlib
 
 import numpy as np
 
-from sfjax import checkpoints, config, inputs, rundir
+from sfjax import config, inputs, rundir, stored
 from sfjax.envs import reacher
+from sfjax.envs.base import Env
 from sfjax import show as show_lib
 from sfjax import tasks as tasks_lib
-from sfjax.checkpoints import Library
+from sfjax.stored import Library
 
 
 @dataclasses.dataclass
@@ -35,35 +36,36 @@ class TransferResult:
         return {a: np.asarray(m["eval_return"])[:, -1].mean(0) for a, m in self.metrics.items()}
 
 
-def load_library(path: str | pathlib.Path) -> Library:
-    """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder."""
+def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
+    """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder, its
+    skills acting in ``env`` (the Reacher unless told)."""
     path = pathlib.Path(path)
-    return checkpoints.load_library(path) if (path / "meta").is_dir() else checkpoints.run_library(path)
+    return stored.load_library(path, env) if (path / "meta").is_dir() else stored.run_library(path, env)
 
 
-def train_library(agents: list[str] | str = "all", seeds: int = 3, steps: int = 20_000, d: int = 32,
+def train_library(agents: list[str] | str = "all", seeds: int | None = None, steps: int | None = None, d: int = 32,
                   out: str | pathlib.Path = "runs", progress: bool | str = True, force: bool = False,
-                  resume: bool = False, **fields) -> Library:
+                  resume: bool = False, preset: str = "quick", env: Env = reacher.ENV, **fields) -> Library:
     """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
     ``out/library-d<d>`` and return it loaded. As on the command line, an existing run folder needs
     ``resume`` (continue a killed run with the same arguments) or ``force`` (start again); a
-    ValueError with the command line's message otherwise.
-    ``fields``: any other Config field, say hidden=128 (the quick preset's buffer by default)."""
+    ValueError with the command line's message otherwise. ``env``: where the skills learn (the Reacher).
+    ``seeds`` and ``steps`` default to the ``preset``'s (``sfjax.config.PRESETS``, as on the command
+    line); ``fields``: any other Config field, say hidden=128 (the preset's by default)."""
     from sfjax.library import library_settings, run_library
 
     names = inputs.agent_names(agents if isinstance(agents, str) else ",".join(agents))
-    preset = {**config.PRESETS["quick"], **fields}
-    steps, eval_every = inputs.steps_and_cadence(steps, preset.pop("eval_every"), reacher.EPISODE_LENGTH)
-    preset.pop("steps", None)
-    cfg = config.Config(d=d, steps=steps, eval_every=eval_every, **preset)
-    run_dir = pathlib.Path(out) / f"library-d{d}"
-    seeds = inputs.count("seeds", seeds)
+    for name in fields:  # the checks of the command line's --set
+        inputs.settable(name)
+    cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
+    seeds = inputs.count("seeds", config.PRESETS[preset].seeds if seeds is None else seeds)
+    run_dir = pathlib.Path(out) / rundir.run_name(d)
     rundir.claim(run_dir, "library", library_settings(cfg, names, seeds, 0), force, resume)
     try:
-        run_library(cfg, names, seeds, run_dir, progress=progress)
+        run_library(cfg, names, seeds, run_dir, env, progress=progress)
     finally:
         rundir.unlock(run_dir)
-    return load_library(run_dir)
+    return load_library(run_dir, env)
 
 
 def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, finetune: bool = False,
@@ -75,10 +77,16 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
     from sfjax.transfer import Spec, train_transfers
 
     steps = inputs.transfer_steps(steps)
+    inputs.check_reach(new_tasks, library.env, "new_tasks")
+    for name in fields:  # the checks of the command line's --set
+        inputs.settable(name, inputs.TRANSFER_NOT_SETTABLE, "")
+    for cfg in library.configs.values():
+        dataclasses.replace(cfg, **fields)  # Config checks the values
     spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
     result, = train_transfers([spec], progress, measured=baselines)
-    stored = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed)
-    return TransferResult(stored, result.metrics)
+    agents = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed,
+                     env=library.env)
+    return TransferResult(agents, result.metrics)
 
 
 def show(library: Library, out: str | pathlib.Path, transfer: TransferResult | None = None,

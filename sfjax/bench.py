@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 
 from sfjax import buffer as buffer_lib
+from sfjax import groups as groups_lib
 from sfjax import config, metrics, runner, tasks
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
@@ -88,7 +89,7 @@ def update_us(seeds: int, reps: int = 500) -> float:
     return (time.perf_counter() - t0) / reps * 1e6
 
 
-def chunk_timing(groups: Sequence[runner.Group], seeds: int) -> tuple[float, float, float, tuple]:
+def chunk_timing(groups: Sequence[groups_lib.Group], seeds: int) -> tuple[float, float, float, tuple]:
     """(chunk s, lower s, compile s, bytes of each leaf of the initial states) of the groups'
     program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
     included) and the XLA compile timed apart."""
@@ -114,7 +115,7 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
-    group = runner.Group(["representation"], phase, runner.stack_weights([config.loss_weights("representation")]))
+    group = groups_lib.Group(["representation"], phase, groups_lib.stack_weights([config.loss_weights("representation")]))
     chunk_s, lower_s, compile_s, (sizes,) = chunk_timing([group], seeds)
     nbytes = lambda tree: sum(jax.tree.leaves(tree)) // seeds
     memory = {"buffer": nbytes(sizes.buffer), "params": nbytes(sizes.params) * 2,  # with the target copy

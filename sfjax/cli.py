@@ -5,13 +5,23 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from sfjax import config, inputs, progress, tasks
+from sfjax import config, inputs, progress
 from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
 DESCRIPTION = ("Successor features and GPI on the Reacher: train skill libraries (library), transfer them (transfer), "
                "the paper's whole protocol (protocol), look at stored runs (show, figures). --help on each command "
                "lists its flags.")
+
+
+def _preset_help() -> str:
+    steps = lambda p: f"{config.Config(**p.library).steps // 1000}K"
+    return "; ".join(f"{name}: {p.seeds} seeds, {steps(p)} library steps, {p.transfer_steps // 1000}K transfer steps"
+                     for name, p in config.PRESETS.items()) + (" (quick: minutes on a laptop CPU, the default; tiny: a "
+                                                               "smoke test whose numbers mean nothing)")
+
+
+PRESET_HELP = _preset_help()
 
 
 def _count(name: str):
@@ -71,8 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p, what, rule):
-        p.add_argument("--preset", choices=sorted(config.PRESETS), default="quick",
-                       help="quick: minutes on a laptop CPU; paper: the paper's protocol (default: quick)")
+        p.add_argument("--preset", choices=list(config.PRESETS), default="quick", help=PRESET_HELP)
         p.add_argument("--steps", type=_count("steps"),
                        help=f"environment steps of the {what} phase, {rule} (default: the preset's)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
@@ -85,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     lib.add_argument("--agents", default="all",
                      help=f"comma-separated agents from {', '.join(config.AGENTS)}, or all (default: all)")
     lib.add_argument("--seeds", type=_count("seeds"),
-                     help=f"number of seeds in {_range('seeds')} (default: the preset's: quick 3, paper 10)")
+                     help=f"number of seeds in {_range('seeds')} (default: the preset's)")
     lib.add_argument("--d", type=_count("d"), default=32,
                      help=f"feature dimension of learnt features in {_range('d')} (default: 32)")
     lib.add_argument("--first-seed", type=_count("first-seed"), default=0,
@@ -98,8 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
     tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")
     tr.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
-                    help=f"a goal-reaching task of your own (metres, at a distance from the arm's base in "
-                         f"[{tasks.REACH_MIN:.3f}, {reacher.REACH:.3f}], what the arm reaches; repeatable)")
+                    help="a goal-reaching task of your own (metres, at a distance from the arm's base in "
+                         "[{:.3f}, {:.3f}], what the arm reaches; repeatable)".format(*reacher.ENV.reach))
     tr.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
                     help="a speed task of your own: reward m1*dtheta1/10 + m2*dtheta2/10 (repeatable)")
     tr.add_argument("--tasks", type=pathlib.Path, metavar="FILE",
@@ -123,9 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                            f"(its random steps come first), at most {inputs.RANGES['steps'][1]}")
 
     proto = sub.add_parser("protocol", help="the paper's whole protocol in one run: libraries, figures, transfers, REPORT.md")
-    proto.add_argument("--preset", choices=["paper", "quick", "tiny"], default="quick",
-                       help="paper: 10 seeds, 100K library steps, 10K transfer steps; quick: 3 seeds, 20K and 5K "
-                            "(default); tiny: 2 seeds, 1K and 2K, a smoke test whose numbers mean nothing")
+    proto.add_argument("--preset", choices=list(config.PRESETS), default="quick", help=PRESET_HELP)
     proto.add_argument("--out", type=pathlib.Path, help="output folder (default: runs/protocol-PRESET)")
     run_flags(proto, "delete this protocol's outputs in --out (nothing else there) and start again",
               "continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")

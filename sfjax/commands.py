@@ -21,11 +21,11 @@ class UsageError(inputs.InputError):
 
 def transfer_tasks(args) -> tasks.TaskSet:
     try:
-        custom = [(inputs.task_from_spec({"goal": [x, y]}, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
-        custom += [(inputs.task_from_spec({"speed": [m1, m2]}, "--speed"), f"speed({m1:g},{m2:g})")
+        custom = [(inputs.task_from_spec({"goal": [x, y]}, reacher.ENV, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
+        custom += [(inputs.task_from_spec({"speed": [m1, m2]}, reacher.ENV, "--speed"), f"speed({m1:g},{m2:g})")
                    for m1, m2 in args.speed]
         if args.tasks is not None:
-            custom += inputs.tasks_from_file(args.tasks)
+            custom += inputs.tasks_from_file(args.tasks, reacher.ENV)
     except ValueError as err:
         raise UsageError(str(err))
     if custom and args.family:
@@ -83,10 +83,6 @@ def full_float32_matmuls() -> None:
         jax.config.update("jax_default_matmul_precision", "highest")
 
 
-def _steps(args, default: int, eval_every: int) -> tuple[int, int]:
-    return inputs.steps_and_cadence(args.steps or default, eval_every, reacher.EPISODE_LENGTH)
-
-
 def _final_returns(by_agent: dict) -> str:
     """The last greedy evaluation of each agent, averaged over seeds and tasks."""
     return ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
@@ -94,21 +90,15 @@ def _final_returns(by_agent: dict) -> str:
 
 def library_command(args) -> None:
     agents = inputs.agent_names(args.agents)
-    preset = dict(config.PRESETS[args.preset])
-    steps, eval_every = _steps(args, preset.pop("steps", config.Config.steps),
-                               preset.pop("eval_every", config.Config.eval_every))
-    try:
-        cfg = config.Config(**{**preset, "d": args.d, "steps": steps, "eval_every": eval_every,
-                               **inputs.config_overrides(args.set)})
-    except ValueError as err:
-        raise UsageError(str(err))
-    seeds = args.seeds or config.PRESET_SEEDS[args.preset]
+    cfg = inputs.library_config(args.preset, args.d, args.steps, inputs.config_overrides(args.set), reacher.ENV.episode_length)
+    steps = cfg.steps
+    seeds = args.seeds or config.PRESETS[args.preset].seeds
     from sfjax.library import library_settings, run_library
 
-    run_dir = _run_dir(args, f"library-d{args.d}", library_settings(cfg, agents, seeds, args.first_seed))
+    run_dir = _run_dir(args, rundir.run_name(args.d), library_settings(cfg, agents, seeds, args.first_seed))
     full_float32_matmuls()
     start = time.perf_counter()
-    by_agent = run_library(cfg, agents, seeds, run_dir, progress=args.progress, command=args.argv,
+    by_agent = run_library(cfg, agents, seeds, run_dir, reacher.ENV, progress=args.progress, command=args.argv,
                            first_seed=args.first_seed, any_code=args.resume_any_code)
     if not args.no_video:
         _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
@@ -127,15 +117,15 @@ def latest_library(out: pathlib.Path) -> pathlib.Path:
 def transfer_command(args) -> None:
     task_set = transfer_tasks(args)
     library_dir = args.library or latest_library(args.out)
-    steps = inputs.transfer_steps(args.steps or config.TRANSFER_STEPS[args.preset])
+    steps = inputs.transfer_steps(args.steps or config.PRESETS[args.preset].transfer_steps)
 
-    from sfjax import checkpoints
+    from sfjax import stored
     from sfjax.transfer import run_transfer
 
     full_float32_matmuls()
 
     overrides = inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE)
-    library = checkpoints.run_library(library_dir)
+    library = stored.run_library(library_dir, reacher.ENV)
     if args.w_fit == "lstsq" and args.w_lr is not None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
     try:
@@ -143,11 +133,10 @@ def transfer_command(args) -> None:
             dataclasses.replace(cfg, **overrides)  # Config checks the values
     except ValueError as err:
         raise UsageError(str(err))
-    fit = ("-lstsq" if args.w_fit == "lstsq" else "") + (f"-wlr{args.w_lr:g}" if args.w_lr is not None else "")
-    fit += "".join(f"-{name}{value}" for name, value in sorted(overrides.items()))
     settings = {"library": str(library_dir.absolute()), "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
                 "w_fit": args.w_fit, "w_lr": args.w_lr, "overrides": overrides}
-    run_dir = _run_dir(args, f"transfer-{task_set.name}-d{library.d}{fit}", settings)
+    run_dir = _run_dir(args, rundir.run_name(library.d, task_set.name, args.finetune, args.w_fit, args.w_lr, overrides),
+                       settings)
     start = time.perf_counter()
     by_agent = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
                             command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,
@@ -165,7 +154,7 @@ def protocol_command(args) -> None:
     out = _run_dir(args, "", {"preset": args.preset}, owned=OUTPUTS)
     full_float32_matmuls()
     start = time.perf_counter()
-    run_protocol(args.preset, out, progress=args.progress, command=args.argv, until=args.until,
+    run_protocol(args.preset, out, reacher.ENV, progress=args.progress, command=args.argv, until=args.until,
                  any_code=args.resume_any_code)
     done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
     print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
@@ -175,15 +164,15 @@ def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, libra
     """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
     0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
     none, and its GIF comes from fresh greedy episodes of the stored agents instead."""
-    from sfjax import checkpoints, show
+    from sfjax import show, stored
     from sfjax.library import LIBRARY
     from sfjax.transfer import load_transferred
 
-    if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif"):
+    if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif", reacher.ENV):
         return
-    library = checkpoints.run_library(library_dir)
-    transfer = None if run_dir == library_dir else load_transferred(run_dir)[0]
-    stored = transfer or library
-    n = tasks.num_tasks(stored.tasks)
-    agents = stored.agents[: max(1, show.MAX_PANELS // n)]
+    library = stored.run_library(library_dir, reacher.ENV)
+    transfer = None if run_dir == library_dir else load_transferred(run_dir, reacher.ENV)[0]
+    drawn = transfer or library
+    n = tasks.num_tasks(drawn.tasks)
+    agents = drawn.agents[: max(1, show.MAX_PANELS // n)]
     show.show(library, run_dir / "show.gif", agents, 0, transfer, list(range(min(n, show.MAX_PANELS))), task_set.names)

@@ -101,14 +101,24 @@ class Config:
             raise ValueError(f"steps ({self.steps}) must be a multiple of eval_every ({self.eval_every})")
 
 
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """A scale of the protocol, the one table the command line, the API and the protocol read."""
+
+    seeds: int
+    library: dict  # Config fields of a library (the rest: Config's defaults)
+    transfer_steps: int
+
+
 PRESETS = {
-    # finishes within minutes on a 2-core CPU: a smoke run of the whole pipeline
-    "quick": dict(steps=20_000, eval_every=2_000, buffer_size=20_000),
+    # minutes on a 2-core CPU: the whole pipeline, the claims' direction
+    "quick": Preset(3, dict(steps=20_000, eval_every=2_000, buffer_size=20_000), 5_000),
     # the paper's protocol (Section 5.2, Appendix A)
-    "paper": dict(),
+    "paper": Preset(10, {}, 10_000),
+    # every phase end to end in a few minutes of a 2-core CPU, for tests: its numbers mean nothing
+    "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000,
+                           hidden=16, aux_hidden=8, batch_size=8, eval_episodes=1), 2_000),
 }
-PRESET_SEEDS = {"quick": 3, "paper": 10}
-TRANSFER_STEPS = {"quick": 5_000, "paper": 10_000}
 
 
 def agent_configs(cfg: Config, names: list[str]) -> dict[str, Config]:

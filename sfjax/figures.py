@@ -29,12 +29,11 @@ import numpy as np  # noqa: E402
 from sfjax import metrics, plots, rollout  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
-from sfjax.checkpoints import Library  # noqa: E402
-from sfjax.envs import reacher  # noqa: E402
+from sfjax.stored import Library# noqa: E402
 
 STATE_NAMES = ["theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10"]
 SWEEP_RANGES = [(-np.pi, np.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0)]
-S0 = np.zeros(reacher.OBS_DIM, np.float32)
+S0 = np.zeros(len(SWEEP_RANGES), np.float32)
 DISTANCE_EPISODES = 100  # 100 episodes x T = 10K states, as in the paper
 SPEED_TASK = (1.0, 1.0)
 AGENTS = {"representation": "with auxiliary tasks", "no-aux": "without auxiliary tasks"}
@@ -167,7 +166,9 @@ def plot_figure5(data: dict[str, dict], path: pathlib.Path) -> None:
     plots.save(fig, path, dpi=110)
 
 
-def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
+def plot_figure6(data: dict[str, dict], path: pathlib.Path, actions: tuple) -> None:
+    """``actions``: each action's controls (``Env.actions``), for the labels."""
+    label = lambda a: [int(c) for c in actions[a]] if actions else ""
     agents = list(data)
     fig, axes = plt.subplots(2, len(agents), figsize=(5.5 * len(agents), 9), squeeze=False)
     vmax = max(np.max(d["action_distance"]) for d in data.values())
@@ -176,8 +177,7 @@ def plot_figure6(data: dict[str, dict], path: pathlib.Path) -> None:
         i, j = d["most_distant_pair"]
         im = axes[0, c].imshow(d["action_distance"], vmin=0, vmax=vmax, cmap="viridis")
         axes[0, c].set_title(f"{agent}: mean |phi(s,a) - phi(s,a')| over {d['distance_states']} states\n"
-                             f"largest: a{i} {reacher.ACTIONS[i].astype(int).tolist()} vs "
-                             f"a{j} {reacher.ACTIONS[j].astype(int).tolist()} "
+                             f"largest: a{i} {label(i)} vs a{j} {label(j)} "
                              f"({d['action_distance'][i, j]:.3f})", fontsize=9)
         axes[0, c].set_xlabel("action a'")
         axes[0, c].set_ylabel("action a")
@@ -215,9 +215,13 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON (with
     every distance reading over all seeds under "over_seeds"). Every seed's random states come
-    from one program, shared by the agents; seed s's are those it draws rolled out alone."""
+    from one program, shared by the agents; seed s's are those it draws rolled out alone. The
+    sweeps of Figure 5 are the Reacher's four state variables."""
+    env = library.env
+    if env.obs_dim != len(SWEEP_RANGES):
+        raise ValueError(f"Figure 5 sweeps {len(SWEEP_RANGES)} state variables; the library's env has {env.obs_dim}")
     data_keys, traj_keys = seed_keys(library.seeds)
-    batches = jax.device_get(rollout.random_transitions(reacher.ENV, data_keys, distance_episodes))
+    batches = jax.device_get(rollout.random_transitions(env, data_keys, distance_episodes))
     pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf
     agents = {}  # one Agent per config: agents of one config share the compiled functions
     data, over_seeds = {}, {}
@@ -225,7 +229,7 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
         if name in library.params:
             cfg = library.configs[name]
             if cfg not in agents:
-                agents[cfg] = make_agent(cfg, reacher.ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
+                agents[cfg] = make_agent(cfg, env, library.tasks, tasks_lib.num_tasks(library.tasks))
             agent = agents[cfg]
             params = library.params[name]
             distances = jax.device_get(action_distances(agent, params, batches.obs))
@@ -233,7 +237,7 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
             over_seeds[name] = summarise_over_seeds(distances)
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_figure5(data, out_dir / "figure5.png")
-    plot_figure6(data, out_dir / "figure6.png")
+    plot_figure6(data, out_dir / "figure6.png", env.actions)
     metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
                                                   **data, "over_seeds": over_seeds})
     return data

@@ -20,6 +20,7 @@ import numpy as np
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
+from sfjax.envs.base import Env
 
 RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
 # Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
@@ -58,6 +59,21 @@ def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple
     return steps, eval_every
 
 
+def library_config(preset: str, d: int, steps: int | None, fields: dict, episode_length: int) -> config.Config:
+    """A library's Config: the preset's fields (``config.PRESETS``), then ``fields``, then d and
+    ``steps`` (the preset's unless given) with the evaluation period that divides them."""
+    if preset not in config.PRESETS:
+        raise InputError(f"unknown preset {preset!r}; choose from {', '.join(config.PRESETS)}")
+    fields = {**config.PRESETS[preset].library, **fields}
+    default_steps = fields.pop("steps", config.Config.steps)
+    steps, eval_every = steps_and_cadence(steps or default_steps, fields.pop("eval_every", config.Config.eval_every),
+                                          episode_length)
+    try:
+        return config.Config(**{**fields, "d": count("d", d), "steps": steps, "eval_every": eval_every})
+    except ValueError as err:
+        raise InputError(str(err))
+
+
 TRANSFER_RANDOM_STEPS = 1_000  # a transfer's buffer fills with this many random steps first
 
 
@@ -68,6 +84,16 @@ def transfer_steps(steps: int) -> int:
         raise InputError(f"transfer steps must be a multiple of {TRANSFER_RANDOM_STEPS} above {TRANSFER_RANDOM_STEPS} "
                          f"({TRANSFER_RANDOM_STEPS} random steps come first), got {steps}")
     return steps
+
+
+def settable(name: str, not_settable: dict = NOT_SETTABLE, where: str = "--set ") -> str:
+    """``name`` if it is a Config field that may be set (``where`` prefixes the error)."""
+    fields = {f.name for f in dataclasses.fields(config.Config)}
+    if name in not_settable:
+        raise InputError(f"{where}{name}: set it with {not_settable[name]}")
+    if name not in fields:
+        raise InputError(f"{where}{name}: no such config field; fields: {', '.join(sorted(fields - set(not_settable)))}")
+    return name
 
 
 def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dict:
@@ -81,11 +107,7 @@ def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dic
         name = name.strip()
         if not sep:
             raise InputError(f"--set needs NAME=VALUE, got {pair!r}")
-        if name in not_settable:
-            raise InputError(f"--set {name}: set it with {not_settable[name]}")
-        if name not in fields:
-            raise InputError(f"--set {name}: no such config field; fields: {', '.join(sorted(set(fields) - set(not_settable)))}")
-        kind = fields[name].removesuffix(" | None")
+        kind = fields[settable(name, not_settable)].removesuffix(" | None")
         try:
             value = parse[kind](text.strip())
         except ValueError:
@@ -135,7 +157,21 @@ def _pair(value, field: str, what: str) -> list[float]:
     return [_number(v, f"{field}[{i}]") for i, v in enumerate(value)]
 
 
-def _spec(spec, field: str, depth: int) -> tasks_lib.Task:
+def check_reach(tasks: tasks_lib.Task, env: Env, field: str = "tasks") -> tasks_lib.Task:
+    """``tasks`` (one task or a family) if each goal term of non-zero weight lies where the env's
+    fingertip reaches (``Env.reach``, distances from the base), else InputError naming the first."""
+    lo, hi = env.reach
+    goals = np.asarray(tasks.goal, np.float64).reshape(-1, 2)
+    radius = np.linalg.norm(goals, axis=-1)
+    bad = np.flatnonzero((np.asarray(tasks.goal_weight).reshape(-1) != 0) & ~((lo <= radius) & (radius <= hi)))
+    if bad.size:
+        (x, y), r = goals[bad[0]], radius[bad[0]]
+        raise InputError(f"{field}: goal ({x:g}, {y:g}) is out of reach: its distance {r:.3f} m from the shoulder "
+                         f"lies outside [{lo:.3f}, {hi:.3f}] m")
+    return tasks
+
+
+def _spec(spec, field: str, depth: int, env: Env) -> tasks_lib.Task:
     if depth > MAX_DEPTH:
         raise InputError(f"{field} nests sums more than {MAX_DEPTH} deep")
     if not isinstance(spec, dict) or len(spec) != 1:
@@ -144,24 +180,24 @@ def _spec(spec, field: str, depth: int) -> tasks_lib.Task:
     where = field if field == f"--{kind}" else f"{field}.{kind}"  # a flag (--goal, --speed) names itself
     try:
         if kind == "goal":
-            return tasks_lib.goal_task(*_pair(value, where, "a goal x, y in metres"))
+            return check_reach(tasks_lib.goal_task(*_pair(value, where, "a goal x, y in metres")), env, where)
         if kind == "speed":
             return tasks_lib.speed_task(*_pair(value, where, "a speed vector m1, m2"))
     except InputError:
         raise
-    except ValueError as err:  # out of reach
+    except ValueError as err:
         raise InputError(f"{where}: {err}")
     if kind == "sum":
         if not isinstance(value, list) or not value or not all(isinstance(t, list) and len(t) == 2 for t in value):
             raise InputError(f"{where} must be a non-empty list of [weight, task] pairs, got {_show(value)}")
-        return tasks_lib.weighted_sum([(_number(w, f"{where}[{i}][0]"), _spec(t, f"{where}[{i}][1]", depth + 1))
+        return tasks_lib.weighted_sum([(_number(w, f"{where}[{i}][0]"), _spec(t, f"{where}[{i}][1]", depth + 1, env))
                                        for i, (w, t) in enumerate(value)])
     raise InputError(f"{field} has unknown task kind {kind!r}; use goal, speed or sum")
 
 
-def task_from_spec(spec, field: str = "task") -> tasks_lib.Task:
-    """A Task from its JSON form, its effective coefficients bounded."""
-    task = _spec(spec, field, 0)
+def task_from_spec(spec, env: Env, field: str = "task") -> tasks_lib.Task:
+    """A Task of ``env`` from its JSON form, its goals in reach, its effective coefficients bounded."""
+    task = _spec(spec, field, 0, env)
     coefficients = np.concatenate([np.asarray(task.goal_weight, np.float64), np.asarray(task.speed, np.float64)])
     if not np.all(np.abs(coefficients) <= MAX_COEFFICIENT):  # also catches what overflowed float32
         raise InputError(f"{field}: its effective coefficients, sums multiplied out, must lie within "
@@ -185,7 +221,7 @@ def json_error(err: json.JSONDecodeError) -> str:
     return f"line {err.lineno}, column {err.colno}: {what}" + (f": {shown}" if shown else "")
 
 
-def tasks_from_text(text: str, source: str) -> list[tuple[tasks_lib.Task, str]]:
+def tasks_from_text(text: str, source: str, env: Env) -> list[tuple[tasks_lib.Task, str]]:
     """(task, name) for each task of a JSON list of tasks; ``source`` names it in errors and names."""
     try:
         specs = json.loads(text, parse_constant=_reject)
@@ -200,15 +236,15 @@ def tasks_from_text(text: str, source: str) -> list[tuple[tasks_lib.Task, str]]:
     out = []
     for i, spec in enumerate(specs):
         try:
-            out.append((task_from_spec(spec), f"{pathlib.Path(source).stem}[{i}]"))
+            out.append((task_from_spec(spec, env), f"{pathlib.Path(source).stem}[{i}]"))
         except InputError as err:
             raise InputError(f"task {i} of {source}: {err}")
     return out
 
 
-def tasks_from_file(path: pathlib.Path) -> list[tuple[tasks_lib.Task, str]]:
+def tasks_from_file(path: pathlib.Path, env: Env) -> list[tuple[tasks_lib.Task, str]]:
     try:
         text = pathlib.Path(path).read_text()
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"cannot read task file {path}: {err}")
-    return tasks_from_text(text, str(path))
+    return tasks_from_text(text, str(path), env)

@@ -6,20 +6,21 @@ import dataclasses
 import functools
 import pathlib
 
-from sfjax import checkpoints, config, metrics, plots, runner
+from sfjax import config, metrics, plots, runner, stored
+from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
-from sfjax.envs import reacher
+from sfjax.envs.base import Env
 from sfjax.train import identity_mask, make_train
 
 LIBRARY = tasks_lib.named_family("library")
 
 
-def library_groups(cfg: config.Config, agents: list[str], suffix: str = "") -> tuple[dict, list[runner.Group]]:
-    """({agent: config}, the groups that train them); ``suffix`` is added to the groups' agent names."""
+def library_groups(cfg: config.Config, agents: list[str], env: Env, suffix: str = "") -> tuple[dict, list[groups_lib.Group]]:
+    """({agent: config}, the groups that train them in ``env``); ``suffix`` is added to the groups' agent names."""
     configs = config.agent_configs(cfg, agents)
-    make_phase = functools.partial(make_train, env=reacher.ENV, library=LIBRARY.tasks, family=LIBRARY.tasks,
+    make_phase = functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
                                    skill_mask=identity_mask(len(LIBRARY.names)))
-    return configs, runner.groups_by_config(configs, make_phase, suffix=suffix)
+    return configs, groups_lib.groups_by_config(configs, make_phase, suffix=suffix)
 
 
 def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:
@@ -31,7 +32,7 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
                   command: list[str] | None = None, first_seed: int = 0) -> None:
     """The library folder: orbax checkpoint, metrics.json, eval.csv and library.png."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    checkpoints.save_library(run_dir / "library", checkpoints.Library(params, configs, seeds, LIBRARY.name, LIBRARY.tasks,
+    stored.save_library(run_dir / "library", stored.Library(params, configs, seeds, LIBRARY.name, LIBRARY.tasks,
                                                                    first_seed=first_seed))
     metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, configs), **by_agent})
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
@@ -39,13 +40,13 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
     plots.plot_curves(by_agent, f"Skill library (d = {d})", run_dir / "library.png")
 
 
-def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path,
+def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path, env: Env,
                 progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0,
                 any_code: bool = False) -> dict:
     """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
     from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
     arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code."""
-    configs, groups = library_groups(cfg, agents)
+    configs, groups = library_groups(cfg, agents, env)
     params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress,
                                            state_dir=run_dir / "state", first_seed=first_seed, any_code=any_code)
     write_library(run_dir, configs, seeds, params, by_agent, command, first_seed)

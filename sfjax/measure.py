@@ -20,11 +20,10 @@ from sfjax import rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.buffer import Transition
-from sfjax.checkpoints import Library
-from sfjax.envs import reacher
-from sfjax.train import identity_mask, over_agents, stack_variants
+from sfjax.stored import Library
+from sfjax.program import over_agents, stack_variants
+from sfjax.train import identity_mask
 
-ENV = reacher.ENV
 HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
 ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 SKILL_EPISODES = 4  # greedy episodes of each library skill, as many as an evaluation runs
@@ -73,7 +72,7 @@ def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.
     per_skill = jax.vmap(lambda k: jax.random.split(k, (n, SKILL_EPISODES)))(keys)
     own = jnp.broadcast_to(jnp.arange(n)[:, None], (n, SKILL_EPISODES))
     act = lambda p, obs, k: jax.vmap(jax.vmap(lambda j, obs, k: b.agent.policy(p, b.mask, j, 0.0)(obs, k)))(own, obs, k)
-    rewards = lambda family, next_obs: jax.vmap(jax.vmap(jax.vmap(lambda o: tasks_lib.rewards(family, o, ENV))))(next_obs)
+    rewards = lambda family, next_obs: jax.vmap(jax.vmap(jax.vmap(lambda o: tasks_lib.rewards(family, o, b.agent.env))))(next_obs)
     lead = jax.tree.leaves(params)[0].shape[:2]
     return (jnp.broadcast_to(per_skill, (*lead, *per_skill.shape[1:])), lambda obs, k: over_agents(act)(params, obs, k),
             lambda obs, action, next_obs: jax.vmap(rewards)(families, next_obs))
@@ -82,15 +81,17 @@ def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.
 def program(errors: Sequence[Batch], skills: Sequence[Batch]):
     """The jitted program (errors' params and families, skills' params and families, keys)
     -> ([(NMSE held out, NMSE on policy), both (variants, seeds, num_tasks)] per errors batch,
-    [returns (variants, seeds, num_skills, num_tasks)] per skills batch); keys: ``seed_keys``."""
+    [returns (variants, seeds, num_skills, num_tasks)] per skills batch); keys: ``seed_keys``.
+    Every batch's agent acts in one env."""
+    env = (list(errors) + list(skills))[0].agent.env
 
     def run(e_params, e_families, s_params, s_families, keys):
         batches = [_own_episodes(b, p, keys["on_policy"]) for b, p in zip(errors, e_params)]
         batches += [_skill_episodes(b, p, f, keys["skills"]) for b, p, f in zip(skills, s_params, s_families)]
         if errors:  # the held-out transitions: random-policy episodes, as rollout.random_transitions's
-            batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(ENV)),
+            batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(env)),
                             rollout.step_transition))
-        out = rollout.lockstep(ENV, *zip(*[(k, policy) for k, policy, _ in batches]), ENV.episode_length,
+        out = rollout.lockstep(env, *zip(*[(k, policy) for k, policy, _ in batches]), env.episode_length,
                                [record for *_, record in batches])
         held_out = rollout.as_transitions(*out[-1]) if errors else None
 
@@ -114,7 +115,7 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
 
 
 def error_batches(groups, params: dict) -> list[Batch]:
-    """The GPI and fine-tuned groups of a transfer program (``runner.Group``; the learner from
+    """The GPI and fine-tuned groups of a transfer program (``sfjax.groups.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with their trained
     ``params`` by agent name."""
     return [Batch(g.names, g.phase.agent, g.phase.skill_mask, stack_variants([params[n] for n in g.names]), g.families)
@@ -131,7 +132,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
     batches = []
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]
-        agent = make_agent(cfg, ENV, library.tasks, tasks_lib.num_tasks(library.tasks))
+        agent = make_agent(cfg, library.env, library.tasks, tasks_lib.num_tasks(library.tasks))
         batches.append(Batch([name for name, *_ in entries], agent, identity_mask(agent.num_skills),
                              stack_variants([library.params[a] for _, _, a, _ in entries]), stack_variants([f for *_, f in entries])))
     return batches

@@ -11,7 +11,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sfjax import config, rundir  # noqa: E402
-from sfjax.envs import reacher  # noqa: E402
 from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
 
 FINETUNED = " fine-tuned"  # as sfjax.transfer names fine-tuned agents
@@ -34,14 +33,21 @@ def _band(ax, x, per_seed, label, **style):
     ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
 
 
+def episode_length(m: dict) -> int:
+    """Steps per episode of a run's metrics: its steps (the last evaluation's) over its episodes."""
+    return int(np.asarray(m["eval_steps"])[-1]) // np.shape(m["episode_return"])[-1]
+
+
 def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> None:
     """Left: returns of training episodes; right: greedy evaluation. Both averaged over tasks."""
     fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(13, 4), sharey=True, layout="constrained")
-    random_ref = []
+    random_ref, lengths = [], set()
     for agent, m in by_agent.items():
         style = {"color": agent_color(agent), "linestyle": ":" if agent.endswith(FINETUNED) else "-"}
+        length = episode_length(m)
+        lengths.add(length)
         episodes = smooth_episodes(np.asarray(m["episode_return"]), EPISODES_PER_POINT)
-        steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * reacher.EPISODE_LENGTH
+        steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * length
         _band(ax_train, steps, episodes, agent, **style)
         _band(ax_eval, np.asarray(m["eval_steps"]), np.asarray(m["eval_return"]).mean(-1), agent,
               marker="o", ms=3, **style)
@@ -50,7 +56,7 @@ def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> No
         ax.axhline(np.mean(random_ref), color="grey", linestyle="--", label="random agent")
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
-    ax_train.set_ylabel(f"return per episode (T = {reacher.EPISODE_LENGTH})")
+    ax_train.set_ylabel(f"return per episode (T = {', '.join(map(str, sorted(lengths)))})")
     ax_train.set_title("training episodes (epsilon-greedy)")
     ax_eval.set_title("greedy evaluation")
     fig.legend(*ax_eval.get_legend_handles_labels(), loc="outside right center", fontsize=8)  # off the curves

@@ -13,34 +13,22 @@ The run folders are those the single commands write, so each phase's output read
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import pathlib
 import time
 
 from tqdm.auto import tqdm
 
-from sfjax import checkpoints, config, metrics, report, rundir, runner
+from sfjax import checkpoints, config, metrics, report, rundir, runner, stored
+from sfjax import groups as groups_lib
 from sfjax import progress as progress_lib
 from sfjax import tasks as tasks_lib
+from sfjax.config import Preset
+from sfjax.envs.base import Env
 from sfjax.library import library_groups, write_library
 from sfjax.transfer import Spec, train_transfers, write_transfer
 
 
-@dataclasses.dataclass(frozen=True)
-class Preset:
-    seeds: int
-    library: dict  # Config fields of the libraries
-    transfer_steps: int
-
-
-PRESETS = {
-    "paper": Preset(config.PRESET_SEEDS["paper"], config.PRESETS["paper"], config.TRANSFER_STEPS["paper"]),
-    "quick": Preset(config.PRESET_SEEDS["quick"], config.PRESETS["quick"], config.TRANSFER_STEPS["quick"]),
-    # every phase end to end in a few minutes of a 2-core CPU, for tests: numbers mean nothing
-    "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000,
-                           hidden=16, aux_hidden=8, batch_size=8, eval_episodes=1), 2_000),
-}
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
 FAMILIES = ("goal", "speed")
 LOG = "protocol.json"  # the finished phases, with their timings
@@ -52,29 +40,29 @@ def _separator(d: int) -> str:
     return f" (d{d})"
 
 
-def libraries_program(library: dict) -> tuple[dict[int, dict], list[runner.Group]]:
-    """The libraries phase's groups, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
+def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[groups_lib.Group]]:
+    """The libraries phase's groups in ``env``, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
     groups, configs = [], {}
     for d, agents in LIBRARIES.items():
-        configs[d], mine = library_groups(config.Config(d=d, **library), agents, suffix=_separator(d))
+        configs[d], mine = library_groups(config.Config(d=d, **library), agents, env, suffix=_separator(d))
         groups += mine
     return configs, groups
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
-    configs, groups = libraries_program(preset.library)
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
+    configs, groups = libraries_program(preset.library, env)
     params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
                                            state_dir=out / "state" / "libraries", any_code=any_code)
     commands = []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
         pick = lambda tree: {a: tree[a + _separator(d)] for a in agents}
-        write_library(out / f"library-d{d}", configs[d], preset.seeds, pick(params), pick(by_agent), args)
+        write_library(out / rundir.run_name(d), configs[d], preset.seeds, pick(params), pick(by_agent), args)
         commands.append(_command(args))
     return commands
 
 
-def transfer_specs(preset: Preset, libraries: dict[int, checkpoints.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
+def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
     """The transfers phase: goal and speed transfer with fine-tuning from each library, its
     agents named "<family>-d<d>: <agent>" (the two families of a library share their groups)."""
     return [(Spec(f"{family}-d{d}: ", library, tasks_lib.named_family(family).tasks,
@@ -82,31 +70,30 @@ def transfer_specs(preset: Preset, libraries: dict[int, checkpoints.Library]) ->
             for d, library in libraries.items() for family in FAMILIES]
 
 
-def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
-    libraries = {d: checkpoints.load_library(out / f"library-d{d}" / "library") for d in LIBRARIES}
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
+    libraries = {d: stored.load_library(out / rundir.run_name(d) / "library", env) for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
     results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers",
                               any_code=any_code)
     commands = []
     for (spec, task_set), result in zip(specs, results):
         args = transfer_args(preset, out, task_set.name, spec.library.d)
-        write_transfer(out / f"transfer-{task_set.name}-d{spec.library.d}-finetune", result, spec.library, task_set, args)
+        write_transfer(out / rundir.run_name(spec.library.d, task_set.name, finetune=True), result, spec.library, task_set, args)
         commands.append(_command(args))
     return commands
 
 
 def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
     """The single command a transfer of the phase equals, its library named as ``out`` names it."""
-    return ["transfer", "--family", family, "--library", str(out / f"library-d{d}"), "--finetune",
-            "--steps", str(preset.transfer_steps)]
+    return ["transfer", "--family", family, "--library", str(out / rundir.run_name(d)), "--finetune", *_preset_args(preset)]
 
 
-def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, any_code: bool = False) -> list[str]:
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
     from sfjax.figures import make_figures
 
-    library = checkpoints.load_library(out / "library-d8" / "library")
-    make_figures(library, out / "library-d8" / "figures")
-    return [_command(["figures", "--library", str(out / "library-d8")])]
+    library = stored.load_library(out / rundir.run_name(8) / "library", env)
+    make_figures(library, out / rundir.run_name(8) / "figures")
+    return [_command(["figures", "--library", str(out / rundir.run_name(8))])]
 
 
 # the figures read the d = 8 library alone: before the transfers, so a kill in the longest phase
@@ -120,15 +107,14 @@ def phase_steps(preset: Preset) -> dict[str, int]:
 
 
 def _preset_args(preset: Preset) -> list[str]:
-    name = next(n for n, p in PRESETS.items() if p == preset)
-    return ["--preset", name] if name != "tiny" else ["--seeds", str(preset.seeds), "--steps", str(preset.library["steps"])]
+    return ["--preset", next(n for n, p in config.PRESETS.items() if p == preset)]
 
 
 def _command(args: list[str]) -> str:
     return metrics.command_line(args)
 
 
-PHASE_FOLDERS = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}  # one run folder a phase
+PHASE_FOLDERS = {"libraries": rundir.run_name(32), "transfers": rundir.run_name(32, "goal", finetune=True)}  # one a phase
 
 
 def _compile_s(out: pathlib.Path, name: str) -> float:
@@ -149,15 +135,15 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
     return {k: prov[k] for k in ("device", "commit")}
 
 
-def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = True, command: list[str] | None = None,
+def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool | str = True, command: list[str] | None = None,
                  until: str | None = None, any_code: bool = False) -> str:
-    """Run every phase not yet finished under ``out`` (up to the phase ``until``, if given: the
+    """Run every phase not yet finished under ``out`` in ``env`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text."""
     if until is not None and until not in PHASES:
         raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
     names = list(PHASES)
     names = names[:names.index(until) + 1] if until else names
-    preset = PRESETS[preset_name]
+    preset = config.PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / LOG
     log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
@@ -174,7 +160,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, progress: bool | str = Tru
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
-        commands = run(preset, out, bar, any_code=any_code)  # off: a disabled bar, which the phases advance silently
+        commands = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
         log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": _compile_s(out, name),
                                "device": where["device"], "commit": where["commit"]}

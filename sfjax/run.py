@@ -46,7 +46,8 @@ def _main(argv: list[str]) -> int:
     logging.getLogger("absl").setLevel(logging.CRITICAL)  # orbax logs each failed write's traceback; ours is one line
     if not getattr(sys.unraisablehook, "sfjax", False):  # once a process, though main may run many times
         sys.unraisablehook = _unraisable(sys.unraisablehook)
-    from sfjax.checkpoints import CheckpointError, LibraryError
+    from sfjax.checkpoints import CheckpointError
+    from sfjax.stored import LibraryError
     from sfjax.runner import Interrupted, NumericalError
 
     try:

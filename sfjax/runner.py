@@ -1,8 +1,8 @@
 """Run phases from Python: compiled chunks vmapped over (variant, seed), a progress bar between.
 
-A Group is agents of one config, vmapped over (variant, seed); ``make_program`` runs several
-groups in lockstep with one batched env step. ``run_phase`` only loops over a program's chunks,
-and ``train_groups`` (the driver every phase uses) names what it returns by agent.
+``make_program`` runs several groups of agents (``sfjax.groups``) in lockstep with one batched env
+step. ``run_phase`` only loops over a program's chunks, and ``train_groups`` (the driver every
+phase uses) names what it returns by agent.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import dataclasses
 import pathlib
 import sys
 import time
-from typing import Callable, Sequence
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -20,17 +20,14 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import config, metrics as metrics_lib, signals
+from sfjax import metrics as metrics_lib, signals
 from sfjax import progress as progress_lib
-from sfjax import tasks as tasks_lib
-from sfjax.checkpoints import RunCheckpoints, task_to_json
-from sfjax.config import Config, LossWeights
+from sfjax.checkpoints import RunCheckpoints
+from sfjax.groups import Group
 from sfjax.metrics import FINAL_EPISODES
-from sfjax.train import ChunkMetrics, Phase, Trace, TrainState, make_program, over_agents, stack_variants
-
-
-def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
-    return jax.tree.map(lambda *xs: jnp.asarray(xs, jnp.float32), *weights)
+from sfjax.stored import task_to_json
+from sfjax.program import make_program, over_agents
+from sfjax.train import ChunkMetrics, Trace, TrainState
 
 
 def seed_sharding(seeds: int) -> NamedSharding | None:
@@ -71,53 +68,6 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
             raise NumericalError(f"non-finite {what} by step {step} in seed {s} of {names[v]}; the last good "
                                  "checkpoint is kept; start again with --force or a changed config "
                                  "(--resume would meet the same values)")
-
-
-@dataclasses.dataclass
-class Group:
-    """Agents that share one Phase (a config, its tasks and skills), on the vmapped variant axis;
-    they differ by their loss weights only."""
-
-    names: list[str]
-    phase: Phase
-    weights: LossWeights  # stacked: leading axis (variants,)
-    params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
-    families: tasks_lib.Task | None = None  # each variant's tasks (leading axis variants), or None: the phase's
-
-    def __post_init__(self):
-        if self.families is None:
-            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.names), *np.shape(x))), self.phase.family)
-
-
-def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
-                     suffix: str = "") -> list[Group]:
-    """One Group per distinct config. configs maps agent -> config (the agent's name gives its
-    loss weights); params, if given, agent -> params with a leading seed axis; ``suffix`` is
-    appended to each name (say " fine-tuned")."""
-    by_cfg: dict[Config, list[str]] = {}
-    for name, cfg in configs.items():
-        by_cfg.setdefault(cfg, []).append(name)
-    stack = lambda names: None if params is None else stack_variants([params[n] for n in names])
-    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(n) for n in names]),
-                  stack(names)) for cfg, names in by_cfg.items()]
-
-
-def merge_groups(groups: Sequence[Group]) -> list[Group]:
-    """Groups that differ by their tasks only (one config, the same skills, skill mask and start
-    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library, or
-    their learners from scratch, whose "library" is their own family: learnt features use only
-    its size, reward features its rewards."""
-    digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
-    by_key: dict = {}
-    for g in groups:
-        agent = g.phase.agent
-        skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
-        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, tasks_lib.shape(g.phase.family))
-        by_key.setdefault(key, []).append(g)
-    cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
-    return [gs[0] if len(gs) == 1 else
-            Group([n for g in gs for n in g.names], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
-                  cat([g.families for g in gs])) for gs in by_key.values()]
 
 
 def _init(g: Group):

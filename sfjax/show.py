@@ -25,8 +25,8 @@ from PIL import Image  # noqa: E402
 from sfjax import rollout, rundir  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
-from sfjax.checkpoints import Library  # noqa: E402
-from sfjax.envs import reacher  # noqa: E402
+from sfjax.stored import Library# noqa: E402
+from sfjax.envs.base import Env  # noqa: E402
 from sfjax.metrics import FINAL_EPISODES  # noqa: E402
 from sfjax.train import identity_mask  # noqa: E402
 
@@ -81,7 +81,7 @@ def _episodes(prefix: str, names: list[str], family: tasks_lib.Task, obs, reward
                     predicted[i], None if skill is None else skill[i]) for i, name in enumerate(names)]
 
 
-def draw_final(by_agent: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path):
+def draw_final(by_agent: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path, env: Env):
     """A run's final greedy policy as a GIF, from the episodes its last evaluation traced (seed 0
     of each agent, ``metrics.FINAL_EPISODES``): as many agents (rows) as fit MAX_PANELS, each on
     its first tasks. Returns draw's summary, or None where the run traced none (say, a resumed run
@@ -94,7 +94,7 @@ def draw_final(by_agent: dict, family: tasks_lib.Task, names: list[str], num_ski
     for agent, trace in list(traced.items())[: max(1, MAX_PANELS // tasks)]:
         obs, reward, predicted, skill = (np.asarray(x)[:tasks] for x in trace)
         episodes += _episodes(f"{agent}: ", names[:tasks], family, obs, reward, predicted, skill)
-    return draw(episodes, reacher.ENV, path, num_skills, columns=tasks)
+    return draw(episodes, env, path, num_skills, columns=tasks)
 
 
 def _arm(env, obs: np.ndarray) -> np.ndarray:
@@ -195,11 +195,11 @@ def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, s
     pick = lambda x: x[np.asarray(tasks)]
     episodes = []
     for i, name in enumerate(agents):
-        agent = make_agent(stored.configs[name], reacher.ENV, library.tasks, n)
+        agent = make_agent(stored.configs[name], library.env, library.tasks, n)
         mask = skill_mask(agent) if transfer is not None else identity_mask(n)
         params = jax.tree.map(lambda x: x[seed], stored.params[name])
         params = {**params, "w": pick(params["w"])}
         key = jax.random.fold_in(jax.random.key(20_000 + stored.first_seed + seed), i)
         episodes += episodes_of(agent, params, pick(mask), jax.tree.map(pick, stored.tasks),
                                 [names[t] for t in tasks], key, prefix=f"{name}: ")
-    return draw(episodes, reacher.ENV, out, tasks_lib.num_tasks(library.tasks), columns=len(tasks))
+    return draw(episodes, library.env, out, tasks_lib.num_tasks(library.tasks), columns=len(tasks))

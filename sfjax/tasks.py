@@ -5,14 +5,14 @@ A Task is a weighted sum of goal-reaching terms plus one speed term:
     r(s, a, s') = sum_k c_k * (1 - ||g_k - tip(s')||_2) + sum_j m_j * dtheta_j(s') / 10
 
 where tip and dtheta / 10 are read from s' by the env value (``Env.fingertip`` and
-``Env.joint_velocity``), so a reward needs the env it is computed in. The goal checks and the
-families below are the Reacher's (its reach and its workspace).
+``Env.joint_velocity``), so a reward needs the env it is computed in, and whether a goal can be
+reached is the env's question (``unreachable``). The families below are the Reacher's workspace.
 
 Goal coordinates (the paper shows its goals only in its Figure 3): the library goals sit on a
 ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace
 (reach 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a
 ring of radius 0.1 m, rotated by 22.5 degrees so that none coincides with a library
-direction. Both rings lie well inside the reachable annulus [REACH_MIN, REACH].
+direction. Both rings lie well inside the Reacher's reachable annulus [0.018, 0.21] m.
 """
 
 from __future__ import annotations
@@ -27,11 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from sfjax.envs import reacher
 from sfjax.envs.base import Env
 
-_L1, _L2 = reacher.LINK_LENGTHS
-REACH_MIN = math.sqrt(_L1**2 + _L2**2 + 2 * _L1 * _L2 * math.cos(reacher.ELBOW_LIMIT))
 LIBRARY_RADIUS, GOAL_RADIUS = 0.15, 0.10
 
 
@@ -57,12 +54,6 @@ def goal_task(x: float, y: float) -> Task:
     g = _finite("goal", [x, y])
     if g.shape != (2,):
         raise ValueError(f"a goal has 2 coordinates, got {g.shape}")
-    radius = float(np.linalg.norm(g))
-    if not REACH_MIN <= radius <= reacher.REACH:
-        raise ValueError(
-            f"goal ({x}, {y}) is out of reach: its distance {radius:.3f} m from the shoulder "
-            f"lies outside [{REACH_MIN:.3f}, {reacher.REACH:.3f}] m"
-        )
     return Task(jnp.ones(1), jnp.asarray(g[None], jnp.float32), jnp.zeros(2))
 
 

@@ -1,5 +1,5 @@
-"""The training loop, pure: ``make_train`` returns one agent's Phase, ``make_program`` the chunk
-of several phases run in lockstep.
+"""The training loop, pure: ``make_train`` returns one agent's Phase (``sfjax.program`` runs
+several in lockstep, one chunk a call).
 
 One chunk is ``cfg.eval_every`` environment steps followed by a greedy evaluation: a scan over
 episodes, each a scan over T steps. The evaluation also keeps seed 0's first greedy episode of
@@ -20,7 +20,7 @@ not per-seed conds, which vmap would turn into both branches.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +29,6 @@ import optax
 from flax import struct
 
 from sfjax import buffer as buffer_lib
-from sfjax import rollout
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.config import Config, LossWeights
@@ -178,86 +177,3 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
     return Phase(agent=agent, env=env, family=family, skill_mask=skill_mask, init=init, begin_episode=begin_episode, act=act,
                  learn=learn, begin_eval=begin_eval, eval_act=eval_act, eval_reward=eval_reward, end_eval=end_eval,
                  traced=np.arange(num_tasks) * cfg.eval_episodes)
-
-
-def over_agents(f: Callable, weighted: bool = False) -> Callable:
-    """f of one agent's state, vmapped over (variant, seed). With ``weighted``, f's last argument
-    (the loss weights) has a variant axis only."""
-    if not weighted:
-        return jax.vmap(jax.vmap(f))
-    return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, args[-1]))(*args[:-1]))
-
-
-def stack_variants(trees: Sequence) -> Any:
-    """Trees of one shape (say, each variant's parameters) stacked on a new leading variant axis."""
-    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
-
-
-def make_program(phases: Sequence[Phase]) -> Callable:
-    """The chunk of every phase at once: (states, weights) -> (states, metrics), tuples with one
-    entry per phase, each with leading axes (variants, seeds). Every step, all agents act, one
-    batched env step moves them all, and all learn: the program pays the env's latency once per
-    step however many groups of agents it holds."""
-    env, cfg = phases[0].env, phases[0].agent.cfg
-    if any(p.env is not env or p.agent.cfg.eval_every != cfg.eval_every for p in phases):
-        raise ValueError("phases of one program need the same env value and eval_every")
-    T = env.episode_length
-
-    def step(states, weights):
-        acted = [over_agents(p.act)(s) for p, s in zip(phases, states)]
-        next_envs = rollout.step_batched(env, [ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
-        out = [over_agents(p.learn, weighted=True)(ts, nxt, action, key, w)
-               for p, (ts, action, key), nxt, w in zip(phases, acted, next_envs, weights)]
-        return tuple(ts for ts, _ in out), tuple(o for _, o in out)
-
-    def episode(states, weights):
-        states = tuple(over_agents(p.begin_episode)(s) for p, s in zip(phases, states))
-        tasks = tuple(s.task for s in states)
-        states, outs = jax.lax.scan(lambda s, _: step(s, weights), states, None, T)
-        return states, tuple((r.sum(0), task, q.mean(0)) for (r, q), task in zip(outs, tasks))
-
-    def evaluate(states):
-        """Every phase's evaluation episodes, one batched env step for all of them per action
-        (``rollout.lockstep``): their returns, and each phase's Trace of seed 0."""
-        begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
-        states = tuple(ts for ts, _ in begun)
-        # f(state, *per-episode args) over (variant, seed, episode), the state shared by its episodes
-        per_episode = lambda f, n: jax.vmap(jax.vmap(jax.vmap(f, in_axes=(None,) + (0,) * n)))
-
-        def policy(p, ts, task, eps):
-            return lambda obs, keys: per_episode(p.eval_act, 4)(ts, obs, keys, task, eps)
-
-        def record(p, ts, task):  # the rewards, and the traced episodes' steps
-            return lambda obs, action, nxt: (per_episode(p.eval_reward, 2)(ts, nxt, task),
-                                             obs[:, 0, p.traced], action[:, 0, p.traced], nxt[:, 0, p.traced])
-
-        episodes = [(p, ts, keys, task, eps) for p, ts, (_, (keys, task, eps)) in zip(phases, states, begun)]
-        out = rollout.lockstep(env, [keys for _, _, keys, _, _ in episodes],
-                               [policy(p, ts, task, eps) for p, ts, _, task, eps in episodes], T,
-                               [record(p, ts, task) for p, ts, _, task, _ in episodes])
-        returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
-        traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.traced], task[:, 0, p.traced])
-                  for (p, ts, _, task, _), (r, obs, actions, nxt) in zip(episodes, out)]
-        return states, returns, traces
-
-    def chunk(states, weights):
-        states, per_episode = jax.lax.scan(lambda s, _: episode(s, weights), states, None, cfg.eval_every // T)
-        states, returns, traces = evaluate(states)
-        metrics = tuple(ChunkMetrics(*(jnp.moveaxis(x, 0, 2) for x in m), e, t)
-                        for m, e, t in zip(per_episode, returns, traces))
-        return states, metrics
-
-    return chunk
-
-
-def _trace(phase: Phase, params: dict, obs, actions, last_obs, rewards, task) -> Trace:
-    """Seed 0's traced episodes from the evaluation scan's records: obs (T, variants, n, obs_dim),
-    actions and rewards (T, variants, n), last_obs (variants, n, obs_dim), task (variants, n);
-    params with leading axes (variants, seeds)."""
-    steps_last = lambda x: jnp.moveaxis(x, 0, 2)  # (T, variants, n, ...) -> (variants, n, T, ...)
-    states = jnp.concatenate([steps_last(obs), last_obs[:, :, None]], axis=2)  # (variants, n, T + 1, obs_dim)
-    annotate = lambda params, *episode: phase.agent.annotate(params, phase.skill_mask, *episode)
-    per_episode = jax.vmap(jax.vmap(annotate, in_axes=(None, 0, 0, 0, 0)))
-    predicted, skill = per_episode(jax.tree.map(lambda x: x[:, 0], params), task, states[:, :, :-1], steps_last(actions),
-                                   states[:, :, 1:])
-    return Trace(states, steps_last(rewards), predicted, skill)

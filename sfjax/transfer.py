@@ -17,16 +17,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax import checkpoints, config, measure, metrics, plots, runner
+from sfjax import config, measure, metrics, plots, runner, stored
+from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
-from sfjax.checkpoints import Library
-from sfjax.envs import reacher
+from sfjax.envs.base import Env
+from sfjax.stored import Library
 from sfjax.train import identity_mask, make_train
 
 SCRATCH = plots.SCRATCH
 FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
-ENV = reacher.ENV
 PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
 
@@ -72,7 +72,7 @@ def common_families(specs: list[Spec]) -> list[tasks_lib.Task]:
     return [tasks_lib.with_goal_terms(spec.family, g) for spec in specs]
 
 
-def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict], list[tasks_lib.Task]]:
+def program_groups(specs: list[Spec]) -> tuple[list[groups_lib.Group], list[dict], list[tasks_lib.Task]]:
     """Every spec's groups in one program (transfers that differ by their tasks only share a
     group: their families are brought to one number of goal terms), each spec's transfer configs
     and its family as the program runs it."""
@@ -81,7 +81,7 @@ def program_groups(specs: list[Spec]) -> tuple[list[runner.Group], list[dict], l
         mine, cfgs = transfer_groups(spec.library, family, **spec.options)
         groups += [dataclasses.replace(g, names=[spec.prefix + n for n in g.names]) for g in mine]
         configs.append(cfgs)
-    return runner.merge_groups(groups), configs, families
+    return groups_lib.merge_groups(groups), configs, families
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
@@ -115,29 +115,30 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     fields set on every agent's transfer config (say batch_size), checked by Config."""
     overrides = overrides or {}
     n_tasks = tasks_lib.num_tasks(family)
+    env = library.env
 
     def phases(lib_tasks, mask_of):
-        return lambda cfg: make_train(cfg, ENV, lib_tasks, family, mask_of(make_agent(cfg, ENV, lib_tasks, n_tasks)))
+        return lambda cfg: make_train(cfg, env, lib_tasks, family, mask_of(make_agent(cfg, env, lib_tasks, n_tasks)))
 
     configs = {a: dataclasses.replace(transfer_config(c, steps, "w", w_fit, w_lr, eval_every), **overrides)
                for a, c in library.configs.items()}
-    d = {a: make_agent(c, ENV, library.tasks, n_tasks).d for a, c in configs.items()}
+    d = {a: make_agent(c, env, library.tasks, n_tasks).d for a, c in configs.items()}
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
-    groups = runner.groups_by_config(configs, phases(library.tasks, skill_mask), start)
+    groups = groups_lib.groups_by_config(configs, phases(library.tasks, skill_mask), start)
 
     if scratch:
         base = library.configs[library.agents[0]]
         scratch_cfg = dataclasses.replace(transfer_config(config.agent_configs(base, ["representation"])["representation"],
                                                           steps, "all", eval_every=eval_every), **overrides)
-        learner = runner.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
+        learner = groups_lib.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
         learner[0].names[:] = [SCRATCH]
         groups += learner
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
-        ft_start = {a: make_agent(ft_configs[a], ENV, library.tasks, n_tasks).new_skills(p) for a, p in start.items()}
+        ft_start = {a: make_agent(ft_configs[a], env, library.tasks, n_tasks).new_skills(p) for a, p in start.items()}
         # run under the agents' own names, which give their loss weights, then renamed
-        groups += runner.groups_by_config(ft_configs, phases(library.tasks, skill_mask), ft_start, suffix=FINETUNED)
+        groups += groups_lib.groups_by_config(ft_configs, phases(library.tasks, skill_mask), ft_start, suffix=FINETUNED)
         configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
     return groups, configs
 
@@ -147,7 +148,7 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
     run_dir.mkdir(parents=True, exist_ok=True)
     # w' and the fine-tuned skills, stored as a Library whose tasks are the transfer's (the skills'
     # own tasks stay in the library), for ``sfjax.show`` and the Python API
-    checkpoints.save_library(run_dir / PARAMS, Library(result.params, result.configs, library.seeds, tasks.name,
+    stored.save_library(run_dir / PARAMS, Library(result.params, result.configs, library.seeds, tasks.name,
                                                        tasks.tasks, first_seed=library.first_seed))
     by_agent = result.metrics
     metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, result.configs),
@@ -170,15 +171,16 @@ def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir
     return result.metrics
 
 
-def load_transferred(run_dir: pathlib.Path) -> tuple[Library, list[str], pathlib.Path]:
-    """A transfer run folder's stored agents (a Library of the transfer's tasks, w' as each agent's
-    "w"), its task names, and the path of the library it transferred from. Raises LibraryError."""
+def load_transferred(run_dir: pathlib.Path, env: Env) -> tuple[Library, list[str], pathlib.Path]:
+    """A transfer run folder's stored agents (a Library of the transfer's tasks in ``env``, w' as
+    each agent's "w"), its task names, and the path of the library it transferred from. Raises
+    LibraryError."""
     run_dir = pathlib.Path(run_dir)
     if (run_dir / "library").is_dir() and not (run_dir / PARAMS).exists():
-        raise checkpoints.LibraryError(f"{run_dir} is a library's run folder, not a transfer's: pass it as --library")
+        raise stored.LibraryError(f"{run_dir} is a library's run folder, not a transfer's: pass it as --library")
     if not (run_dir / PARAMS).is_dir() or not (run_dir / "metrics.json").is_file():
-        raise checkpoints.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
-                                       "transfer's run folder, say runs/transfer-speed-d32")
-    stored = checkpoints.load_library(run_dir / PARAMS)
+        raise stored.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
+                                  "transfer's run folder, say runs/transfer-speed-d32")
+    agents = stored.load_library(run_dir / PARAMS, env)
     meta = json.loads((run_dir / "metrics.json").read_text())
-    return stored, meta["tasks"], pathlib.Path(meta["library"])
+    return agents, meta["tasks"], pathlib.Path(meta["library"])

@@ -7,10 +7,11 @@ import pathlib
 from sfjax import rundir, tasks
 from sfjax.cli import DEFAULT_OUT
 from sfjax.commands import UsageError, latest_library, transfer_tasks
+from sfjax.envs import reacher
 
 
 def show_command(args) -> None:
-    from sfjax import checkpoints
+    from sfjax import stored
     from sfjax.show import show
     from sfjax.transfer import load_transferred
 
@@ -20,12 +21,12 @@ def show_command(args) -> None:
         raise UsageError("tasks other than the library's need --transfer DIR, the run that learnt their w'")
     wanted = transfer_tasks(args).tasks if asked else None  # checked before anything loads
     if args.transfer is not None:
-        transfer, names, library_path = load_transferred(args.transfer)
+        transfer, names, library_path = load_transferred(args.transfer, reacher.ENV)
         library_dir = args.library or library_path.parent
         picked = None if wanted is None else _tasks_of(transfer.tasks, wanted, args.transfer)
     else:
         library_dir = args.library or latest_library(DEFAULT_OUT)
-    library = checkpoints.run_library(library_dir)
+    library = stored.run_library(library_dir, reacher.ENV)
     path = args.out or (args.transfer or library_dir) / f"show-seed{args.seed}.gif"
     _check_output_file(path)
     try:
@@ -66,11 +67,11 @@ FIGURES_LIBRARY = ("`python -m sfjax.run library --agents representation,no-aux 
 
 def figures_command(args) -> None:
     library_dir = args.library or args.out / "library-d8"
-    from sfjax import checkpoints
+    from sfjax import stored
 
     try:
-        library = checkpoints.run_library(library_dir)
-    except checkpoints.LibraryError as err:
+        library = stored.run_library(library_dir, reacher.ENV)
+    except stored.LibraryError as err:
         raise UsageError(f"{err}; the figures need d = 8 libraries: {FIGURES_LIBRARY}")
     missing = [a for a in ("representation", "no-aux") if a not in library.params]
     if library.d != 8 or missing:

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, figures, rollout, run, tasks
+from sfjax import figures, rollout, run, stored, tasks
 from sfjax.agent import make_agent
 from sfjax.config import Config
 from sfjax.envs import reacher
@@ -22,7 +22,7 @@ def untrained_library(tmp_path_factory):
     path = tmp_path_factory.mktemp("lib") / "library-d8"
     stacked = lambda key: jax.tree.map(lambda *x: np.stack(x), *[AGENT.init_params(k) for k in jax.random.split(key, 2)])
     params = {"representation": stacked(jax.random.PRNGKey(0)), "no-aux": stacked(jax.random.PRNGKey(1))}
-    checkpoints.save_library(path / "library", checkpoints.Library(params, {a: CFG for a in params}, 2, "library", LIB))
+    stored.save_library(path / "library", stored.Library(params, {a: CFG for a in params}, 2, "library", LIB))
     return path
 
 
@@ -60,14 +60,14 @@ def test_distance_readings_on_features_with_a_known_answer():
 
 def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_library):
     out = untrained_library / "figures"
-    data = figures.make_figures(checkpoints.load_library(untrained_library / "library"), out, seed=1, distance_episodes=4)
+    data = figures.make_figures(stored.load_library(untrained_library / "library", reacher.ENV), out, seed=1, distance_episodes=4)
     for name in ("figure5.png", "figure6.png", "figures.json"):
         assert (out / name).stat().st_size > 1000
     assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH
     assert len(data["no-aux"]["trajectory_reward_true"]) == reacher.EPISODE_LENGTH
     assert np.asarray(data["representation"]["task_vector"]).shape == (8,)
     # the drawn seed's distances are over the states its own key draws, as if rolled out alone
-    library = checkpoints.load_library(untrained_library / "library")
+    library = stored.load_library(untrained_library / "library", reacher.ENV)
     alone = rollout.random_transitions(reacher.ENV, figures.seed_keys(2)[0][1], 4)
     seed_1 = jax.tree.map(lambda x: x[1:2], library.params["representation"])
     expected = figures.action_distances(AGENT, seed_1, alone.obs[None])

@@ -8,7 +8,8 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, config, runner, tasks
+from sfjax import config, runner, stored, tasks
+from sfjax import groups as groups_lib
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
 
@@ -22,7 +23,7 @@ MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=
 
 @pytest.fixture(scope="module")
 def trained():
-    return runner.train_groups(runner.groups_by_config({"representation": CFG}, MAKE_PHASE), 2, progress=False)
+    return runner.train_groups(groups_lib.groups_by_config({"representation": CFG}, MAKE_PHASE), 2, progress=False)
 
 
 def test_greedy_return_beats_random_agent(trained):
@@ -48,8 +49,8 @@ def test_every_task_is_trained(trained):
 
 def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
     params, _ = trained
-    checkpoints.save_library(tmp_path / "library", checkpoints.Library(params, {"representation": CFG}, 2, "library", LIB))
-    restored = checkpoints.load_library(tmp_path / "library")
+    stored.save_library(tmp_path / "library", stored.Library(params, {"representation": CFG}, 2, "library", LIB))
+    restored = stored.load_library(tmp_path / "library", reacher.ENV)
     assert restored.agents == ["representation"] and restored.seeds == 2 and restored.family == "library"
     assert restored.configs == {"representation": CFG}
     jax.tree.map(np.testing.assert_array_equal, params, restored.params)
@@ -57,22 +58,22 @@ def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
 
 
 def test_committed_format_1_library_loads_with_each_agents_own_config():
-    library = checkpoints.load_library(pathlib.Path(__file__).parents[1] / "results" / "library-d8" / "library")
+    library = stored.load_library(pathlib.Path(__file__).parents[1] / "results" / "library-d8" / "library", reacher.ENV)
     assert library.agents == ["no-aux", "representation"] and library.seeds == 10 and library.d == 8
     assert {a: c.features for a, c in library.configs.items()} == {"no-aux": "learnt", "representation": "learnt"}
 
 
 def test_missing_or_partial_library_is_named(tmp_path):
-    with pytest.raises(checkpoints.LibraryError, match="no skill library"):
-        checkpoints.load_library(tmp_path / "nothing")
+    with pytest.raises(stored.LibraryError, match="no skill library"):
+        stored.load_library(tmp_path / "nothing", reacher.ENV)
     (tmp_path / "broken").mkdir()
-    with pytest.raises(checkpoints.LibraryError, match="partial or corrupt"):
-        checkpoints.load_library(tmp_path / "broken")
+    with pytest.raises(stored.LibraryError, match="partial or corrupt"):
+        stored.load_library(tmp_path / "broken", reacher.ENV)
 
 
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
-    groups = runner.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = groups_lib.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = runner.seed_keys(2, 1)
     _, (batched,) = runner.run_phase(groups, [keys], progress=False)
     _, (alone,) = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
@@ -82,7 +83,7 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
 
 
 def test_no_prng_key_is_reused():
-    groups = runner.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = groups_lib.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))

@@ -10,7 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from sfjax import metrics, protocol, report, rundir
+from sfjax import config, metrics, protocol, report, rundir
+from sfjax.envs import reacher
 
 CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
 
@@ -103,10 +104,10 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
-    protocol.run_protocol(preset, tmp_path, progress=True)
+    protocol.run_protocol(preset, tmp_path, reacher.ENV, progress=True)
     assert [name for name, _ in ran] == ["libraries", "figures", "transfers"]
-    assert all(p is protocol.PRESETS[preset] for _, p in ran)
-    assert protocol.phase_steps(protocol.PRESETS[preset])["libraries"] > 0
+    assert all(p is config.PRESETS[preset] for _, p in ran)
+    assert protocol.phase_steps(config.PRESETS[preset])["libraries"] > 0
     assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
     report_md = (tmp_path / "REPORT.md").read_text()
     assert f"preset {preset}" in report_md
@@ -118,7 +119,7 @@ def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
     stub = lambda p, out, progress, **_: ["python -m sfjax.run stub"]
     monkeypatch.setattr(protocol, "PHASES", {name: stub for name in protocol.PHASES})
     monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
-    protocol.run_protocol("tiny", tmp_path, progress="lines")
+    protocol.run_protocol("tiny", tmp_path, reacher.ENV, progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
     started = [line.split(":")[0] for line in err.splitlines() if line.startswith("protocol [")]
@@ -150,21 +151,21 @@ def test_until_stops_after_a_phase_and_resume_runs_the_rest(tmp_path, stubbed_dr
     assert run.main(["protocol", "--preset", "tiny", "--out", out, "--no-progress", "--resume"]) == 0
     assert events == PHASE_NAMES
     with pytest.raises(ValueError, match="no protocol phase"):
-        protocol.run_protocol("tiny", tmp_path / "q", until="training")
+        protocol.run_protocol("tiny", tmp_path / "q", reacher.ENV, until="training")
     for phase in protocol.PHASES:  # cli.py names the phases itself (it imports the protocol lazily)
         assert run.build_parser().parse_args(["protocol", "--until", phase]).until == phase
 
 
 def test_the_command_line_offers_the_protocols_own_presets_and_phases():
-    """cli.py spells the choices out (importing the protocol would slow every --help): they must
-    stay those the protocol runs."""
+    """cli.py spells the phases out (importing the protocol would slow every --help): they must stay
+    those the protocol runs; the presets come from the one table, config.PRESETS."""
     import argparse
 
     from sfjax import run
 
     commands = next(a for a in run.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     choices = {a.dest: a.choices for a in commands.choices["protocol"]._actions}
-    assert list(choices["preset"]) == list(protocol.PRESETS)
+    assert list(choices["preset"]) == list(config.PRESETS)
     assert list(choices["until"]) == list(protocol.PHASES)
 
 
@@ -194,7 +195,7 @@ def test_transfer_command_equivalents_name_the_library_as_the_protocol_was_told(
     from sfjax import run
 
     out = pathlib.Path("runs") / "p"
-    args = protocol.transfer_args(protocol.PRESETS["paper"], out, "speed", 8)
+    args = protocol.transfer_args(config.PRESETS["paper"], out, "speed", 8)
     parsed = run.build_parser().parse_args(args)
     assert (parsed.family, pathlib.Path(parsed.library), parsed.finetune) == ("speed", out / "library-d8", True)
     assert "--library runs/p/library-d8 " in metrics.command_line(args)

@@ -12,13 +12,16 @@ import numpy as np
 import pytest
 
 from sfjax import checkpoints, metrics, run
+
+from sfjax import stored
 from sfjax.runner import NumericalError, check_finite
 from sfjax.train import ChunkMetrics
+from sfjax.envs import reacher
 
 
 def library_result(out):
     metrics = json.loads((out / "library-d32" / "metrics.json").read_text())["representation"]
-    return metrics, checkpoints.load_library(out / "library-d32" / "library").params
+    return metrics, stored.load_library(out / "library-d32" / "library", reacher.ENV).params
 
 
 def assert_same_run(out, ref, keys=("episode_return", "eval_return", "losses")):
@@ -242,7 +245,7 @@ def small_library(tmp_path_factory):
         jax.random.key(0))
     params = {"representation": jax.tree.map(lambda x: np.asarray(x)[None], params)}
     path = tmp_path_factory.mktemp("lib") / "library"
-    checkpoints.save_library(path, checkpoints.Library(params, cfg, 1, LIBRARY.name, LIBRARY.tasks))
+    stored.save_library(path, stored.Library(params, cfg, 1, LIBRARY.name, LIBRARY.tasks))
     return path, params
 
 
@@ -258,8 +261,8 @@ def test_no_flipped_bit_in_a_library_is_loaded_as_parameters(small_library, tmp_
             shutil.copytree(good, bad)
             flip_bit(bad / rel, at)
             try:
-                loaded = checkpoints.load_library(bad)
-            except checkpoints.LibraryError as err:
+                loaded = stored.load_library(bad, reacher.ENV)
+            except stored.LibraryError as err:
                 assert "\n" not in str(err) and len(str(err)) < 600
                 refused.append(str(err))
             else:
@@ -277,8 +280,8 @@ def test_a_library_whose_meta_disagrees_with_its_parameters_is_refused(small_lib
     shutil.copytree(good, bad)
     meta = bad / "meta" / "metadata"
     meta.write_text(meta.read_text().replace('"d": 32', '"d": 8'))
-    with pytest.raises(checkpoints.LibraryError, match="damaged: its meta"):
-        checkpoints.load_library(bad)
+    with pytest.raises(stored.LibraryError, match="damaged: its meta"):
+        stored.load_library(bad, reacher.ENV)
     assert run.main(["transfer", "--family", "goal", "--library", str(bad.parent), "--out", str(tmp_path)]) == 2
     assert "damaged" in capsys.readouterr().err
 

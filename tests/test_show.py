@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sfjax import checkpoints, run, show, tasks, transfer
+from sfjax import run, show, stored, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
 
@@ -17,7 +17,7 @@ LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "library-d8"  #
 
 @pytest.fixture(scope="module")
 def library():
-    return checkpoints.load_library(LIBRARY_DIR / "library")
+    return stored.load_library(LIBRARY_DIR / "library", reacher.ENV)
 
 
 def test_gif_has_a_frame_per_step_and_a_panel_per_task(library, tmp_path):

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import tasks
+from sfjax import inputs, tasks
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -46,7 +46,7 @@ def test_family_sizes_and_reach():
     for name in ("library", "goal"):
         goals = np.asarray(tasks.family(name).goal[:, 0])
         radii = np.linalg.norm(goals, axis=-1)
-        assert np.all(radii <= reacher.REACH) and np.all(radii >= tasks.REACH_MIN)
+        assert np.all(radii <= reacher.REACH) and np.all(radii >= reacher.REACH_MIN)
     lib_r = np.linalg.norm(np.asarray(tasks.family("library").goal[:, 0]), axis=-1)
     goal_r = np.linalg.norm(np.asarray(tasks.family("goal").goal[:, 0]), axis=-1)
     assert goal_r.max() < lib_r.min()  # transfer goals are closer to the centre
@@ -86,8 +86,8 @@ def test_stack_pads_goal_terms():
     "make, message",
     [
         (lambda: tasks.family("speeds"), "unknown task family"),
-        (lambda: tasks.goal_task(0.3, 0.0), "out of reach"),
-        (lambda: tasks.goal_task(0.0, 0.0), "out of reach"),
+        (lambda: inputs.check_reach(tasks.goal_task(0.3, 0.0), ENV), "out of reach"),
+        (lambda: inputs.check_reach(tasks.goal_task(0.0, 0.0), ENV), "out of reach"),
         (lambda: tasks.goal_task(float("nan"), 0.1), "finite"),
         (lambda: tasks.speed_task(1.0, float("inf")), "finite"),
         (lambda: tasks.weighted_sum([]), "at least one"),
@@ -102,10 +102,10 @@ def test_bad_input_names_the_problem(make, message):
 def test_task_json_round_trip_keeps_every_shape(name):
     """A family stored in a checkpoint's JSON comes back with its shapes, also the speed family,
     whose goal terms are empty ((8, 0, 2) would come back (8, 0) from the bare list)."""
-    from sfjax import checkpoints
+    from sfjax import stored
 
     fam = tasks.family(name)
-    back = checkpoints.task_from_json(json.loads(json.dumps(checkpoints.task_to_json(fam))))
+    back = stored.task_from_json(json.loads(json.dumps(stored.task_to_json(fam))))
     for a, b in zip(jax.tree.leaves(fam), jax.tree.leaves(back)):
         assert np.shape(a) == np.shape(b)
         np.testing.assert_array_equal(a, b)
@@ -121,3 +121,9 @@ def test_added_goal_terms_of_zero_weight_keep_every_reward_to_float32_rounding()
         np.testing.assert_allclose(rewards(padded), rewards(family), rtol=3e-7, atol=1e-7)  # a few ulps
     with pytest.raises(ValueError, match="goal terms"):
         tasks.with_goal_terms(tasks.family("goal"), 0)
+
+
+def test_the_reach_check_passes_the_families_and_the_padding_of_zero_weight():
+    """Padded goal terms sit at the base, out of reach, with weight 0: they reward nothing."""
+    for name in tasks.FAMILIES:
+        inputs.check_reach(tasks.with_goal_terms(tasks.family(name), 2), ENV)

@@ -9,6 +9,7 @@ import pytest
 from flax import struct
 
 from sfjax import networks, progress, runner, tasks
+from sfjax import groups as groups_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
 from sfjax.metrics import FINAL_EPISODES
@@ -36,7 +37,7 @@ STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minva
 
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
-    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
@@ -57,10 +58,10 @@ def test_cadences_must_be_whole_episodes_of_the_env():
         make_train(CFG, STUB, LIB, LIB, identity_mask(3))
 
 
-def three_agents_in_two_groups() -> list[runner.Group]:
+def three_agents_in_two_groups() -> list[groups_lib.Group]:
     """Two learnt-feature variants in one group, reward features in another, on the stub env."""
     configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
-    return runner.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    return groups_lib.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
 
 
 def test_groups_in_one_program_learn_as_each_group_alone():
@@ -82,9 +83,9 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     """Two groups of one config on two task families of one shape, merged into one group (the
     tasks become data of each variant), give what each gives apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = [runner.groups_by_config({"representation": CFG}, lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)),
+    apart = [groups_lib.groups_by_config({"representation": CFG}, lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)),
                                      suffix=suffix)[0] for f, suffix in ((LIB, ""), (other, " (other)"))]
-    (merged,) = runner.merge_groups(apart)
+    (merged,) = groups_lib.merge_groups(apart)
     assert merged.names == ["representation", "representation (other)"]
     _, (both,) = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
@@ -100,10 +101,10 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
     the learners from scratch of two families) merge; reward features are those rewards, so
     reward-feature agents of two libraries stay apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = lambda cfg: [runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, lib, lib, identity_mask(2)),
+    apart = lambda cfg: [groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, lib, lib, identity_mask(2)),
                                                  suffix=suffix)[0] for lib, suffix in ((LIB, ""), (other, " (other)"))]
-    assert len(runner.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
-    (merged,) = runner.merge_groups(apart(CFG))
+    assert len(groups_lib.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
+    (merged,) = groups_lib.merge_groups(apart(CFG))
     _, (both,) = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
         _, (alone,) = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
@@ -116,7 +117,7 @@ def test_a_shared_progress_bar_advances_by_each_phase():
 
     from tqdm import tqdm
 
-    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
         for _ in range(2):
             runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
@@ -138,7 +139,7 @@ def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
                 os.kill(os.getpid(), signal.SIGTERM)
             return super().update(n)
 
-    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(runner.Interrupted, match="SIGTERM at step 50"):
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
@@ -148,7 +149,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     """For log files: a newline-ended line at the start and after each chunk, with its steps and
     rate; no carriage returns."""
     cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
-    groups = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
@@ -168,7 +169,7 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
 
     from tqdm import tqdm
 
-    groups = runner.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
@@ -208,7 +209,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     and the GPI skill at each step; -1 labels where a task may use its own skill only."""
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
-    groups = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
+    groups = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
     (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in out[FINAL_EPISODES])
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
@@ -221,6 +222,31 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         np.testing.assert_array_equal(skill[task], q[np.arange(T), :, actions[task]].argmax(-1))
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
-    own = runner.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    own = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     _, (lib,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
     assert np.all(np.asarray(lib[FINAL_EPISODES].skill) == -1)
+
+
+@pytest.mark.slow
+def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drivers(tmp_path):
+    """run_library and run_transfer take the env as a value: on the stub (6-dimensional states, 5
+    actions, 10-step episodes) a library trains, is stored, loads back in that env and transfers."""
+    from sfjax import library, stored, transfer
+
+    cfg = dataclasses.replace(CFG, steps=100, eval_every=50)
+    library.run_library(cfg, ["representation", "reward"], 1, tmp_path / "lib", STUB, progress=False)
+    lib = stored.run_library(tmp_path / "lib", STUB)
+    assert lib.env is STUB
+    phi = lib.params["representation"]["phi"]["params"]["MLP_0"]
+    assert phi["Dense_0"]["kernel"].shape == (1, OBS_DIM, CFG.hidden) and phi["Dense_2"]["bias"].shape == (1, NUM_ACTIONS * CFG.d)
+    skills = len(library.LIBRARY.names)  # reward features: Psi_j(s, .) has K x D entries for each of D skills
+    assert lib.params["reward"]["psi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, skills * NUM_ACTIONS * skills)
+    family = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
+    by_agent = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
+    assert set(by_agent) == {"representation", "reward", "representation fine-tuned", "reward fine-tuned",
+                             transfer.SCRATCH}
+    for m in by_agent.values():
+        assert m["eval_return"].shape == (1, 2, 2) and np.isfinite(m["eval_return"]).all()
+        assert m["episode_return"].shape == (1, 2_000 // T)
+    agents, names, _ = transfer.load_transferred(tmp_path / "transfer", STUB)
+    assert agents.env is STUB and names == ["s0", "s1"]

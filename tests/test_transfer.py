@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, commands, metrics, networks, run, show, tasks, transfer
+from sfjax import commands, metrics, networks, run, show, stored, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import Config, LossWeights
@@ -88,7 +88,7 @@ def test_w_learning_rate_is_adams_step_of_w_alone():
 
 def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
     library_dir = str(pathlib.Path(__file__).parents[1] / "results" / "library-d8")
-    lib = checkpoints.load_library(pathlib.Path(library_dir) / "library")
+    lib = stored.load_library(pathlib.Path(library_dir) / "library", reacher.ENV)
     groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
     by_name = {n: g.phase.agent.cfg for g in groups for n in g.names}
     assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
@@ -191,7 +191,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     assert not (library / "show.gif").exists() and (library / "library.png").exists()  # --no-video
     assert run.main(["transfer", "--family", "speed", "--steps", "2000", "--finetune", "--library", str(library),
                      "--out", out, "--no-progress"]) == 0
-    result = json.loads((tmp_path / "transfer-speed-d32" / "metrics.json").read_text())
+    result = json.loads((tmp_path / "transfer-speed-d32-finetune" / "metrics.json").read_text())
     assert set(result) >= {"representation", "from scratch", "representation fine-tuned"}
     for agent in ("representation", "representation fine-tuned"):
         assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
@@ -204,12 +204,12 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     assert provenance["source"] == metrics.source_digest()
     assert provenance["configs"]["representation fine-tuned"]["train"] == "finetune"
     assert provenance["configs"]["representation"]["features"] == "learnt"
-    assert (tmp_path / "transfer-speed-d32" / "transfer_speed.png").exists()
-    assert (tmp_path / "transfer-speed-d32" / "final_returns.csv").read_text().startswith("agent,task")
+    assert (tmp_path / "transfer-speed-d32-finetune" / "transfer_speed.png").exists()
+    assert (tmp_path / "transfer-speed-d32-finetune" / "final_returns.csv").read_text().startswith("agent,task")
     # the default GIF: seed 0 of as many agents as fit 20 panels of the 8 tasks, one frame a step
     from PIL import Image
-    assert Image.open(tmp_path / "transfer-speed-d32" / "show.gif").n_frames == 100
-    stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32")
+    assert Image.open(tmp_path / "transfer-speed-d32-finetune" / "show.gif").n_frames == 100
+    stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32-finetune", reacher.ENV)
     assert names == tasks.named_family("speed").names and stored.tasks.speed.shape == (8, 2)
     assert set(stored.agents) == {"representation", "representation fine-tuned"}
 
@@ -269,7 +269,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
         agent = make_agent(cfg, ENV, LIB, 5)
         p = {**agent.init_params(jax.random.key(3 + i)), "w": jax.random.normal(jax.random.key(9 + i), (5, agent.d))}
         params[name] = jax.tree.map(lambda x: np.asarray(x)[None], p)  # one seed
-    lib = checkpoints.Library(params, configs, 1, "library", LIB)
+    lib = stored.Library(params, configs, 1, "library", LIB)
     speed = tasks.family("speed")
     groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
     trained = {n: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),
@@ -306,7 +306,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
 
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
     library_dir = str(pathlib.Path(__file__).parents[1] / "results" / "library-d8")
-    lib = checkpoints.load_library(pathlib.Path(library_dir) / "library")
+    lib = stored.load_library(pathlib.Path(library_dir) / "library", reacher.ENV)
     groups, _ = transfer.transfer_groups(lib, tasks.family("goal"), 2_000, finetune=True,
                                          overrides={"batch_size": 64, "epsilon": 0.05})
     assert {(g.phase.agent.cfg.batch_size, g.phase.agent.cfg.epsilon) for g in groups} == {(64, 0.05)}
@@ -320,10 +320,18 @@ def test_goal_and_speed_transfers_of_a_library_share_their_groups():
     """Goal tasks hold a goal term and speed tasks none: brought to one shape, the two transfers'
     agents of one config run as one group, the learners from scratch (learnt features, each on
     its own family) too."""
-    from sfjax import protocol
+    from sfjax import config, protocol
 
-    preset = protocol.PRESETS["tiny"]
-    specs = [spec for spec, _ in protocol.transfer_specs(preset, protocol.library_shapes(preset))]
+    preset = config.PRESETS["tiny"]
+
+    def untrained(d, agents):  # the protocol's libraries as zero parameters of their shapes
+        configs = config.agent_configs(Config(d=d, **preset.library), agents)
+        shapes = {a: jax.eval_shape(make_agent(c, ENV, LIB, 5).init_params, jax.random.key(0)) for a, c in configs.items()}
+        params = {a: jax.tree.map(lambda x: np.zeros((preset.seeds, *x.shape), x.dtype), s) for a, s in shapes.items()}
+        return stored.Library(params, configs, preset.seeds, "library", LIB, env=ENV)
+
+    libraries = {d: untrained(d, agents) for d, agents in protocol.LIBRARIES.items()}
+    specs = [spec for spec, _ in protocol.transfer_specs(preset, libraries)]
     groups, _, _ = transfer.program_groups(specs)
     for g in groups:
         assert {n.split("-")[0] for n in g.names} == {"goal", "speed"}, g.names

@@ -2,12 +2,14 @@
 
 A domain is its pure ``reset(key) -> state`` and ``step(state, action) -> state`` (a state is
 any pytree with an ``obs`` field), the sizes the networks need, and the state quantities tasks
-reward. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape.
+reward. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape. Only
+the command line and the Python API's defaults name the Reacher: every driver takes the env.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable
 
 import jax
@@ -23,3 +25,5 @@ class Env:
     fingertip: Callable[[jax.Array], jax.Array]  # obs (..., obs_dim) -> the point goals reward (..., 2)
     joint_velocity: Callable[[jax.Array], jax.Array]  # obs -> the velocities speed tasks reward (..., 2)
     link_lengths: tuple[float, ...] = ()  # for drawing the arm
+    reach: tuple[float, float] = (0.0, math.inf)  # the fingertip's distances from the base: where goals may lie
+    actions: tuple[tuple[float, ...], ...] = ()  # each discrete action's controls, for labels

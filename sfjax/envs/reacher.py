@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import math
 import pathlib
 
 import jax
@@ -72,6 +73,8 @@ ARM = arm_lib.from_model(mj_model())  # the closed form's constants, read from r
 LINK_LENGTHS = tuple(float(x) for x in ARM.link_lengths)  # shoulder to elbow, elbow to fingertip (m)
 REACH = sum(LINK_LENGTHS)
 ELBOW_LIMIT = float(ARM.limit_range[1])
+# the fingertip's nearest distance from the shoulder: the elbow bent to its limit
+REACH_MIN = math.sqrt(LINK_LENGTHS[0] ** 2 + LINK_LENGTHS[1] ** 2 + 2 * math.prod(LINK_LENGTHS) * math.cos(ELBOW_LIMIT))
 
 
 def make_model(**options) -> mjx.Model:
@@ -142,4 +145,5 @@ def mjx_step(state: State, action: jax.Array, model: mjx.Model | None = None) ->
 
 
 ENV = Env(reset=reset, step=step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
-          fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS)
+          fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS,
+          reach=(REACH_MIN, REACH), actions=tuple(tuple(float(c) for c in a) for a in ACTIONS))

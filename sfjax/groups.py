@@ -1,0 +1,73 @@
+"""Groups of agents: the agents of one config, vmapped over (variant, seed) in one program.
+
+A Group's agents share one Phase (``train.make_train``: a config, its tasks and skills) and differ
+by their loss weights only (``config.LossWeights``, on the variant axis). ``groups_by_config``
+builds them from {agent: config}; ``merge_groups`` joins groups that differ by their tasks alone,
+so that a program runs as few as it can (``sfjax.runner`` runs them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sfjax import config
+from sfjax import tasks as tasks_lib
+from sfjax.config import Config, LossWeights
+from sfjax.program import stack_variants
+from sfjax.train import Phase
+
+
+def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
+    return jax.tree.map(lambda *xs: jnp.asarray(xs, jnp.float32), *weights)
+
+
+@dataclasses.dataclass
+class Group:
+    """Agents that share one Phase (a config, its tasks and skills), on the vmapped variant axis;
+    they differ by their loss weights only."""
+
+    names: list[str]
+    phase: Phase
+    weights: LossWeights  # stacked: leading axis (variants,)
+    params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
+    families: tasks_lib.Task | None = None  # each variant's tasks (leading axis variants), or None: the phase's
+
+    def __post_init__(self):
+        if self.families is None:
+            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.names), *np.shape(x))), self.phase.family)
+
+
+def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
+                     suffix: str = "") -> list[Group]:
+    """One Group per distinct config. configs maps agent -> config (the agent's name gives its
+    loss weights); params, if given, agent -> params with a leading seed axis; ``suffix`` is
+    appended to each name (say " fine-tuned")."""
+    by_cfg: dict[Config, list[str]] = {}
+    for name, cfg in configs.items():
+        by_cfg.setdefault(cfg, []).append(name)
+    stack = lambda names: None if params is None else stack_variants([params[n] for n in names])
+    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(n) for n in names]),
+                  stack(names)) for cfg, names in by_cfg.items()]
+
+
+def merge_groups(groups: Sequence[Group]) -> list[Group]:
+    """Groups that differ by their tasks only (one config, the same skills, skill mask and start
+    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library, or
+    their learners from scratch, whose "library" is their own family: learnt features use only
+    its size, reward features its rewards."""
+    digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
+    by_key: dict = {}
+    for g in groups:
+        agent = g.phase.agent
+        skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
+        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, tasks_lib.shape(g.phase.family))
+        by_key.setdefault(key, []).append(g)
+    cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
+    return [gs[0] if len(gs) == 1 else
+            Group([n for g in gs for n in g.names], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
+                  cat([g.families for g in gs])) for gs in by_key.values()]

@@ -1,0 +1,145 @@
+"""Skill libraries on disk: the ``Library`` type, and its orbax checkpoint (``save_library``,
+``load_library``, ``run_library``).
+
+A library folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
+leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
+of every array and one of the meta itself, checked on load: a flipped bit is refused, never
+loaded as data). Format 1 (before per-agent configs) stored one config for every agent; it loads
+unchanged, each agent's feature kind taken from its name. Libraries saved before digests load
+unchecked. The env a library's skills act in is not stored: its loader names it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import zlib
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from sfjax import config, rundir
+from sfjax import tasks as tasks_lib
+from sfjax.checkpoints import brief, digests, mismatch
+from sfjax.config import Config
+from sfjax.envs.base import Env
+
+FORMAT = 2
+
+
+class LibraryError(ValueError):
+    """A library folder that is missing, partial or incompatible."""
+
+
+def _flat_params(params) -> dict:
+    return {jax.tree_util.keystr(p): np.asarray(x) for p, x in jax.tree_util.tree_flatten_with_path(params)[0]}
+
+
+def _meta_digest(meta: dict) -> str:
+    body = {k: v for k, v in meta.items() if k != "digest"}
+    return f"{zlib.crc32(json.dumps(body, sort_keys=True).encode()):08x}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Library:
+    params: dict  # agent -> params with a leading seed axis
+    configs: dict[str, Config]  # agent -> the config it was trained with
+    seeds: int
+    family: str  # the family's name ("library")
+    tasks: tasks_lib.Task  # the skills' tasks
+    path: pathlib.Path | None = None
+    first_seed: int = 0  # the library's seeds are first_seed, ..., first_seed + seeds - 1
+    env: Env | None = None  # the env the skills act in: the loader's (not stored); None only to save
+
+    @property
+    def agents(self) -> list[str]:
+        return list(self.params)
+
+    @property
+    def d(self) -> int:
+        return next(iter(self.configs.values())).d
+
+
+def task_to_json(family: tasks_lib.Task) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(family).items()}
+
+
+def task_from_json(data: dict) -> tasks_lib.Task:
+    fields = {k: np.asarray(v, np.float32) for k, v in data.items()}
+    # JSON keeps no shape of an empty list: tasks without goal terms come back as (..., 0)
+    fields["goal"] = fields["goal"].reshape(*fields["goal_weight"].shape, 2)
+    return tasks_lib.Task(**fields)
+
+
+def save_library(path: pathlib.Path, library: Library) -> None:
+    meta = {
+        "format": FORMAT,
+        "configs": {agent: dataclasses.asdict(library.configs[agent]) for agent in sorted(library.params)},
+        "agents": sorted(library.params),
+        "family": library.family,
+        "tasks": task_to_json(library.tasks),
+        "seeds": library.seeds,
+        "first_seed": library.first_seed,
+    }
+    params = jax.device_get(library.params)
+    meta["arrays"] = digests(_flat_params(params))
+    meta["digest"] = _meta_digest(meta)
+    # into a new folder renamed over the old: a failed write leaves the previous library whole
+    with rundir.replaced(pathlib.Path(path).absolute()) as tmp, ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
+        ckpt.save(tmp, args=ocp.args.Composite(params=ocp.args.StandardSave(params), meta=ocp.args.JsonSave(meta)))
+
+
+def run_library(run_dir: pathlib.Path, env: Env) -> Library:
+    """The library of a library run folder (``runs/library-d32``); a LibraryError that says what
+    the folder is instead (a file, a transfer, an unfinished library) and what to pass."""
+    run_dir = pathlib.Path(run_dir)
+    if run_dir.is_file():
+        raise LibraryError(f"{run_dir} is a file; pass a library's run folder, say runs/library-d32")
+    if (run_dir / "params").is_dir() and not (run_dir / "library").exists():
+        raise LibraryError(f"{run_dir} is a transfer's run folder, not a library's: pass it as --transfer "
+                           "(show), or pass the library it transferred from")
+    if not (run_dir / "library").exists() and (run_dir / "state").is_dir():
+        raise LibraryError(f"the library in {run_dir} is unfinished (its training stopped before the end): "
+                           f"continue it with `python -m sfjax.run library --resume --out {run_dir.parent}` "
+                           "and the flags it was started with")
+    if not run_dir.is_dir():
+        raise LibraryError(f"no run folder at {run_dir}; run `python -m sfjax.run library` first, or pass the "
+                           "run folder it wrote (say runs/library-d32)")
+    return load_library(run_dir / "library", env)
+
+
+def load_library(path: pathlib.Path, env: Env) -> Library:
+    """The library at ``path``, its skills acting in ``env``; raises LibraryError naming what is wrong."""
+    path = pathlib.Path(path).absolute()
+    if not path.is_dir():
+        raise LibraryError(f"no skill library in {path.parent} (it has no library/ folder); pass a library's "
+                           "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
+    try:
+        with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
+            meta = ckpt.restore(path, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
+            params = ckpt.restore(path, args=ocp.args.Composite(params=ocp.args.StandardRestore())).params
+    except Exception as err:  # orbax raises many types for a partial or corrupt folder
+        raise LibraryError(f"the skill library at {path} is partial or corrupt ({brief(err)}); train it again "
+                           "(--force) or restore a copy") from None
+    damaged = None
+    if "digest" in meta and meta["digest"] != _meta_digest(meta):
+        damaged = "its meta (configs, tasks, seeds)"
+    elif "arrays" in meta:
+        damaged = mismatch(_flat_params(params), meta["arrays"])
+        damaged = damaged and f"its array params{damaged}"
+    if damaged:
+        raise LibraryError(f"the skill library at {path} is damaged: {damaged} does not match the digest saved "
+                           "with it; train it again (--force) or restore a copy")
+    if meta.get("format") not in (1, FORMAT):
+        raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
+    if sorted(params) != meta["agents"]:
+        raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
+    if meta["format"] == 1:
+        configs = config.agent_configs(Config(**meta["config"]), meta["agents"])
+    else:
+        configs = {agent: Config(**c) for agent, c in meta["configs"].items()}
+    return Library(params={a: params[a] for a in meta["agents"]}, configs=configs, seeds=meta["seeds"],
+                   family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path,
+                   first_seed=meta.get("first_seed", 0), env=env)

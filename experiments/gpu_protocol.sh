@@ -9,9 +9,7 @@
 # PROTOCOL_ARGS: more options of the protocol command (say --until libraries, the rest resumed elsewhere).
 # So the protocol can take two calls on two machines: the first with PROTOCOL_ARGS="--until libraries",
 # then its protocol-paper.tgz.* copied to runs/ and carried (23 MB; with the tree and wheels, 52 of 64 MiB).
-# KERNELS=0: no kernel count after the protocol; PROBE=1: experiments/probe_iteration.py's 1000-seed
-# split of an iteration after it, where 200 s of the call are left (a resume that finishes early);
-# where 260 s are left, experiments/bench_save.py first.
+# KERNELS=0: no kernel count after the protocol.
 # SECONDS bounds the protocol (default 480); SIGTERM lets the chunk in flight finish and save, so
 # the call needs a minute beyond it. Run folders come back as one archive in 15 MB parts (orbax folders nest
 # deeper than the device tool returns).
@@ -28,7 +26,7 @@ CACHE=$HOME/.cache/sfjax/xla
 # an earlier call's archive in parts, carried: resume after its finished phases
 if [ -f runs/protocol-paper.tgz.aa ] && [ ! -d "$RUN" ]; then mkdir -p "$RUN" && cat runs/protocol-paper.tgz.* | tar -xzf - -C "$RUN"; fi
 start=$(date +%s)
-# JAX_LOG_COMPILES: every compile and persistent-cache hit in the log (what the precompile saved)
+# JAX_LOG_COMPILES: every compile and persistent-cache hit in the log
 # --progress lines: a line per chunk (steps, elapsed, rate), so a call cut short still tells the iteration time
 JAX_LOG_COMPILES=1 timeout -k 60 "$BUDGET" python -m sfjax.run protocol --preset paper --out "$RUN" --resume --progress lines ${PROTOCOL_ARGS:-} \
   > "$OUT/protocol.log" 2>&1
@@ -46,13 +44,4 @@ ls -la "$OUT"
 left=$(( 570 - $(date +%s) + start ))
 if [ "${KERNELS:-1}" = 1 ] && [ "$left" -gt 40 ]; then  # KERNELS=0: no kernel count
   timeout "$left" python experiments/count_kernels.py --envs 10 2>&1 | grep -v -i warp | tee "$OUT/kernels.json"
-fi
-left=$(( 570 - $(date +%s) + start ))
-if [ "$left" -gt 260 ]; then  # what a chunk's checkpoint costs the loop on this machine (about 40 s)
-  timeout 60 python experiments/bench_save.py 2>&1 | grep --line-buffered '^{' | tee "$OUT/bench-save.jsonl"
-fi
-left=$(( 570 - $(date +%s) + start ))
-if [ "${PROBE:-0}" = 1 ] && [ "$left" -gt 200 ]; then  # PROBE=1: the 1000-seed iteration split, if time is left
-  timeout "$left" python experiments/probe_iteration.py --parts env update chunk-split --seeds 1000 --reps 500 2>&1 \
-    | grep --line-buffered -v -i warp | tee "$OUT/probe-1000.jsonl"
 fi

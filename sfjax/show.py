@@ -22,13 +22,13 @@ import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from sfjax import rollout, rundir  # noqa: E402
+from sfjax import rollout, rundir, seeding  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
 from sfjax.stored import Library# noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
 from sfjax.metrics import FINAL_EPISODES  # noqa: E402
-from sfjax.train import identity_mask  # noqa: E402
+from sfjax.train import gpi_mask, identity_mask  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
 FPS = 20
@@ -175,8 +175,6 @@ def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, s
     library's own tasks, each task by its own skill; with ``transfer`` (a transfer's stored
     agents, ``sfjax.transfer.load_transferred``) on the transfer's tasks by GPI with its w'.
     ``tasks``: indices of the tasks to draw (default: all). Raises ValueError naming bad input."""
-    from sfjax.transfer import skill_mask
-
     stored = transfer or library
     agents = agents or stored.agents
     unknown = [a for a in agents if a not in stored.params]
@@ -196,10 +194,10 @@ def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, s
     episodes = []
     for i, name in enumerate(agents):
         agent = make_agent(stored.configs[name], library.env, library.tasks, n)
-        mask = skill_mask(agent) if transfer is not None else identity_mask(n)
+        mask = gpi_mask(agent) if transfer is not None else identity_mask(n)
         params = jax.tree.map(lambda x: x[seed], stored.params[name])
         params = {**params, "w": pick(params["w"])}
-        key = jax.random.fold_in(jax.random.key(20_000 + stored.first_seed + seed), i)
+        key = jax.random.fold_in(seeding.seed_keys(seeding.SHOW, stored.first_seed + seed, 1)[0], i)
         episodes += episodes_of(agent, params, pick(mask), jax.tree.map(pick, stored.tasks),
                                 [names[t] for t in tasks], key, prefix=f"{name}: ")
     return draw(episodes, library.env, out, tasks_lib.num_tasks(library.tasks), columns=len(tasks))

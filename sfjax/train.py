@@ -89,7 +89,16 @@ class Phase(NamedTuple):
 
 
 def identity_mask(n: int) -> jax.Array:
+    """Each task by its own skill alone (a library, or a learner from scratch)."""
     return jnp.eye(n, dtype=bool)
+
+
+def gpi_mask(agent: Agent) -> jax.Array:
+    """GPI over every library skill, and each task's own new skill where fine-tuning added them."""
+    mask = jnp.ones((agent.num_tasks, agent.num_skills), bool)
+    if agent.num_heads > agent.num_skills:
+        mask = jnp.concatenate([mask, identity_mask(agent.num_tasks)], axis=1)
+    return mask
 
 
 def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib.Task,

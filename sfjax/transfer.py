@@ -13,17 +13,15 @@ import dataclasses
 import json
 import pathlib
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from sfjax import config, measure, metrics, plots, runner, stored
 from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
-from sfjax.agent import Agent, make_agent
+from sfjax.agent import make_agent
 from sfjax.envs.base import Env
 from sfjax.stored import Library
-from sfjax.train import identity_mask, make_train
+from sfjax.train import gpi_mask, identity_mask, make_train
 
 SCRATCH = plots.SCRATCH
 FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
@@ -45,14 +43,6 @@ def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str =
     fit = {} if train == "all" else {"w_fit": w_fit, "w_learning_rate": w_lr}
     return dataclasses.replace(lib_cfg, train=train, steps=steps, learning_starts=1_000,
                                eval_every=eval_every, buffer_size=steps, **fit)
-
-
-def skill_mask(agent: Agent) -> jax.Array:
-    """GPI over every library skill, and each task's own new skill where fine-tuning added them."""
-    mask = jnp.ones((agent.num_tasks, agent.num_skills), bool)
-    if agent.num_heads > agent.num_skills:
-        mask = jnp.concatenate([mask, identity_mask(agent.num_tasks)], axis=1)
-    return mask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -124,7 +114,7 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
                for a, c in library.configs.items()}
     d = {a: make_agent(c, env, library.tasks, n_tasks).d for a, c in configs.items()}
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
-    groups = groups_lib.groups_by_config(configs, phases(library.tasks, skill_mask), start)
+    groups = groups_lib.groups_by_config(configs, phases(library.tasks, gpi_mask), start)
 
     if scratch:
         base = library.configs[library.agents[0]]
@@ -138,7 +128,7 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
         ft_start = {a: make_agent(ft_configs[a], env, library.tasks, n_tasks).new_skills(p) for a, p in start.items()}
         # run under the agents' own names, which give their loss weights, then renamed
-        groups += groups_lib.groups_by_config(ft_configs, phases(library.tasks, skill_mask), ft_start, suffix=FINETUNED)
+        groups += groups_lib.groups_by_config(ft_configs, phases(library.tasks, gpi_mask), ft_start, suffix=FINETUNED)
         configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
     return groups, configs
 

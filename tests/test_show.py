@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sfjax import run, show, stored, tasks, transfer
+from sfjax import run, show, stored, tasks
 from sfjax.agent import make_agent
 from sfjax.envs import reacher
+from sfjax.train import gpi_mask
 
 LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "library-d8"  # the committed d = 8 library
 
@@ -41,7 +42,7 @@ def test_skill_labels_are_the_argmax_of_the_gpi_values(library):
     leaves, tree = jax.tree.flatten(params["psi_new"])
     psi_new = tree.unflatten([noise(x, k) for x, k in zip(leaves, jax.random.split(jax.random.key(3), len(leaves)))])
     params = {**params, "psi_new": psi_new, "w": jax.random.normal(jax.random.key(1), (8, agent.d))}
-    mask = transfer.skill_mask(agent)
+    mask = gpi_mask(agent)
     obs, _, _, skill = map(np.asarray, show.greedy_episodes(agent, params, mask, goal, jax.random.key(2)))
     for task in range(8):
         psi = np.asarray(agent.successor_features(params, obs[task, :-1]))  # (T, heads, K, d)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import pathlib
 import time
+from typing import NamedTuple
 
 from tqdm.auto import tqdm
 
@@ -49,7 +50,19 @@ def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[gr
     return configs, groups
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
+class Ran(NamedTuple):
+    """What a phase tells the protocol's log: its command equivalents, and the wall time of its
+    program's first chunk (its compile, or its load from the cache, and one chunk; 0 for the figures)."""
+
+    commands: list[str]
+    first_chunk_s: float = 0.0
+
+
+def _first_chunk_s(by_agent: dict) -> float:
+    return float(next(iter(by_agent.values()))["first_chunk_s"])  # every agent of a program records the same
+
+
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     configs, groups = libraries_program(preset.library, env)
     params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
                                            state_dir=out / "state" / "libraries", any_code=any_code)
@@ -59,7 +72,7 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
         pick = lambda tree: {a: tree[a + _separator(d)] for a in agents}
         write_library(out / rundir.run_name(d), configs[d], preset.seeds, pick(params), pick(by_agent), args)
         commands.append(_command(args))
-    return commands
+    return Ran(commands, _first_chunk_s(by_agent))
 
 
 def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
@@ -70,7 +83,7 @@ def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list
             for d, library in libraries.items() for family in FAMILIES]
 
 
-def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     libraries = {d: stored.load_library(out / rundir.run_name(d) / "library", env) for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
     results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers",
@@ -80,7 +93,7 @@ def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
         args = transfer_args(preset, out, task_set.name, spec.library.d)
         write_transfer(out / rundir.run_name(spec.library.d, task_set.name, finetune=True), result, spec.library, task_set, args)
         commands.append(_command(args))
-    return commands
+    return Ran(commands, _first_chunk_s(results[0].metrics))
 
 
 def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
@@ -88,12 +101,12 @@ def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> lis
     return ["transfer", "--family", family, "--library", str(out / rundir.run_name(d)), "--finetune", *_preset_args(preset)]
 
 
-def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> list[str]:
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     from sfjax.figures import make_figures
 
     library = stored.load_library(out / rundir.run_name(8) / "library", env)
     make_figures(library, out / rundir.run_name(8) / "figures")
-    return [_command(["figures", "--library", str(out / rundir.run_name(8))])]
+    return Ran([_command(["figures", "--library", str(out / rundir.run_name(8))])])
 
 
 # the figures read the d = 8 library alone: before the transfers, so a kill in the longest phase
@@ -115,15 +128,6 @@ def _command(args: list[str]) -> str:
 
 
 PHASE_FOLDERS = {"libraries": rundir.run_name(32), "transfers": rundir.run_name(32, "goal", finetune=True)}  # one a phase
-
-
-def _compile_s(out: pathlib.Path, name: str) -> float:
-    """The first chunk's time (compile plus one chunk) of the phase's program, from its metrics
-    (every agent of a program records the same); 0 for the figures, which train nothing."""
-    folder = PHASE_FOLDERS.get(name)
-    if folder is None:
-        return 0.0
-    return float(next(iter(report.load_phase(out / folder).values()))["first_chunk_s"])
 
 
 def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
@@ -160,9 +164,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
-        commands = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
+        ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
-        log["phases"][name] = {"commands": commands, "wall_s": wall_s, "compile_s": _compile_s(out, name),
+        log["phases"][name] = {"commands": ran.commands, "wall_s": wall_s, "compile_s": ran.first_chunk_s,
                                "device": where["device"], "commit": where["commit"]}
         rundir.write_json(log_path, log)
     bar.close()

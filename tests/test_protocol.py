@@ -101,9 +101,8 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
     sets no step count of its own, which once broke the progress bar before any phase ran."""
     ran = []
-    stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or [f"python -m sfjax.run {name}"]
+    stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or protocol.Ran([f"python -m sfjax.run {name}"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
-    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     protocol.run_protocol(preset, tmp_path, reacher.ENV, progress=True)
     assert [name for name, _ in ran] == ["libraries", "figures", "transfers"]
     assert all(p is config.PRESETS[preset] for _, p in ran)
@@ -116,9 +115,8 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
 
 def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
     """--progress lines (for log files): a line as each phase starts, none carriage-returned."""
-    stub = lambda p, out, progress, **_: ["python -m sfjax.run stub"]
+    stub = lambda p, out, progress, **_: protocol.Ran(["python -m sfjax.run stub"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub for name in protocol.PHASES})
-    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     protocol.run_protocol("tiny", tmp_path, reacher.ENV, progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
@@ -130,9 +128,8 @@ def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
 def stubbed_driver(monkeypatch):
     """The driver alone, its phases stubbed: returns the list of the phases that ran, in order."""
     events = []
-    stub = lambda name: lambda p, out, progress, **_: events.append(name) or [f"python -m sfjax.run {name}"]
+    stub = lambda name: lambda p, out, progress, **_: events.append(name) or protocol.Ran([f"python -m sfjax.run {name}"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
-    monkeypatch.setattr(protocol, "_compile_s", lambda out, name: 0.0)
     return events
 
 

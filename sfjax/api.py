@@ -19,10 +19,10 @@ import pathlib
 import numpy as np
 
 from sfjax import config, inputs, rundir, stored
-from sfjax.envs import reacher
-from sfjax.envs.base import Env
 from sfjax import show as show_lib
 from sfjax import tasks as tasks_lib
+from sfjax.envs import reacher
+from sfjax.envs.base import Env
 from sfjax.stored import Library
 
 

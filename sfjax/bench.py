@@ -60,7 +60,7 @@ def update_us(seeds: int, reps: int = 500) -> float:
     """Microseconds per gradient step of the representation agent alone, vmapped over seeds,
     on a full buffer of random transitions."""
     agent = make_agent(config.Config(learning_starts=0, buffer_size=10_000), ENV, LIB, NUM_SKILLS)
-    cfg, weights = agent.cfg, config.loss_weights("representation")
+    cfg, weights = agent.cfg, config.loss_weights(agent.cfg)
 
     def init(key):
         k_params, k_obs = jax.random.split(key)
@@ -115,7 +115,7 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
-    group = groups_lib.Group(["representation"], phase, groups_lib.stack_weights([config.loss_weights("representation")]))
+    group = groups_lib.Group(["representation"], phase, groups_lib.stack_weights([config.loss_weights(phase.agent.cfg)]))
     chunk_s, lower_s, compile_s, (sizes,) = chunk_timing([group], seeds)
     nbytes = lambda tree: sum(jax.tree.leaves(tree)) // seeds
     memory = {"buffer": nbytes(sizes.buffer), "params": nbytes(sizes.params) * 2,  # with the target copy
@@ -130,7 +130,7 @@ def reference_rate(steps: int) -> float:
     data = mujoco.MjData(model)
     params = agent.init_params(jax.random.PRNGKey(0))
     opt_state, buf = agent.optimizer.init(params), buffer_lib.init(agent.cfg.buffer_size, ENV.obs_dim)
-    weights, mask = config.loss_weights("representation"), identity_mask(NUM_SKILLS)
+    weights, mask = config.loss_weights(agent.cfg), identity_mask(NUM_SKILLS)
     act = jax.jit(lambda params, obs, task, key: agent.policy(params, mask, task, agent.cfg.epsilon)(obs, key))
 
     @jax.jit

@@ -98,10 +98,11 @@ def library_command(args) -> None:
     run_dir = _run_dir(args, rundir.run_name(args.d), library_settings(cfg, agents, seeds, args.first_seed))
     full_float32_matmuls()
     start = time.perf_counter()
-    by_agent = run_library(cfg, agents, seeds, run_dir, reacher.ENV, progress=args.progress, command=args.argv,
-                           first_seed=args.first_seed, any_code=args.resume_any_code)
+    trained = run_library(cfg, agents, seeds, run_dir, reacher.ENV, progress=args.progress, command=args.argv,
+                          first_seed=args.first_seed, any_code=args.resume_any_code)
     if not args.no_video:
-        _video(by_agent, run_dir, tasks.named_family("library"), run_dir)
+        _video(trained.traces, run_dir, tasks.named_family("library"), run_dir)
+    by_agent = trained.metrics
     random_ref = next(iter(by_agent.values()))["random_return"].mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
@@ -138,11 +139,12 @@ def transfer_command(args) -> None:
     run_dir = _run_dir(args, rundir.run_name(library.d, task_set.name, args.finetune, args.w_fit, args.w_lr, overrides),
                        settings)
     start = time.perf_counter()
-    by_agent = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
-                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,
-                            any_code=args.resume_any_code)
+    trained = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
+                           command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,
+                           any_code=args.resume_any_code)
     if not args.no_video:
-        _video(by_agent, run_dir, task_set, library_dir)
+        _video(trained.traces, run_dir, task_set, library_dir)
+    by_agent = trained.metrics
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
 
@@ -160,7 +162,7 @@ def protocol_command(args) -> None:
     print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
 
 
-def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library_dir: pathlib.Path) -> None:
+def _video(traces: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library_dir: pathlib.Path) -> None:
     """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
     0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
     none, and its GIF comes from fresh greedy episodes of the stored agents instead."""
@@ -168,7 +170,7 @@ def _video(by_agent: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, libra
     from sfjax.library import LIBRARY
     from sfjax.transfer import load_transferred
 
-    if show.draw_final(by_agent, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif", reacher.ENV):
+    if show.draw_final(traces, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif", reacher.ENV):
         return
     library = stored.run_library(library_dir, reacher.ENV)
     transfer = None if run_dir == library_dir else load_transferred(run_dir, reacher.ENV)[0]

@@ -28,21 +28,22 @@ import dataclasses
 
 from flax import struct
 
-# Agent name -> (features, detach, lambda_aux). Agents with the same features and d share one
-# compiled program: detach and lambda_aux are numbers on the vmapped variant axis.
+# Agent name -> its Config fields. Agents that differ by their loss weights alone share one
+# compiled program: the weights are numbers on the vmapped variant axis (``LossWeights``).
 AGENTS = {
-    "representation": ("learnt", 1.0, 0.005),
-    "reward": ("reward", 1.0, 0.0),
-    "attached": ("learnt", 0.0, 0.005),
-    "no-aux": ("learnt", 1.0, 0.0),
+    "representation": dict(features="learnt", detach=1.0, lambda_aux=0.005),
+    "reward": dict(features="reward", detach=1.0, lambda_aux=0.0),
+    "attached": dict(features="learnt", detach=0.0, lambda_aux=0.005),
+    "no-aux": dict(features="learnt", detach=1.0, lambda_aux=0.0),
 }
+LOSS_WEIGHTS = ("detach", "lambda_aux", "lambda_fw")  # the Config fields that vmap
 
 
 @struct.dataclass
 class LossWeights:
-    """The numbers that tell the learnt-feature variants apart (vmapped)."""
+    """A config's loss weights as the program reads them, stacked over the variant axis."""
 
-    detach: float = 1.0  # 1: Psi's input from phi is detached; 0: Psi's gradient flows into phi
+    detach: float = 1.0
     lambda_aux: float = 0.005
     lambda_fw: float = 0.5
 
@@ -72,6 +73,10 @@ class Config:
     w_fit: str = "adam"
     w_learning_rate: float | None = None
     ridge: float = 1e-3
+    # the loss weights (LOSS_WEIGHTS), set by the agent (AGENTS)
+    detach: float = 1.0  # 1: Psi's input from phi is detached; 0: Psi's gradient flows into phi
+    lambda_aux: float = 0.005  # L_aux's weight
+    lambda_fw: float = 0.5  # the forward-prediction term's weight within L_aux
 
     def __post_init__(self):
         checks = {
@@ -93,6 +98,9 @@ class Config:
             "learning_starts": self.learning_starts >= 0,
             "gamma": 0.0 <= self.gamma < 1.0,
             "epsilon": 0.0 <= self.epsilon <= 1.0,
+            "detach": 0.0 <= self.detach <= 1.0,
+            "lambda_aux": self.lambda_aux >= 0.0,
+            "lambda_fw": self.lambda_fw >= 0.0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
@@ -122,13 +130,18 @@ PRESETS = {
 
 
 def agent_configs(cfg: Config, names: list[str]) -> dict[str, Config]:
-    """The config each named agent runs with: ``cfg`` with the agent's feature kind."""
+    """The config each named agent runs with: ``cfg`` with the agent's feature kind and loss weights."""
     unknown = [name for name in names if name not in AGENTS]
     if unknown:
         raise ValueError(f"unknown agent {', '.join(unknown)}; choose from {', '.join(AGENTS)} or all")
-    return {name: dataclasses.replace(cfg, features=AGENTS[name][0]) for name in names}
+    return {name: dataclasses.replace(cfg, **AGENTS[name]) for name in names}
 
 
-def loss_weights(name: str) -> LossWeights:
-    _, detach, lambda_aux = AGENTS[name]
-    return LossWeights(detach=detach, lambda_aux=lambda_aux)
+def loss_weights(cfg: Config) -> LossWeights:
+    return LossWeights(**{field: getattr(cfg, field) for field in LOSS_WEIGHTS})
+
+
+def program_config(cfg: Config) -> Config:
+    """``cfg`` with its loss weights at their defaults: what decides a compiled program (configs
+    that differ by their weights alone are variants of one)."""
+    return dataclasses.replace(cfg, **{field: getattr(Config, field) for field in LOSS_WEIGHTS})

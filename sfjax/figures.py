@@ -26,10 +26,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sfjax import metrics, plots, rollout  # noqa: E402
+from sfjax import config, metrics, plots, rollout, seeding  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
-from sfjax.stored import Library# noqa: E402
+from sfjax.stored import Library  # noqa: E402
 
 STATE_NAMES = ["theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10"]
 SWEEP_RANGES = [(-np.pi, np.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0)]
@@ -104,9 +104,9 @@ def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
     return rollout.rollout(agent.env, key, policy, agent.env.episode_length)
 
 
-def seed_keys(seeds: int) -> tuple[jax.Array, jax.Array]:
-    """Each seed's two keys, for its random states and its greedy episode: the split of key(seed)."""
-    return jax.vmap(lambda s: tuple(jax.random.split(jax.random.key(s))))(jnp.arange(seeds))
+def seed_keys(first: int, seeds: int) -> tuple[jax.Array, jax.Array]:
+    """Each seed's two keys, for its random states and its greedy episode (``sfjax.seeding``)."""
+    return jax.vmap(lambda k: tuple(jax.random.split(k)))(seeding.seed_keys(seeding.FIGURES, first, seeds))
 
 
 def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distances: dict[str, np.ndarray]) -> dict:
@@ -220,14 +220,14 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
     env = library.env
     if env.obs_dim != len(SWEEP_RANGES):
         raise ValueError(f"Figure 5 sweeps {len(SWEEP_RANGES)} state variables; the library's env has {env.obs_dim}")
-    data_keys, traj_keys = seed_keys(library.seeds)
+    data_keys, traj_keys = seed_keys(library.first_seed, library.seeds)
     batches = jax.device_get(rollout.random_transitions(env, data_keys, distance_episodes))
     pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf
     agents = {}  # one Agent per config: agents of one config share the compiled functions
     data, over_seeds = {}, {}
     for name in AGENTS:
         if name in library.params:
-            cfg = library.configs[name]
+            cfg = config.program_config(library.configs[name])
             if cfg not in agents:
                 agents[cfg] = make_agent(cfg, env, library.tasks, tasks_lib.num_tasks(library.tasks))
             agent = agents[cfg]

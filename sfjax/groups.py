@@ -1,7 +1,7 @@
 """Groups of agents: the agents of one config, vmapped over (variant, seed) in one program.
 
 A Group's agents share one Phase (``train.make_train``: a config, its tasks and skills) and differ
-by their loss weights only (``config.LossWeights``, on the variant axis). ``groups_by_config``
+by their configs' loss weights only (``config.LossWeights``, on the variant axis). ``groups_by_config``
 builds them from {agent: config}; ``merge_groups`` joins groups that differ by their tasks alone,
 so that a program runs as few as it can (``sfjax.runner`` runs them).
 """
@@ -44,14 +44,14 @@ class Group:
 
 def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
                      suffix: str = "") -> list[Group]:
-    """One Group per distinct config. configs maps agent -> config (the agent's name gives its
-    loss weights); params, if given, agent -> params with a leading seed axis; ``suffix`` is
-    appended to each name (say " fine-tuned")."""
+    """One Group per distinct program (``config.program_config``): configs maps agent -> config,
+    whose loss weights become the agent's variant; params, if given, agent -> params with a
+    leading seed axis; ``suffix`` is appended to each name (say " fine-tuned")."""
     by_cfg: dict[Config, list[str]] = {}
     for name, cfg in configs.items():
-        by_cfg.setdefault(cfg, []).append(name)
+        by_cfg.setdefault(config.program_config(cfg), []).append(name)
     stack = lambda names: None if params is None else stack_variants([params[n] for n in names])
-    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(n) for n in names]),
+    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(configs[n]) for n in names]),
                   stack(names)) for cfg, names in by_cfg.items()]
 
 

@@ -42,12 +42,13 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path, env: Env,
                 progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0,
-                any_code: bool = False) -> dict:
+                any_code: bool = False) -> runner.Trained:
     """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
     from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
-    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code."""
+    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code.
+    Returns what the program trained (params, metrics and traces by agent)."""
     configs, groups = library_groups(cfg, agents, env)
-    params, by_agent = runner.train_groups(groups, seeds, desc="library", progress=progress,
-                                           state_dir=run_dir / "state", first_seed=first_seed, any_code=any_code)
-    write_library(run_dir, configs, seeds, params, by_agent, command, first_seed)
-    return by_agent
+    trained = runner.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state",
+                                  first_seed=first_seed, any_code=any_code)
+    write_library(run_dir, configs, seeds, trained.params, trained.metrics, command, first_seed)
+    return trained

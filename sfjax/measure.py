@@ -16,18 +16,17 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-from sfjax import rollout
+from sfjax import config, rollout, seeding
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.buffer import Transition
-from sfjax.stored import Library
 from sfjax.program import over_agents, stack_variants
+from sfjax.stored import Library
 from sfjax.train import identity_mask
 
 HELD_OUT_EPISODES = 10  # random-policy episodes for the off-policy NMSE
 ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 SKILL_EPISODES = 4  # greedy episodes of each library skill, as many as an evaluation runs
-KEYS = {"held_out": 10_000, "on_policy": 10_001, "skills": 10_002}  # fixed: measures comparable across runs
 
 
 @dataclasses.dataclass
@@ -110,8 +109,8 @@ def program(errors: Sequence[Batch], skills: Sequence[Batch]):
 def seed_keys(first_seed: int, seeds: int) -> dict:
     """The program's keys: the held-out episodes' one key, the others split per seed (a seed's
     key does not depend on how many seeds run)."""
-    per_seed = lambda name: jax.random.split(jax.random.key(KEYS[name]), first_seed + seeds)[first_seed:]
-    return {"held_out": jax.random.key(KEYS["held_out"]), "on_policy": per_seed("on_policy"), "skills": per_seed("skills")}
+    return {"held_out": jax.random.key(seeding.HELD_OUT), "on_policy": seeding.seed_keys(seeding.ON_POLICY, first_seed, seeds),
+            "skills": seeding.seed_keys(seeding.SKILLS, first_seed, seeds)}
 
 
 def error_batches(groups, params: dict) -> list[Batch]:
@@ -128,7 +127,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
     by_kind: dict = {}
     for prefix, library, family in transfers:
         for agent, cfg in library.configs.items():
-            by_kind.setdefault((id(library), cfg, tasks_lib.shape(family)), []).append((prefix + agent, library, agent, family))
+            by_kind.setdefault((id(library), config.program_config(cfg), tasks_lib.shape(family)), []).append((prefix + agent, library, agent, family))
     batches = []
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]

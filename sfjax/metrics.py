@@ -110,12 +110,8 @@ def to_jsonable(obj):
     return obj
 
 
-FINAL_EPISODES = "final_episodes"  # an agent's train.Trace of its last evaluation: drawn, not written
-
-
 def write_json(path: pathlib.Path, data: dict) -> None:
-    drop = lambda v: {k: x for k, x in v.items() if k != FINAL_EPISODES} if isinstance(v, dict) else v
-    rundir.write_json(path, to_jsonable({k: drop(v) for k, v in data.items()}))
+    rundir.write_json(path, to_jsonable(data))
 
 
 def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: list[str]) -> None:

@@ -64,8 +64,8 @@ def _first_chunk_s(by_agent: dict) -> float:
 
 def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     configs, groups = libraries_program(preset.library, env)
-    params, by_agent = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
-                                           state_dir=out / "state" / "libraries", any_code=any_code)
+    params, by_agent, _ = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
+                                              state_dir=out / "state" / "libraries", any_code=any_code)
     commands = []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]

@@ -12,7 +12,7 @@ import dataclasses
 import pathlib
 import sys
 import time
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -20,13 +20,12 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import metrics as metrics_lib, signals
+from sfjax import metrics as metrics_lib, seeding, signals
 from sfjax import progress as progress_lib
 from sfjax.checkpoints import RunCheckpoints
 from sfjax.groups import Group
-from sfjax.metrics import FINAL_EPISODES
-from sfjax.stored import task_to_json
 from sfjax.program import make_program, over_agents
+from sfjax.stored import task_to_json
 from sfjax.train import ChunkMetrics, Trace, TrainState
 
 
@@ -43,9 +42,9 @@ def seed_sharding(seeds: int) -> NamedSharding | None:
 
 
 def seed_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
-    """Keys of seeds first, ..., first + seeds - 1; seed s of every variant gets the same key, so
-    variants differ only by their weights. Seed s's key does not depend on how many seeds run."""
-    keys = jax.random.split(jax.random.key(0), first + seeds)[first:]
+    """Training keys of seeds first, ..., first + seeds - 1 (``sfjax.seeding``); seed s of every
+    variant gets the same key, so variants differ only by their weights."""
+    keys = seeding.seed_keys(seeding.TRAIN, first, seeds)
     return jnp.broadcast_to(keys, (variants, *keys.shape))
 
 
@@ -95,8 +94,9 @@ def run_phase(
 
     With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
     latest one. ``progress``: a display of its own (a mode of sfjax.progress: "bar" or True,
-    "lines", "off" or False), or a caller's display that this phase advances by its steps. Returns the final states and each group's metrics as numpy arrays with leading
-    axes (variants, seeds).
+    "lines", "off" or False), or a caller's display that this phase advances by its steps.
+    Returns the final states, each group's metrics as numpy arrays with leading axes (variants,
+    seeds), and each group's Trace of its final evaluation (None where this call ran no chunk).
     """
     shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
     if not shared:
@@ -164,7 +164,7 @@ def run_phase(
     traces = jax.device_get(traces)
     timing = {"wall_s": wall, "first_chunk_s": compile_s,
               "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9), "resumed": resumed}
-    return state, [_as_metrics(h, cfg.eval_every, timing, t) for h, t in zip(history, traces)]
+    return state, [_as_metrics(h, cfg.eval_every, timing) for h in history], traces
 
 
 def _resumed(step: int, written: dict) -> dict:
@@ -179,7 +179,7 @@ def _resumed(step: int, written: dict) -> dict:
     return {"step": step, "written_by": {**written.get("code", {}), **there}}
 
 
-def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Trace | None) -> dict:
+def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
     n_chunks = history.eval_return.shape[0]
     seq = lambda x: np.moveaxis(x, 0, 2)  # (chunks, V, S, ...) -> (V, S, chunks, ...)
     merge = lambda x: seq(x).reshape(*x.shape[1:3], -1, *x.shape[4:])
@@ -191,19 +191,27 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict, trace: Tra
         "random_return": seq(history.eval_return[:, :, :, 1]),
         "eval_steps": np.arange(1, n_chunks + 1) * eval_every,
         **timing,
-        **({} if trace is None else {FINAL_EPISODES: trace}),
     }
 
 
+class Trained(NamedTuple):
+    """A program's outputs by agent: final params (seeds, ...), metrics (``_as_metrics``), and the
+    Trace of seed 0's final greedy episodes (for ``show``) of the agents this run traced."""
+
+    params: dict
+    metrics: dict
+    traces: dict[str, Trace]
+
+
 def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | str | tqdm = True,
-                 state_dir: pathlib.Path | None = None, first_seed: int = 0, any_code: bool = False) -> tuple[dict, dict]:
+                 state_dir: pathlib.Path | None = None, first_seed: int = 0, any_code: bool = False) -> Trained:
     """Train every group in one compiled program, seed s of every agent from the same key; the
     seeds are first_seed, ..., first_seed + seeds - 1.
 
     With ``state_dir``, the program's whole training state is checkpointed there after every
     chunk, and a run that finds checkpoints there resumes from them (written by other code only
     with ``any_code``).
-    Returns ({agent: final params (seeds, ...)}, {agent: metrics}), the timings shared.
+    Returns the params, metrics (the timings shared) and traces by agent.
     """
     ckpt = None
     if state_dir is not None:
@@ -212,17 +220,16 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
              "families": task_to_json(g.families), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
-        states, ms = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,
-                               progress=progress, checkpoints=ckpt)
+        states, ms, traces = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,
+                                       progress=progress, checkpoints=ckpt)
     finally:
         if ckpt is not None:
             ckpt.close()
-    out_params, out_metrics = {}, {}
-    for g, state, m in zip(groups, states, ms):
+    out = Trained({}, {}, {})
+    for g, state, m, trace in zip(groups, states, ms, traces):
         for v, name in enumerate(g.names):
-            out_params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
-            out_metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val)
-                                 for k, val in m.items() if k != FINAL_EPISODES}
-            if FINAL_EPISODES in m:
-                out_metrics[name][FINAL_EPISODES] = jax.tree.map(lambda x: x[v], m[FINAL_EPISODES])
-    return out_params, out_metrics
+            out.params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
+            out.metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val) for k, val in m.items()}
+            if trace is not None:
+                out.traces[name] = jax.tree.map(lambda x: x[v], trace)
+    return out

@@ -25,9 +25,8 @@ from PIL import Image  # noqa: E402
 from sfjax import rollout, rundir, seeding  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
-from sfjax.stored import Library# noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
-from sfjax.metrics import FINAL_EPISODES  # noqa: E402
+from sfjax.stored import Library  # noqa: E402
 from sfjax.train import gpi_mask, identity_mask  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
@@ -81,17 +80,16 @@ def _episodes(prefix: str, names: list[str], family: tasks_lib.Task, obs, reward
                     predicted[i], None if skill is None else skill[i]) for i, name in enumerate(names)]
 
 
-def draw_final(by_agent: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path, env: Env):
+def draw_final(traces: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path, env: Env):
     """A run's final greedy policy as a GIF, from the episodes its last evaluation traced (seed 0
-    of each agent, ``metrics.FINAL_EPISODES``): as many agents (rows) as fit MAX_PANELS, each on
+    of each agent, ``runner.Trained.traces``): as many agents (rows) as fit MAX_PANELS, each on
     its first tasks. Returns draw's summary, or None where the run traced none (say, a resumed run
     that had nothing left to train)."""
-    traced = {a: m[FINAL_EPISODES] for a, m in by_agent.items() if FINAL_EPISODES in m}
-    if not traced:
+    if not traces:
         return None
     tasks = min(len(names), MAX_PANELS)
     episodes = []
-    for agent, trace in list(traced.items())[: max(1, MAX_PANELS // tasks)]:
+    for agent, trace in list(traces.items())[: max(1, MAX_PANELS // tasks)]:
         obs, reward, predicted, skill = (np.asarray(x)[:tasks] for x in trace)
         episodes += _episodes(f"{agent}: ", names[:tasks], family, obs, reward, predicted, skill)
     return draw(episodes, env, path, num_skills, columns=tasks)

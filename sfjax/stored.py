@@ -4,9 +4,9 @@
 A library folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
 of every array and one of the meta itself, checked on load: a flipped bit is refused, never
-loaded as data). Format 1 (before per-agent configs) stored one config for every agent; it loads
-unchanged, each agent's feature kind taken from its name. Libraries saved before digests load
-unchecked. The env a library's skills act in is not stored: its loader names it.
+loaded as data). Older formats load unchanged: format 2 stored each agent's config without its
+loss weights, format 1 one config for every agent; the missing fields are those of the agent its
+name gives. Libraries saved before digests load unchecked. The env a library's skills act in is not stored: its loader names it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from sfjax.checkpoints import brief, digests, mismatch
 from sfjax.config import Config
 from sfjax.envs.base import Env
 
-FORMAT = 2
+FORMAT = 3  # 2: per-agent configs without loss weights (the agent's own, by its name); 1: one config
 
 
 class LibraryError(ValueError):
@@ -110,6 +110,14 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     return load_library(run_dir / "library", env)
 
 
+def configs_from_meta(meta: dict) -> dict[str, Config]:
+    """Each agent's config as a library's meta of any format stores it."""
+    if meta["format"] == 1:
+        return config.agent_configs(Config(**meta["config"]), meta["agents"])
+    named = lambda agent: config.AGENTS.get(agent, {}) if meta["format"] == 2 else {}  # 2 stored no loss weights
+    return {agent: Config(**{**named(agent), **c}) for agent, c in meta["configs"].items()}
+
+
 def load_library(path: pathlib.Path, env: Env) -> Library:
     """The library at ``path``, its skills acting in ``env``; raises LibraryError naming what is wrong."""
     path = pathlib.Path(path).absolute()
@@ -132,14 +140,11 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
     if damaged:
         raise LibraryError(f"the skill library at {path} is damaged: {damaged} does not match the digest saved "
                            "with it; train it again (--force) or restore a copy")
-    if meta.get("format") not in (1, FORMAT):
+    if meta.get("format") not in (1, 2, FORMAT):
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    if meta["format"] == 1:
-        configs = config.agent_configs(Config(**meta["config"]), meta["agents"])
-    else:
-        configs = {agent: Config(**c) for agent, c in meta["configs"].items()}
+    configs = configs_from_meta(meta)
     return Library(params={a: params[a] for a in meta["agents"]}, configs=configs, seeds=meta["seeds"],
                    family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path,
                    first_seed=meta.get("first_seed", 0), env=env)

@@ -33,6 +33,7 @@ class Transferred:
     params: dict  # agent -> params (seeds, ...), GPI and fine-tuned agents
     configs: dict  # agent -> its transfer config
     metrics: dict  # agent -> metrics, the learner from scratch included
+    traces: dict  # agent -> the Trace of its final greedy episodes (``show.draw_final``), where traced
 
 
 def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = "adam",
@@ -85,15 +86,15 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
         raise ValueError("transfers in one program need libraries of the same seeds")
     groups, configs, families = program_groups(specs)
-    params, by_agent = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
-                                           first_seed=first.first_seed, any_code=any_code)
+    params, by_agent, traces = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
+                                                   first_seed=first.first_seed, any_code=any_code)
     if measured:
         skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
         measure.measure(by_agent, measure.error_batches(groups, params), skills, first.first_seed, first.seeds)
     results = []
     for spec, cfgs in zip(specs, configs):
         mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
-        results.append(Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent)))
+        results.append(Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent), mine(traces)))
     return results
 
 
@@ -152,13 +153,13 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
                  progress: bool | str = True, finetune: bool = False, command: list[str] | None = None,
                  w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None,
-                 any_code: bool = False) -> dict:
-    """Train, measure the reward-prediction errors, write the run folder; returns the metrics."""
+                 any_code: bool = False) -> Transferred:
+    """Train, measure the reward-prediction errors, write the run folder; returns what trained."""
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)
     result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
                               desc=f"{tasks.name} transfer", any_code=any_code)
     write_transfer(run_dir, result, library, tasks, command)
-    return result.metrics
+    return result
 
 
 def load_transferred(run_dir: pathlib.Path, env: Env) -> tuple[Library, list[str], pathlib.Path]:

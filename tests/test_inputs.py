@@ -193,6 +193,16 @@ def test_first_seed_gives_the_seeds_of_a_larger_run():
 
     larger = jax.random.key_data(runner.seed_keys(5, 2))
     assert np.array_equal(jax.random.key_data(runner.seed_keys(2, 2, first=3)), larger[:, 3:])
+    # every other use of a seed too (the measurements, show, the figures), each from its own base key
+    from sfjax import figures, seeding
+
+    purposes = [seeding.TRAIN, seeding.HELD_OUT, seeding.ON_POLICY, seeding.SKILLS, seeding.SHOW, seeding.FIGURES]
+    assert len(set(purposes)) == len(purposes)
+    for purpose in purposes:
+        larger = jax.random.key_data(seeding.seed_keys(purpose, 0, 5))
+        assert np.array_equal(jax.random.key_data(seeding.seed_keys(purpose, 3, 2)), larger[3:])
+    for alone, within in zip(figures.seed_keys(3, 2), figures.seed_keys(0, 5)):
+        assert np.array_equal(jax.random.key_data(alone), jax.random.key_data(within)[3:])
     with pytest.raises(SystemExit) as stop:  # argparse's own exit for a bad flag value
         run.main(["library", "--first-seed", "-1"])
     assert stop.value.code == 2

@@ -27,7 +27,7 @@ def trained():
 
 
 def test_greedy_return_beats_random_agent(trained):
-    _, by_agent = trained
+    by_agent = trained.metrics
     m = by_agent["representation"]
     final = m["eval_return"][:, -2:].mean()  # last two evaluations, every seed and goal
     assert final > m["random_return"].mean() + MARGIN
@@ -35,20 +35,20 @@ def test_greedy_return_beats_random_agent(trained):
 
 
 def test_seeds_differ(trained):
-    params, by_agent = trained
+    params, by_agent = trained.params, trained.metrics
     w = params["representation"]["w"]
     assert not np.allclose(w[0], w[1])
     assert not np.allclose(by_agent["representation"]["episode_return"][0], by_agent["representation"]["episode_return"][1])
 
 
 def test_every_task_is_trained(trained):
-    _, by_agent = trained
+    by_agent = trained.metrics
     counts = np.bincount(by_agent["representation"]["episode_task"].ravel(), minlength=5)
     assert np.all(counts > 0)
 
 
 def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
-    params, _ = trained
+    params = trained.params
     stored.save_library(tmp_path / "library", stored.Library(params, {"representation": CFG}, 2, "library", LIB))
     restored = stored.load_library(tmp_path / "library", reacher.ENV)
     assert restored.agents == ["representation"] and restored.seeds == 2 and restored.family == "library"
@@ -61,6 +61,16 @@ def test_committed_format_1_library_loads_with_each_agents_own_config():
     library = stored.load_library(pathlib.Path(__file__).parents[1] / "results" / "library-d8" / "library", reacher.ENV)
     assert library.agents == ["no-aux", "representation"] and library.seeds == 10 and library.d == 8
     assert {a: c.features for a, c in library.configs.items()} == {"no-aux": "learnt", "representation": "learnt"}
+    assert {a: c.lambda_aux for a, c in library.configs.items()} == {"no-aux": 0.0, "representation": 0.005}
+
+
+def test_a_format_2_library_gets_each_agents_loss_weights_from_its_name():
+    """Format 2 stored per-agent configs without the loss weights, which the agent's name gave."""
+    old = {a: {k: v for k, v in dataclasses.asdict(c).items() if k not in config.LOSS_WEIGHTS}
+           for a, c in config.agent_configs(CFG, list(config.AGENTS)).items()}
+    configs = stored.configs_from_meta({"format": 2, "agents": list(old), "configs": old})
+    assert configs == config.agent_configs(CFG, list(config.AGENTS))
+    assert configs["attached"].detach == 0.0 and configs["reward"].lambda_aux == 0.0
 
 
 def test_missing_or_partial_library_is_named(tmp_path):
@@ -75,8 +85,8 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
     groups = groups_lib.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = runner.seed_keys(2, 1)
-    _, (batched,) = runner.run_phase(groups, [keys], progress=False)
-    _, (alone,) = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
+    _, (batched,), _ = runner.run_phase(groups, [keys], progress=False)
+    _, (alone,), _ = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
     np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
     np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])

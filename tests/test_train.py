@@ -12,7 +12,6 @@ from sfjax import networks, progress, runner, tasks
 from sfjax import groups as groups_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
-from sfjax.metrics import FINAL_EPISODES
 from sfjax.train import identity_mask, make_train
 
 NUM_ACTIONS, OBS_DIM, T = 5, 6, 10
@@ -38,7 +37,7 @@ STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minva
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
     groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
+    (state,), (out,), _ = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
     assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
@@ -70,9 +69,9 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     groups = three_agents_in_two_groups()
     assert [g.names for g in groups] == [["representation", "no-aux"], ["reward"]]
     keys = [runner.seed_keys(2, len(g.names)) for g in groups]
-    _, together = runner.run_phase(groups, keys, progress=False)
+    _, together, _ = runner.run_phase(groups, keys, progress=False)
     for g, k, both in zip(groups, keys, together):
-        _, (alone,) = runner.run_phase([g], [k], progress=False)
+        _, (alone,), _ = runner.run_phase([g], [k], progress=False)
         np.testing.assert_array_equal(both["episode_return"], alone["episode_return"])
         np.testing.assert_array_equal(both["eval_return"], alone["eval_return"])
         np.testing.assert_allclose(both["losses"], alone["losses"], rtol=1e-5)
@@ -87,9 +86,9 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
                                      suffix=suffix)[0] for f, suffix in ((LIB, ""), (other, " (other)"))]
     (merged,) = groups_lib.merge_groups(apart)
     assert merged.names == ["representation", "representation (other)"]
-    _, (both,) = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
+    _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
-        _, (alone,) = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
+        _, (alone,), _ = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
         np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
         np.testing.assert_array_equal(both["eval_return"][v], alone["eval_return"][0])
         np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
@@ -105,9 +104,9 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
                                                  suffix=suffix)[0] for lib, suffix in ((LIB, ""), (other, " (other)"))]
     assert len(groups_lib.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
     (merged,) = groups_lib.merge_groups(apart(CFG))
-    _, (both,) = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
+    _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
-        _, (alone,) = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
+        _, (alone,), _ = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
         np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
         np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
 
@@ -210,8 +209,8 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
     groups = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
-    (state,), (out,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
-    obs, reward, predicted, skill = (np.asarray(x[0]) for x in out[FINAL_EPISODES])
+    (state,), (out,), (trace,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
+    obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
     np.testing.assert_allclose(reward.sum(-1), out["eval_return"][0, 0, -1], rtol=1e-5)
     actions = np.argmax((obs[:, 1:] - obs[:, :-1]) / 0.01, -1)  # the stub's action a moves coordinate a
@@ -223,8 +222,8 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
     own = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    _, (lib,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
-    assert np.all(np.asarray(lib[FINAL_EPISODES].skill) == -1)
+    _, _, (trace,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
+    assert np.all(np.asarray(trace.skill) == -1)
 
 
 @pytest.mark.slow
@@ -242,11 +241,13 @@ def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drive
     skills = len(library.LIBRARY.names)  # reward features: Psi_j(s, .) has K x D entries for each of D skills
     assert lib.params["reward"]["psi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, skills * NUM_ACTIONS * skills)
     family = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
-    by_agent = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
+    result = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
+    by_agent = result.metrics
     assert set(by_agent) == {"representation", "reward", "representation fine-tuned", "reward fine-tuned",
                              transfer.SCRATCH}
     for m in by_agent.values():
         assert m["eval_return"].shape == (1, 2, 2) and np.isfinite(m["eval_return"]).all()
         assert m["episode_return"].shape == (1, 2_000 // T)
+    assert set(result.traces) == set(by_agent)  # seed 0's final greedy episodes, for show.gif
     agents, names, _ = transfer.load_transferred(tmp_path / "transfer", STUB)
     assert agents.env is STUB and names == ["s0", "s1"]

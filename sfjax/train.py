@@ -102,16 +102,17 @@ def gpi_mask(agent: Agent) -> jax.Array:
 
 
 def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib.Task,
-               skill_mask: jax.Array) -> Phase:
+               skill_mask: jax.Array | Callable[[Agent], jax.Array]) -> Phase:
     """library: the skills' tasks (reward features come from them); family: the tasks acted on;
     skill_mask: (num_tasks, num_skills [+ num_tasks when fine-tuning]), which skills each task's
-    policy may use."""
+    policy may use, or a function of the agent giving it (say ``gpi_mask``)."""
     T = env.episode_length
     for name in ("eval_every", "target_period"):  # both act at episode starts
         if getattr(cfg, name) % T:
             raise ValueError(f"{name} ({getattr(cfg, name)}) must be a multiple of the episode length {T}")
     num_tasks = tasks_lib.num_tasks(family)
     agent = make_agent(cfg, env, library, num_tasks)
+    skill_mask = skill_mask(agent) if callable(skill_mask) else skill_mask
     if skill_mask.shape != (num_tasks, agent.num_heads):
         raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, agent.num_heads)}")
     task_at = lambda tasks, i: jax.tree.map(lambda x: x[i], tasks)

@@ -108,27 +108,24 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     n_tasks = tasks_lib.num_tasks(family)
     env = library.env
 
-    def phases(lib_tasks, mask_of):
-        return lambda cfg: make_train(cfg, env, lib_tasks, family, mask_of(make_agent(cfg, env, lib_tasks, n_tasks)))
-
+    phases = lambda lib_tasks, mask: lambda cfg: make_train(cfg, env, lib_tasks, family, mask)
     configs = {a: dataclasses.replace(transfer_config(c, steps, "w", w_fit, w_lr, eval_every), **overrides)
                for a, c in library.configs.items()}
-    d = {a: make_agent(c, env, library.tasks, n_tasks).d for a, c in configs.items()}
-    start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, d[a]), np.float32)} for a, p in library.params.items()}
+    agents = {a: make_agent(c, env, library.tasks, n_tasks) for a, c in configs.items()}  # w's size, new skills
+    start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, agents[a].d), np.float32)} for a, p in library.params.items()}
     groups = groups_lib.groups_by_config(configs, phases(library.tasks, gpi_mask), start)
 
     if scratch:
         base = library.configs[library.agents[0]]
         scratch_cfg = dataclasses.replace(transfer_config(config.agent_configs(base, ["representation"])["representation"],
                                                           steps, "all", eval_every=eval_every), **overrides)
-        learner = groups_lib.groups_by_config({"representation": scratch_cfg}, phases(family, lambda a: identity_mask(n_tasks)))
+        learner = groups_lib.groups_by_config({"representation": scratch_cfg}, phases(family, identity_mask(n_tasks)))
         learner[0].names[:] = [SCRATCH]
         groups += learner
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
-        ft_start = {a: make_agent(ft_configs[a], env, library.tasks, n_tasks).new_skills(p) for a, p in start.items()}
-        # run under the agents' own names, which give their loss weights, then renamed
+        ft_start = {a: agents[a].new_skills(p) for a, p in start.items()}  # the library's skill 0, copied per task
         groups += groups_lib.groups_by_config(ft_configs, phases(library.tasks, gpi_mask), ft_start, suffix=FINETUNED)
         configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
     return groups, configs

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import struct
 
-from sfjax import networks, progress, runner, tasks
+from sfjax import config, networks, progress, runner, tasks
 from sfjax import groups as groups_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
@@ -59,7 +59,7 @@ def test_cadences_must_be_whole_episodes_of_the_env():
 
 def three_agents_in_two_groups() -> list[groups_lib.Group]:
     """Two learnt-feature variants in one group, reward features in another, on the stub env."""
-    configs = {"representation": CFG, "no-aux": CFG, "reward": dataclasses.replace(CFG, features="reward")}
+    configs = config.agent_configs(CFG, ["representation", "no-aux", "reward"])  # each agent's loss weights
     return groups_lib.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
 
 

@@ -73,7 +73,9 @@ def test_library_resume_with_another_config_names_the_field_before_compiling(tmp
     from sfjax import library
 
     trained = []
-    fake = {"representation": {"eval_return": np.zeros((1, 1, 5)), "random_return": np.zeros((1, 1, 5))}}
+    from sfjax.runner import Trained
+
+    fake = Trained({}, {"representation": {"eval_return": np.zeros((1, 1, 5)), "random_return": np.zeros((1, 1, 5))}}, {})
     monkeypatch.setattr(library, "run_library", lambda *a, **k: trained.append(k) or fake)
     flags = ["library", "--agents", "representation", "--out", str(tmp_path), "--no-video"]
     assert run.main(flags + ["--set", "hidden=64"]) == 0
@@ -161,7 +163,7 @@ def test_the_api_takes_force_and_resume_as_the_command_line_does(tmp_path, monke
     from sfjax import api, library
 
     monkeypatch.setattr(library, "run_library", lambda *a, **k: None)
-    monkeypatch.setattr(api, "load_library", lambda path: path)
+    monkeypatch.setattr(api, "load_library", lambda path, env: path)
     assert api.train_library(["representation"], seeds=1, steps=200, out=tmp_path) == tmp_path / "library-d32"
     with pytest.raises(ValueError, match="exists; pass --resume to continue it or --force"):
         api.train_library(["representation"], seeds=1, steps=200, out=tmp_path)

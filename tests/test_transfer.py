@@ -269,7 +269,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
         agent = make_agent(cfg, ENV, LIB, 5)
         p = {**agent.init_params(jax.random.key(3 + i)), "w": jax.random.normal(jax.random.key(9 + i), (5, agent.d))}
         params[name] = jax.tree.map(lambda x: np.asarray(x)[None], p)  # one seed
-    lib = stored.Library(params, configs, 1, "library", LIB)
+    lib = stored.Library(params, configs, 1, "library", LIB, env=ENV)
     speed = tasks.family("speed")
     groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
     trained = {n: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),

@@ -40,7 +40,7 @@ def study_specs(libraries: list[stored.Library], steps: int, eval_every: int, w_
                 eval_episodes: int) -> list[tuple[dict, Spec]]:
     """(labels of the row, transfer spec) of every library, family and setting: GPI only."""
     return [(dict(d=lib.d, family=family, setting=name),
-             Spec(f"d{lib.d} {family} {name}: ", lib, tasks_lib.named_family(family).tasks,
+             Spec(f"d{lib.d} {family} {name}", lib, tasks_lib.named_family(family).tasks,
                   dict(steps=steps, finetune=False, eval_every=eval_every, scratch=False,
                        overrides={"eval_episodes": eval_episodes}, **fit)))
             for lib in libraries for family in FAMILIES for name, fit in settings(w_lrs).items()]

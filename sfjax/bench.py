@@ -94,7 +94,7 @@ def chunk_timing(groups: Sequence[groups_lib.Group], seeds: int) -> tuple[float,
     program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
     included) and the XLA compile timed apart."""
     inits, chunk = runner.compiled(groups)
-    state = tuple(init(runner.seed_keys(seeds, len(g.names))) for init, g in zip(inits, groups))
+    state = tuple(init(runner.seed_keys(seeds, len(g.agents))) for init, g in zip(inits, groups))
     weights = tuple(g.weights for g in groups)
     t0 = time.perf_counter()
     lowered = chunk.lower(state, weights)
@@ -115,7 +115,7 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
     phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
-    group = groups_lib.Group(["representation"], phase, groups_lib.stack_weights([config.loss_weights(phase.agent.cfg)]))
+    group = groups_lib.Group([config.AgentId("representation")], phase, groups_lib.stack_weights([config.loss_weights(phase.agent.cfg)]))
     chunk_s, lower_s, compile_s, (sizes,) = chunk_timing([group], seeds)
     nbytes = lambda tree: sum(jax.tree.leaves(tree)) // seeds
     memory = {"buffer": nbytes(sizes.buffer), "params": nbytes(sizes.params) * 2,  # with the target copy

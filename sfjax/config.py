@@ -25,6 +25,7 @@ the first few thousand updates, and the code keeps a single path.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 from flax import struct
 
@@ -37,6 +38,25 @@ AGENTS = {
     "no-aux": dict(features="learnt", detach=1.0, lambda_aux=0.0),
 }
 LOSS_WEIGHTS = ("detach", "lambda_aux", "lambda_fw")  # the Config fields that vmap
+ROLES = ("library", "gpi", "finetuned", "scratch")  # a library's skill learner; a transfer's agents
+FINETUNED, SCRATCH = " fine-tuned", "from scratch"  # in display names
+
+
+class AgentId(NamedTuple):
+    """One agent of a program, typed: which agent (a name of AGENTS), its role (ROLES), and which of
+    the program's runs it belongs to (say "d32" or "goal-d8"; "" where the program runs one). The
+    programs, groups and drivers key on it; ``name`` is the one display name the outputs key on."""
+
+    agent: str
+    role: str = "library"
+    run: str = ""
+
+    @property
+    def name(self) -> str:
+        return {"finetuned": self.agent + FINETUNED, "scratch": SCRATCH}.get(self.role, self.agent)
+
+    def __str__(self) -> str:
+        return f"{self.run}: {self.name}" if self.run else self.name
 
 
 @struct.dataclass

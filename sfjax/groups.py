@@ -31,7 +31,7 @@ class Group:
     """Agents that share one Phase (a config, its tasks and skills), on the vmapped variant axis;
     they differ by their loss weights only."""
 
-    names: list[str]
+    agents: list[config.AgentId]
     phase: Phase
     weights: LossWeights  # stacked: leading axis (variants,)
     params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
@@ -39,20 +39,20 @@ class Group:
 
     def __post_init__(self):
         if self.families is None:
-            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.names), *np.shape(x))), self.phase.family)
+            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.agents), *np.shape(x))), self.phase.family)
 
 
-def groups_by_config(configs: dict[str, Config], make_phase: Callable[[Config], Phase], params: dict | None = None,
-                     suffix: str = "") -> list[Group]:
+def groups_by_config(configs: dict[config.AgentId, Config], make_phase: Callable[[Config], Phase],
+                     params: dict | None = None) -> list[Group]:
     """One Group per distinct program (``config.program_config``): configs maps agent -> config,
     whose loss weights become the agent's variant; params, if given, agent -> params with a
-    leading seed axis; ``suffix`` is appended to each name (say " fine-tuned")."""
-    by_cfg: dict[Config, list[str]] = {}
-    for name, cfg in configs.items():
-        by_cfg.setdefault(config.program_config(cfg), []).append(name)
-    stack = lambda names: None if params is None else stack_variants([params[n] for n in names])
-    return [Group([n + suffix for n in names], make_phase(cfg), stack_weights([config.loss_weights(configs[n]) for n in names]),
-                  stack(names)) for cfg, names in by_cfg.items()]
+    leading seed axis."""
+    by_cfg: dict[Config, list[config.AgentId]] = {}
+    for agent, cfg in configs.items():
+        by_cfg.setdefault(config.program_config(cfg), []).append(agent)
+    stack = lambda agents: None if params is None else stack_variants([params[a] for a in agents])
+    return [Group(agents, make_phase(cfg), stack_weights([config.loss_weights(configs[a]) for a in agents]), stack(agents))
+            for cfg, agents in by_cfg.items()]
 
 
 def merge_groups(groups: Sequence[Group]) -> list[Group]:
@@ -69,5 +69,5 @@ def merge_groups(groups: Sequence[Group]) -> list[Group]:
         by_key.setdefault(key, []).append(g)
     cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
     return [gs[0] if len(gs) == 1 else
-            Group([n for g in gs for n in g.names], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
+            Group([a for g in gs for a in g.agents], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
                   cat([g.families for g in gs])) for gs in by_key.values()]

@@ -15,12 +15,13 @@ from sfjax.train import identity_mask, make_train
 LIBRARY = tasks_lib.named_family("library")
 
 
-def library_groups(cfg: config.Config, agents: list[str], env: Env, suffix: str = "") -> tuple[dict, list[groups_lib.Group]]:
-    """({agent: config}, the groups that train them in ``env``); ``suffix`` is added to the groups' agent names."""
+def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[groups_lib.Group]]:
+    """({agent: config}, the groups that train them in ``env``, as the program's run ``run``)."""
     configs = config.agent_configs(cfg, agents)
     make_phase = functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
                                    skill_mask=identity_mask(len(LIBRARY.names)))
-    return configs, groups_lib.groups_by_config(configs, make_phase, suffix=suffix)
+    ids = {config.AgentId(agent, "library", run): c for agent, c in configs.items()}
+    return configs, groups_lib.groups_by_config(ids, make_phase)
 
 
 def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:
@@ -49,6 +50,6 @@ def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: path
     Returns what the program trained (params, metrics and traces by agent)."""
     configs, groups = library_groups(cfg, agents, env)
     trained = runner.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state",
-                                  first_seed=first_seed, any_code=any_code)
+                                  first_seed=first_seed, any_code=any_code).of_run()
     write_library(run_dir, configs, seeds, trained.params, trained.metrics, command, first_seed)
     return trained

@@ -35,7 +35,7 @@ class Batch:
     ``mask``'s skills; ``params`` have leading axes (variants, seeds), ``families`` (variants,):
     the tasks each variant's rewards are measured on."""
 
-    names: list[str]
+    agents: list[config.AgentId]
     agent: Agent
     mask: jax.Array
     params: dict
@@ -116,18 +116,20 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
 def error_batches(groups, params: dict) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``sfjax.groups.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with their trained
-    ``params`` by agent name."""
-    return [Batch(g.names, g.phase.agent, g.phase.skill_mask, stack_variants([params[n] for n in g.names]), g.families)
+    ``params`` by agent."""
+    return [Batch(g.agents, g.phase.agent, g.phase.skill_mask, stack_variants([params[a] for a in g.agents]), g.families)
             for g in groups if g.params is not None]
 
 
 def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> list[Batch]:
-    """Every library skill of each (name prefix, library, family) on that family: one batch per
-    library and config, its variants the config's agents on each family of one shape."""
+    """Every library skill of each (run, library, family) on that family, measured for the run's
+    GPI agents: one batch per library and config, its variants the config's agents on each family
+    of one shape."""
     by_kind: dict = {}
-    for prefix, library, family in transfers:
+    for run, library, family in transfers:
         for agent, cfg in library.configs.items():
-            by_kind.setdefault((id(library), config.program_config(cfg), tasks_lib.shape(family)), []).append((prefix + agent, library, agent, family))
+            key = (id(library), config.program_config(cfg), tasks_lib.shape(family))
+            by_kind.setdefault(key, []).append((config.AgentId(agent, "gpi", run), library, agent, family))
     batches = []
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]
@@ -143,19 +145,15 @@ def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
 
 
 def measure(by_agent: dict, errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
-    """Into by_agent[name], in one program: "reward_prediction_nmse" and
+    """Into by_agent[agent] (``config.AgentId``), in one program: "reward_prediction_nmse" and
     "reward_prediction_nmse_on_policy" (seeds, num_tasks) of every errors batch's agents,
     "skill_returns" (seeds, num_skills, num_tasks) and "best_skill_return" (seeds, num_tasks),
     the best skill's return on each task, of every skills batch's."""
     measured, returns = jax.device_get(program(errors, skills)(*_inputs(errors, skills, first_seed, seeds)))
     for b, (off, on) in zip(errors, measured):
-        for v, name in enumerate(b.names):
+        for v, name in enumerate(b.agents):
             by_agent[name]["reward_prediction_nmse"], by_agent[name]["reward_prediction_nmse_on_policy"] = off[v], on[v]
     for b, per_skill in zip(skills, returns):
-        for v, name in enumerate(b.names):
+        for v, name in enumerate(b.agents):
             by_agent[name]["skill_returns"], by_agent[name]["best_skill_return"] = per_skill[v], per_skill[v].max(1)
 
-
-def add_best_skill_returns(by_agent: dict, library: Library, family: tasks_lib.Task) -> None:
-    """Every library agent's "skill_returns" and "best_skill_return" on ``family`` (``measure``)."""
-    measure(by_agent, [], skill_batches([("", library, family)]), library.first_seed, library.seeds)

@@ -13,8 +13,7 @@ import numpy as np  # noqa: E402
 from sfjax import config, rundir  # noqa: E402
 from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
 
-FINETUNED = " fine-tuned"  # as sfjax.transfer names fine-tuned agents
-SCRATCH = "from scratch"  # as sfjax.transfer names the learner from scratch
+FINETUNED, SCRATCH = config.FINETUNED, config.SCRATCH  # in the display names a run's metrics key on
 EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
 # one colour per agent in every plot (a fine-tuned agent: its agent's, dotted); others take the rest
 COLORS = {name: f"C{i}" for i, name in enumerate([*config.AGENTS, SCRATCH])}

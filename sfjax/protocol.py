@@ -37,15 +37,11 @@ LOG = "protocol.json"  # the finished phases, with their timings
 OUTPUTS = ["library-d32", "library-d8", "transfer-*-finetune", "state", LOG, "REPORT.md", "summary.json", "figure4_*.png"]
 
 
-def _separator(d: int) -> str:
-    return f" (d{d})"
-
-
 def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[groups_lib.Group]]:
     """The libraries phase's groups in ``env``, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
     groups, configs = [], {}
     for d, agents in LIBRARIES.items():
-        configs[d], mine = library_groups(config.Config(d=d, **library), agents, env, suffix=_separator(d))
+        configs[d], mine = library_groups(config.Config(d=d, **library), agents, env, run=f"d{d}")
         groups += mine
     return configs, groups
 
@@ -64,21 +60,21 @@ def _first_chunk_s(by_agent: dict) -> float:
 
 def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     configs, groups = libraries_program(preset.library, env)
-    params, by_agent, _ = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
-                                              state_dir=out / "state" / "libraries", any_code=any_code)
+    trained = runner.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
+                                  state_dir=out / "state" / "libraries", any_code=any_code)
     commands = []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
-        pick = lambda tree: {a: tree[a + _separator(d)] for a in agents}
-        write_library(out / rundir.run_name(d), configs[d], preset.seeds, pick(params), pick(by_agent), args)
+        mine = trained.of_run(f"d{d}")
+        write_library(out / rundir.run_name(d), configs[d], preset.seeds, mine.params, mine.metrics, args)
         commands.append(_command(args))
-    return Ran(commands, _first_chunk_s(by_agent))
+    return Ran(commands, _first_chunk_s(mine.metrics))
 
 
 def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
-    """The transfers phase: goal and speed transfer with fine-tuning from each library, its
-    agents named "<family>-d<d>: <agent>" (the two families of a library share their groups)."""
-    return [(Spec(f"{family}-d{d}: ", library, tasks_lib.named_family(family).tasks,
+    """The transfers phase: goal and speed transfer with fine-tuning from each library, each the
+    program's run "<family>-d<d>" (the two families of a library share their groups)."""
+    return [(Spec(f"{family}-d{d}", library, tasks_lib.named_family(family).tasks,
                   dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family))
             for d, library in libraries.items() for family in FAMILIES]
 

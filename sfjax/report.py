@@ -15,11 +15,10 @@ import pathlib
 
 import numpy as np
 
-from sfjax import metrics, plots, rundir
+from sfjax import config, metrics, plots, rundir
 
-SCRATCH = "from scratch"
-FINETUNED = plots.FINETUNED
-AGENTS = ("representation", "reward", "attached", "no-aux")
+SCRATCH, FINETUNED = config.SCRATCH, config.FINETUNED
+AGENTS = tuple(config.AGENTS)
 PAPER_LIBRARY = {"representation": "~95, like reward", "reward": "~95", "attached": "clearly lower (fails)"}
 PAPER_GOAL = {"representation": "~90, like reward", "reward": "~90"}
 PAPER_SPEED = {"representation": "high (transfers)", "reward": "fails"}

@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 from sfjax import metrics as metrics_lib, seeding, signals
 from sfjax import progress as progress_lib
 from sfjax.checkpoints import RunCheckpoints
+from sfjax.config import AgentId
 from sfjax.groups import Group
 from sfjax.program import make_program, over_agents
 from sfjax.stored import task_to_json
@@ -56,7 +57,7 @@ class NumericalError(Exception):
     """A NaN or Inf in the losses or parameters; the last good checkpoint is kept."""
 
 
-def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence[str]) -> None:
+def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence) -> None:
     for what, tree in (("loss", metrics.losses), ("parameter", params)):
         bad = np.zeros(metrics.losses.shape[:2], bool)
         for leaf in jax.tree.leaves(tree):
@@ -105,7 +106,6 @@ def run_phase(
     if any(g.phase.agent.cfg.steps != cfg.steps for g in groups):
         raise ValueError("groups of one program need the same number of steps")
     seeds = keys[0].shape[1]
-    names = [n for g in groups for n in g.names]
     sharding = seed_sharding(seeds)
     starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
     inits, chunk = compiled(groups)
@@ -119,7 +119,7 @@ def run_phase(
         first, state, history, written = checkpoints.restore_latest(state, history)
         history = jax.tree.map(np.asarray, history)
         resumed = _resumed(first * cfg.eval_every, written)
-    agents = len(names) * seeds
+    agents = sum(len(g.agents) for g in groups) * seeds
     bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
                                                        desc=desc, unit="step")
     if shared:
@@ -141,7 +141,7 @@ def run_phase(
                 compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
             done = (i + 1) * cfg.eval_every
             for g, ts, m in zip(groups, state, metrics):
-                check_finite(m, ts.params, done, g.names)
+                check_finite(m, ts.params, done, g.agents)
             jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
             if checkpoints is not None:
                 checkpoints.save(i + 1, state, history)
@@ -195,12 +195,18 @@ def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
 
 
 class Trained(NamedTuple):
-    """A program's outputs by agent: final params (seeds, ...), metrics (``_as_metrics``), and the
-    Trace of seed 0's final greedy episodes (for ``show``) of the agents this run traced."""
+    """A program's outputs by agent (``config.AgentId``): final params (seeds, ...), metrics
+    (``_as_metrics``), and the Trace of seed 0's final greedy episodes (for ``show``) of the agents
+    this run traced."""
 
     params: dict
     metrics: dict
-    traces: dict[str, Trace]
+    traces: dict[AgentId, Trace]
+
+    def of_run(self, run: str = "") -> Trained:
+        """The agents of one run of the program, by display name (``AgentId.name``)."""
+        pick = lambda tree: {a.name: v for a, v in tree.items() if a.run == run}
+        return Trained(pick(self.params), pick(self.metrics), pick(self.traces))
 
 
 def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | str | tqdm = True,
@@ -216,18 +222,18 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
     ckpt = None
     if state_dir is not None:
         meta = {"seeds": seeds, "first_seed": first_seed, "groups": [
-            {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": g.names,
+            {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": [str(a) for a in g.agents],
              "families": task_to_json(g.families), "skills": task_to_json(g.phase.agent.library)} for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
-        states, ms, traces = run_phase(groups, [seed_keys(seeds, len(g.names), first_seed) for g in groups], desc=desc,
+        states, ms, traces = run_phase(groups, [seed_keys(seeds, len(g.agents), first_seed) for g in groups], desc=desc,
                                        progress=progress, checkpoints=ckpt)
     finally:
         if ckpt is not None:
             ckpt.close()
     out = Trained({}, {}, {})
     for g, state, m, trace in zip(groups, states, ms, traces):
-        for v, name in enumerate(g.names):
+        for v, name in enumerate(g.agents):
             out.params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
             out.metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val) for k, val in m.items()}
             if trace is not None:

@@ -19,17 +19,19 @@ from sfjax import config, measure, metrics, plots, runner, stored
 from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
+from sfjax.config import AgentId
 from sfjax.envs.base import Env
 from sfjax.stored import Library
 from sfjax.train import gpi_mask, identity_mask, make_train
 
-SCRATCH = plots.SCRATCH
-FINETUNED = plots.FINETUNED  # suffix of a fine-tuned agent's name
+SCRATCH, FINETUNED = config.SCRATCH, config.FINETUNED  # the learner from scratch's name, a fine-tuned agent's suffix
 PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
 
 @dataclasses.dataclass
 class Transferred:
+    """One transfer's outputs, by display name (``config.AgentId.name``)."""
+
     params: dict  # agent -> params (seeds, ...), GPI and fine-tuned agents
     configs: dict  # agent -> its transfer config
     metrics: dict  # agent -> metrics, the learner from scratch included
@@ -48,9 +50,10 @@ def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str =
 
 @dataclasses.dataclass(frozen=True)
 class Spec:
-    """One transfer of a program that may hold many: its agents run as ``prefix + agent``, and
-    ``options`` are transfer_groups' keywords (steps, finetune, w_fit, w_lr, eval_every, scratch)."""
-    prefix: str
+    """One transfer of a program that may hold many: its agents are the program's run ``run``
+    (``config.AgentId``), and ``options`` are transfer_groups' keywords (steps, finetune, w_fit,
+    w_lr, eval_every, scratch)."""
+    run: str
     library: Library
     family: tasks_lib.Task
     options: dict
@@ -69,8 +72,8 @@ def program_groups(specs: list[Spec]) -> tuple[list[groups_lib.Group], list[dict
     and its family as the program runs it."""
     groups, configs, families = [], [], common_families(specs)
     for spec, family in zip(specs, families):
-        mine, cfgs = transfer_groups(spec.library, family, **spec.options)
-        groups += [dataclasses.replace(g, names=[spec.prefix + n for n in g.names]) for g in mine]
+        mine, cfgs = transfer_groups(spec.library, family, run=spec.run, **spec.options)
+        groups += mine
         configs.append(cfgs)
     return groups_lib.merge_groups(groups), configs, families
 
@@ -79,32 +82,33 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
                     desc: str = "transfer", measured: bool = True, any_code: bool = False) -> list[Transferred]:
     """Train every spec's transfer in one compiled program, then, unless not ``measured``, measure
     both reward-prediction errors of its GPI and fine-tuned agents and the best single skill's
-    return on each task in one more (``sfjax.measure``); one Transferred per spec, named without
-    its prefix.
-    Every library must hold the same seeds."""
+    return on each task in one more (``sfjax.measure``); one Transferred per spec. Every library
+    must hold the same seeds."""
     first = specs[0].library
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
         raise ValueError("transfers in one program need libraries of the same seeds")
     groups, configs, families = program_groups(specs)
-    params, by_agent, traces = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
-                                                   first_seed=first.first_seed, any_code=any_code)
+    trained = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
+                                  first_seed=first.first_seed, any_code=any_code)
     if measured:
-        skills = measure.skill_batches([(spec.prefix, spec.library, family) for spec, family in zip(specs, families)])
-        measure.measure(by_agent, measure.error_batches(groups, params), skills, first.first_seed, first.seeds)
+        skills = measure.skill_batches([(spec.run, spec.library, family) for spec, family in zip(specs, families)])
+        measure.measure(trained.metrics, measure.error_batches(groups, trained.params), skills, first.first_seed, first.seeds)
     results = []
     for spec, cfgs in zip(specs, configs):
-        mine = lambda tree: {n[len(spec.prefix):]: v for n, v in tree.items() if n.startswith(spec.prefix)}
-        results.append(Transferred({a: p for a, p in mine(params).items() if a in cfgs}, cfgs, mine(by_agent), mine(traces)))
+        mine = trained.of_run(spec.run)
+        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs}, cfgs, mine.metrics, mine.traces))
     return results
 
 
 def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
                     w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
-                    overrides: dict | None = None):
+                    overrides: dict | None = None, run: str = ""):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
-    fine-tuned) and the transfer config of each GPI and fine-tuned agent. ``overrides``: Config
-    fields set on every agent's transfer config (say batch_size), checked by Config."""
+    fine-tuned), the program's run ``run``, and the transfer config of each GPI and fine-tuned
+    agent by display name. ``overrides``: Config fields set on every agent's transfer config (say
+    batch_size), checked by Config."""
     overrides = overrides or {}
+    ids = lambda role, tree: {AgentId(agent, role, run): value for agent, value in tree.items()}
     n_tasks = tasks_lib.num_tasks(family)
     env = library.env
 
@@ -113,21 +117,21 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
                for a, c in library.configs.items()}
     agents = {a: make_agent(c, env, library.tasks, n_tasks) for a, c in configs.items()}  # w's size, new skills
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, agents[a].d), np.float32)} for a, p in library.params.items()}
-    groups = groups_lib.groups_by_config(configs, phases(library.tasks, gpi_mask), start)
+    groups = groups_lib.groups_by_config(ids("gpi", configs), phases(library.tasks, gpi_mask), ids("gpi", start))
 
     if scratch:
         base = library.configs[library.agents[0]]
         scratch_cfg = dataclasses.replace(transfer_config(config.agent_configs(base, ["representation"])["representation"],
                                                           steps, "all", eval_every=eval_every), **overrides)
-        learner = groups_lib.groups_by_config({"representation": scratch_cfg}, phases(family, identity_mask(n_tasks)))
-        learner[0].names[:] = [SCRATCH]
-        groups += learner
+        groups += groups_lib.groups_by_config({AgentId("representation", "scratch", run): scratch_cfg},
+                                              phases(family, identity_mask(n_tasks)))
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
         ft_start = {a: agents[a].new_skills(p) for a, p in start.items()}  # the library's skill 0, copied per task
-        groups += groups_lib.groups_by_config(ft_configs, phases(library.tasks, gpi_mask), ft_start, suffix=FINETUNED)
-        configs.update({a + FINETUNED: c for a, c in ft_configs.items()})
+        groups += groups_lib.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, gpi_mask),
+                                              ids("finetuned", ft_start))
+        configs.update({a.name: c for a, c in ids("finetuned", ft_configs).items()})
     return groups, configs
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from sfjax import config, runner, stored, tasks
 from sfjax import groups as groups_lib
+from sfjax.config import AgentId
 from sfjax.envs import reacher
 from sfjax.train import identity_mask, make_train
 
@@ -23,7 +24,8 @@ MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=
 
 @pytest.fixture(scope="module")
 def trained():
-    return runner.train_groups(groups_lib.groups_by_config({"representation": CFG}, MAKE_PHASE), 2, progress=False)
+    return runner.train_groups(groups_lib.groups_by_config({AgentId("representation"): CFG}, MAKE_PHASE), 2,
+                               progress=False).of_run()
 
 
 def test_greedy_return_beats_random_agent(trained):
@@ -83,7 +85,7 @@ def test_missing_or_partial_library_is_named(tmp_path):
 
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
-    groups = groups_lib.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = runner.seed_keys(2, 1)
     _, (batched,), _ = runner.run_phase(groups, [keys], progress=False)
     _, (alone,), _ = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
@@ -93,7 +95,7 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
 
 
 def test_no_prng_key_is_reused():
-    groups = groups_lib.groups_by_config({"representation": dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))

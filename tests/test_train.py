@@ -10,7 +10,7 @@ from flax import struct
 
 from sfjax import config, networks, progress, runner, tasks
 from sfjax import groups as groups_lib
-from sfjax.config import Config
+from sfjax.config import AgentId, Config
 from sfjax.envs.base import Env
 from sfjax.train import identity_mask, make_train
 
@@ -36,7 +36,7 @@ STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minva
 
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
-    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     (state,), (out,), _ = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
@@ -60,15 +60,15 @@ def test_cadences_must_be_whole_episodes_of_the_env():
 def three_agents_in_two_groups() -> list[groups_lib.Group]:
     """Two learnt-feature variants in one group, reward features in another, on the stub env."""
     configs = config.agent_configs(CFG, ["representation", "no-aux", "reward"])  # each agent's loss weights
-    return groups_lib.groups_by_config(configs, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    return groups_lib.groups_by_config({AgentId(a): c for a, c in configs.items()}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
 
 
 def test_groups_in_one_program_learn_as_each_group_alone():
     """Two groups of different configs in one program (one batched env step) give each agent what
     its group gives run alone: the same episodes, the same losses."""
     groups = three_agents_in_two_groups()
-    assert [g.names for g in groups] == [["representation", "no-aux"], ["reward"]]
-    keys = [runner.seed_keys(2, len(g.names)) for g in groups]
+    assert [[a.name for a in g.agents] for g in groups] == [["representation", "no-aux"], ["reward"]]
+    keys = [runner.seed_keys(2, len(g.agents)) for g in groups]
     _, together, _ = runner.run_phase(groups, keys, progress=False)
     for g, k, both in zip(groups, keys, together):
         _, (alone,), _ = runner.run_phase([g], [k], progress=False)
@@ -82,10 +82,11 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     """Two groups of one config on two task families of one shape, merged into one group (the
     tasks become data of each variant), give what each gives apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = [groups_lib.groups_by_config({"representation": CFG}, lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)),
-                                     suffix=suffix)[0] for f, suffix in ((LIB, ""), (other, " (other)"))]
+    apart = [groups_lib.groups_by_config({AgentId("representation", run=run): CFG},
+                                         lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)))[0]
+             for f, run in ((LIB, ""), (other, "other"))]
     (merged,) = groups_lib.merge_groups(apart)
-    assert merged.names == ["representation", "representation (other)"]
+    assert merged.agents == [AgentId("representation"), AgentId("representation", run="other")]
     _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
         _, (alone,), _ = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
@@ -100,8 +101,9 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
     the learners from scratch of two families) merge; reward features are those rewards, so
     reward-feature agents of two libraries stay apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = lambda cfg: [groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, lib, lib, identity_mask(2)),
-                                                 suffix=suffix)[0] for lib, suffix in ((LIB, ""), (other, " (other)"))]
+    apart = lambda cfg: [groups_lib.groups_by_config({AgentId("representation", run=run): cfg},
+                                                     lambda c: make_train(c, STUB, lib, lib, identity_mask(2)))[0]
+                         for lib, run in ((LIB, ""), (other, "other"))]
     assert len(groups_lib.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
     (merged,) = groups_lib.merge_groups(apart(CFG))
     _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
@@ -116,7 +118,7 @@ def test_a_shared_progress_bar_advances_by_each_phase():
 
     from tqdm import tqdm
 
-    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
         for _ in range(2):
             runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
@@ -138,7 +140,7 @@ def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
                 os.kill(os.getpid(), signal.SIGTERM)
             return super().update(n)
 
-    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(runner.Interrupted, match="SIGTERM at step 50"):
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
@@ -148,7 +150,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     """For log files: a newline-ended line at the start and after each chunk, with its steps and
     rate; no carriage returns."""
     cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
-    groups = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
@@ -168,7 +170,7 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
 
     from tqdm import tqdm
 
-    groups = groups_lib.groups_by_config({"representation": CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
         runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
@@ -208,7 +210,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     and the GPI skill at each step; -1 labels where a task may use its own skill only."""
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
-    groups = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
+    groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
     (state,), (out,), (trace,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
@@ -221,7 +223,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         np.testing.assert_array_equal(skill[task], q[np.arange(T), :, actions[task]].argmax(-1))
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
-    own = groups_lib.groups_by_config({"representation": cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    own = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     _, _, (trace,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
     assert np.all(np.asarray(trace.skill) == -1)
 

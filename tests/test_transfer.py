@@ -9,7 +9,7 @@ import pytest
 from sfjax import commands, metrics, networks, run, show, stored, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
-from sfjax.config import Config, LossWeights
+from sfjax.config import AgentId, Config, LossWeights
 from sfjax.envs import reacher
 
 LIB = tasks.family("library")
@@ -90,7 +90,7 @@ def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
     library_dir = str(pathlib.Path(__file__).parents[1] / "results" / "library-d8")
     lib = stored.load_library(pathlib.Path(library_dir) / "library", reacher.ENV)
     groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
-    by_name = {n: g.phase.agent.cfg for g in groups for n in g.names}
+    by_name = {a.name: g.phase.agent.cfg for g in groups for a in g.agents}
     assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
     assert by_name[transfer.SCRATCH].w_learning_rate is None and configs["representation"].w_fit == "adam"
     groups, _ = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=False, w_fit="lstsq")
@@ -272,12 +272,12 @@ def test_measure_matches_each_agent_rolled_out_alone():
     lib = stored.Library(params, configs, 1, "library", LIB, env=ENV)
     speed = tasks.family("speed")
     groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
-    trained = {n: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),
+    trained = {a: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),
                    "w": np.asarray(jax.random.normal(jax.random.key(v), (1, 8, g.phase.agent.d)))}
-               for g in groups for v, n in enumerate(g.names)}
-    by_agent = {name: {} for name in configs}
+               for g in groups for v, a in enumerate(g.agents)}
+    by_agent = {AgentId(name, "gpi"): {} for name in configs}
     measure.measure(by_agent, measure.error_batches(groups, trained), measure.skill_batches([("", lib, speed)]), 0, 1)
-    got = by_agent["representation"]
+    got = by_agent[AgentId("representation", "gpi")]
     assert got["skill_returns"].shape == (1, 5, 8) and got["reward_prediction_nmse_on_policy"].shape == (1, 8)
     np.testing.assert_array_equal(got["best_skill_return"], got["skill_returns"].max(1))
     keys = measure.seed_keys(0, 1)
@@ -291,8 +291,8 @@ def test_measure_matches_each_agent_rolled_out_alone():
     np.testing.assert_allclose(got["skill_returns"][0, skill, task], expected, rtol=1e-5)
     assert len(np.unique(got["skill_returns"][0, :, task])) > 1  # the skills differ
 
-    gpi = next(g for g in groups if "representation" in g.names)
-    mine = jax.tree.map(lambda x: x[0], trained["representation"])
+    gpi = next(g for g in groups if AgentId("representation", "gpi") in g.agents)
+    mine = jax.tree.map(lambda x: x[0], trained[AgentId("representation", "gpi")])
     policy = gpi.phase.agent.policy(mine, gpi.phase.skill_mask, task, 0.0)
     task_key = jax.random.split(keys["on_policy"][0], 8)[task]
     own = rollout.transitions(ENV, task_key, policy, measure.ON_POLICY_EPISODES)
@@ -301,7 +301,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
     held_out = rollout.random_transitions(ENV, keys["held_out"], measure.HELD_OUT_EPISODES)
     np.testing.assert_allclose(got["reward_prediction_nmse"][0],
                                measure.prediction_error(gpi.phase.agent, mine, speed, held_out), rtol=1e-5)
-    assert np.all(np.isfinite(by_agent["reward"]["reward_prediction_nmse_on_policy"]))
+    assert np.all(np.isfinite(by_agent[AgentId("reward", "gpi")]["reward_prediction_nmse_on_policy"]))
 
 
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
@@ -334,7 +334,7 @@ def test_goal_and_speed_transfers_of_a_library_share_their_groups():
     specs = [spec for spec, _ in protocol.transfer_specs(preset, libraries)]
     groups, _, _ = transfer.program_groups(specs)
     for g in groups:
-        assert {n.split("-")[0] for n in g.names} == {"goal", "speed"}, g.names
-    assert sum(g.names[0].endswith(transfer.SCRATCH) for g in groups) == len(specs) // len(protocol.FAMILIES)
-    alone = [n for s in specs for g in transfer.program_groups([s])[0] for n in g.names]
-    assert sorted(n for g in groups for n in g.names) == sorted(alone)  # every agent, once
+        assert {a.run.split("-")[0] for a in g.agents} == {"goal", "speed"}, g.agents
+    assert sum(g.agents[0].role == "scratch" for g in groups) == len(specs) // len(protocol.FAMILIES)
+    alone = [a for s in specs for g in transfer.program_groups([s])[0] for a in g.agents]
+    assert sorted(a for g in groups for a in g.agents) == sorted(alone)  # every agent, once

@@ -66,7 +66,8 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
         mine = trained.of_run(f"d{d}")
-        write_library(out / rundir.run_name(d), configs[d], preset.seeds, mine.params, mine.metrics, args)
+        ordered = lambda tree: {a: tree[a] for a in agents}  # as the command line lists them
+        write_library(out / rundir.run_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics), args)
         commands.append(_command(args))
     return Ran(commands, _first_chunk_s(mine.metrics))
 

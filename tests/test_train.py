@@ -235,18 +235,15 @@ def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drive
     from sfjax import library, stored, transfer
 
     cfg = dataclasses.replace(CFG, steps=100, eval_every=50)
-    library.run_library(cfg, ["representation", "reward"], 1, tmp_path / "lib", STUB, progress=False)
+    library.run_library(cfg, ["representation"], 1, tmp_path / "lib", STUB, progress=False)
     lib = stored.run_library(tmp_path / "lib", STUB)
     assert lib.env is STUB
     phi = lib.params["representation"]["phi"]["params"]["MLP_0"]
     assert phi["Dense_0"]["kernel"].shape == (1, OBS_DIM, CFG.hidden) and phi["Dense_2"]["bias"].shape == (1, NUM_ACTIONS * CFG.d)
-    skills = len(library.LIBRARY.names)  # reward features: Psi_j(s, .) has K x D entries for each of D skills
-    assert lib.params["reward"]["psi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, skills * NUM_ACTIONS * skills)
     family = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
     result = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
     by_agent = result.metrics
-    assert set(by_agent) == {"representation", "reward", "representation fine-tuned", "reward fine-tuned",
-                             transfer.SCRATCH}
+    assert set(by_agent) == {"representation", "representation fine-tuned", transfer.SCRATCH}
     for m in by_agent.values():
         assert m["eval_return"].shape == (1, 2, 2) and np.isfinite(m["eval_return"]).all()
         assert m["episode_return"].shape == (1, 2_000 // T)

@@ -38,13 +38,13 @@ AGENTS = {
     "no-aux": dict(features="learnt", detach=1.0, lambda_aux=0.0),
 }
 LOSS_WEIGHTS = ("detach", "lambda_aux", "lambda_fw")  # the Config fields that vmap
-ROLES = ("library", "gpi", "finetuned", "scratch")  # a library's skill learner; a transfer's agents
 FINETUNED, SCRATCH = " fine-tuned", "from scratch"  # in display names
 
 
 class AgentId(NamedTuple):
-    """One agent of a program, typed: which agent (a name of AGENTS), its role (ROLES), and which of
-    the program's runs it belongs to (say "d32" or "goal-d8"; "" where the program runs one). The
+    """One agent of a program, typed: which agent (a name of AGENTS), its role ("library": a
+    library's skill learner; "gpi", "finetuned", "scratch": a transfer's agents), and which of the
+    program's runs it belongs to (say "d32" or "goal-d8"; "" where the program runs one). The
     programs, groups and drivers key on it; ``name`` is the one display name the outputs key on."""
 
     agent: str

@@ -16,7 +16,7 @@ import tempfile
 
 import jax
 
-from sfjax import bench
+import bench  # experiments/bench.py, beside this script
 from sfjax.envs import reacher
 
 

@@ -78,10 +78,7 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
 
     steps = inputs.transfer_steps(steps)
     inputs.check_reach(new_tasks, library.env, "new_tasks")
-    for name in fields:  # the checks of the command line's --set
-        inputs.settable(name, inputs.TRANSFER_NOT_SETTABLE, "")
-    for cfg in library.configs.values():
-        dataclasses.replace(cfg, **fields)  # Config checks the values
+    inputs.transfer_overrides(library.configs.values(), fields, "")  # the command line's checks of --set
     spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
     result, = train_transfers([spec], progress, measured=baselines)
     agents = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed,

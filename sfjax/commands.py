@@ -5,7 +5,6 @@ Each checks its inputs and claims its run folder (``sfjax.rundir``) before anyth
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 import sys
 import time
@@ -73,16 +72,6 @@ def _flag_of(field: str, old) -> str:
     return flag if valueless else f"{flag} {old}"
 
 
-def full_float32_matmuls() -> None:
-    """On a GPU, float32 matrix products in full float32 ("highest"), not TF32, unless the user
-    chose (JAX_DEFAULT_MATMUL_PRECISION): TF32 has broken MJX training elsewhere, and it would
-    make GPU runs disagree with CPU ones. Recorded in every run's provenance."""
-    import jax
-
-    if jax.default_backend() != "cpu" and jax.config.jax_default_matmul_precision is None:
-        jax.config.update("jax_default_matmul_precision", "highest")
-
-
 def _final_returns(by_agent: dict) -> str:
     """The last greedy evaluation of each agent, averaged over seeds and tasks."""
     return ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
@@ -96,7 +85,6 @@ def library_command(args) -> None:
     from sfjax.library import library_settings, run_library
 
     run_dir = _run_dir(args, rundir.run_name(args.d), library_settings(cfg, agents, seeds, args.first_seed))
-    full_float32_matmuls()
     start = time.perf_counter()
     trained = run_library(cfg, agents, seeds, run_dir, reacher.ENV, progress=args.progress, command=args.argv,
                           first_seed=args.first_seed, any_code=args.resume_any_code)
@@ -123,17 +111,11 @@ def transfer_command(args) -> None:
     from sfjax import stored
     from sfjax.transfer import run_transfer
 
-    full_float32_matmuls()
-
     overrides = inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE)
     library = stored.run_library(library_dir, reacher.ENV)
     if args.w_fit == "lstsq" and args.w_lr is not None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
-    try:
-        for cfg in library.configs.values():
-            dataclasses.replace(cfg, **overrides)  # Config checks the values
-    except ValueError as err:
-        raise UsageError(str(err))
+    inputs.transfer_overrides(library.configs.values(), overrides)
     settings = {"library": str(library_dir.absolute()), "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
                 "w_fit": args.w_fit, "w_lr": args.w_lr, "overrides": overrides}
     run_dir = _run_dir(args, rundir.run_name(library.d, task_set.name, args.finetune, args.w_fit, args.w_lr, overrides),
@@ -154,7 +136,6 @@ def protocol_command(args) -> None:
 
     args.out = args.out or DEFAULT_OUT / f"protocol-{args.preset}"
     out = _run_dir(args, "", {"preset": args.preset}, owned=OUTPUTS)
-    full_float32_matmuls()
     start = time.perf_counter()
     run_protocol(args.preset, out, reacher.ENV, progress=args.progress, command=args.argv, until=args.until,
                  any_code=args.resume_any_code)

@@ -118,6 +118,19 @@ def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dic
     return out
 
 
+def transfer_overrides(library_configs, fields: dict, where: str = "--set ") -> dict:
+    """``fields``, Config fields set on every transferring agent, checked: each one a transfer may
+    set, their values ones that Config takes for every library config."""
+    for name in fields:
+        settable(name, TRANSFER_NOT_SETTABLE, where)
+    try:
+        for cfg in library_configs:
+            dataclasses.replace(cfg, **fields)
+    except ValueError as err:
+        raise InputError(str(err))
+    return fields
+
+
 def agent_names(text: str) -> list[str]:
     """Comma-separated agent names, or "all"; each known, none twice."""
     names = list(config.AGENTS) if text == "all" else [a.strip() for a in text.split(",")]

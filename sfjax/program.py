@@ -42,14 +42,14 @@ def make_program(phases: Sequence[Phase]) -> Callable:
     T = env.episode_length
 
     def step(states, weights):
-        acted = [over_agents(p.act)(s) for p, s in zip(phases, states)]
+        acted = [over_agents(p.training.act)(s) for p, s in zip(phases, states)]
         next_envs = rollout.step_batched(env, [ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
-        out = [over_agents(p.learn, weighted=True)(ts, nxt, action, key, w)
+        out = [over_agents(p.training.learn, weighted=True)(ts, nxt, action, key, w)
                for p, (ts, action, key), nxt, w in zip(phases, acted, next_envs, weights)]
         return tuple(ts for ts, _ in out), tuple(o for _, o in out)
 
     def episode(states, weights):
-        states = tuple(over_agents(p.begin_episode)(s) for p, s in zip(phases, states))
+        states = tuple(over_agents(p.training.begin_episode)(s) for p, s in zip(phases, states))
         tasks = tuple(s.task for s in states)
         states, outs = jax.lax.scan(lambda s, _: step(s, weights), states, None, T)
         return states, tuple((r.sum(0), task, q.mean(0)) for (r, q), task in zip(outs, tasks))
@@ -57,24 +57,24 @@ def make_program(phases: Sequence[Phase]) -> Callable:
     def evaluate(states):
         """Every phase's evaluation episodes, one batched env step for all of them per action
         (``rollout.lockstep``): their returns, and each phase's Trace of seed 0."""
-        begun = [over_agents(p.begin_eval)(s) for p, s in zip(phases, states)]
+        begun = [over_agents(p.evaluation.begin)(s) for p, s in zip(phases, states)]
         states = tuple(ts for ts, _ in begun)
         # f(state, *per-episode args) over (variant, seed, episode), the state shared by its episodes
         per_episode = lambda f, n: jax.vmap(jax.vmap(jax.vmap(f, in_axes=(None,) + (0,) * n)))
 
         def policy(p, ts, task, eps):
-            return lambda obs, keys: per_episode(p.eval_act, 4)(ts, obs, keys, task, eps)
+            return lambda obs, keys: per_episode(p.evaluation.act, 4)(ts, obs, keys, task, eps)
 
         def record(p, ts, task):  # the rewards, and the traced episodes' steps
-            return lambda obs, action, nxt: (per_episode(p.eval_reward, 2)(ts, nxt, task),
-                                             obs[:, 0, p.traced], action[:, 0, p.traced], nxt[:, 0, p.traced])
+            return lambda obs, action, nxt: (per_episode(p.evaluation.reward, 2)(ts, nxt, task),
+                                             obs[:, 0, p.evaluation.traced], action[:, 0, p.evaluation.traced], nxt[:, 0, p.evaluation.traced])
 
         episodes = [(p, ts, keys, task, eps) for p, ts, (_, (keys, task, eps)) in zip(phases, states, begun)]
         out = rollout.lockstep(env, [keys for _, _, keys, _, _ in episodes],
                                [policy(p, ts, task, eps) for p, ts, _, task, eps in episodes], T,
                                [record(p, ts, task) for p, ts, _, task, _ in episodes])
-        returns = [over_agents(p.end_eval)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
-        traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.traced], task[:, 0, p.traced])
+        returns = [over_agents(p.evaluation.end)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
+        traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.evaluation.traced], task[:, 0, p.evaluation.traced])
                   for (p, ts, _, task, _), (r, obs, actions, nxt) in zip(episodes, out)]
         return states, returns, traces
 

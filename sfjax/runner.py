@@ -17,10 +17,9 @@ from typing import NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from sfjax import metrics as metrics_lib, seeding, signals
+from sfjax import device, metrics as metrics_lib, seeding, signals
 from sfjax import progress as progress_lib
 from sfjax.checkpoints import RunCheckpoints
 from sfjax.config import AgentId
@@ -28,18 +27,6 @@ from sfjax.groups import Group
 from sfjax.program import make_program, over_agents
 from sfjax.stored import task_to_json
 from sfjax.train import ChunkMetrics, Trace, TrainState
-
-
-def seed_sharding(seeds: int) -> NamedSharding | None:
-    """Shard the seed axis (axis 1 of (variants, seeds, ...)) over every device JAX sees.
-
-    Seeds are independent, so the sharded program needs no communication and computes what one
-    device would. With one device, or seeds not divisible by the device count, None (one device).
-    """
-    devices = jax.devices()
-    if len(devices) == 1 or seeds % len(devices):
-        return None
-    return NamedSharding(Mesh(np.array(devices), ("seed",)), PartitionSpec(None, "seed"))
 
 
 def seed_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
@@ -72,7 +59,7 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
 
 def _init(g: Group):
     """g's init over (variant, seed): (keys, params or None) -> states, each variant on its tasks."""
-    init = jax.jit(over_agents(lambda key, params, tasks: g.phase.init(key, params, tasks), weighted=True))
+    init = jax.jit(over_agents(lambda key, params, tasks: g.phase.training.init(key, params, tasks), weighted=True))
     return lambda keys, params=None: init(keys, params, g.families)
 
 
@@ -106,7 +93,8 @@ def run_phase(
     if any(g.phase.agent.cfg.steps != cfg.steps for g in groups):
         raise ValueError("groups of one program need the same number of steps")
     seeds = keys[0].shape[1]
-    sharding = seed_sharding(seeds)
+    device.full_float32_matmuls()
+    sharding = device.seed_sharding(seeds)
     starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
     inits, chunk = compiled(groups)
     state = tuple(init(k) if p is None else init(k, p) for init, (k, p) in zip(inits, starts))

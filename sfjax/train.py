@@ -66,26 +66,35 @@ class ChunkMetrics(NamedTuple):
     trace: Trace | None = None  # the evaluation's traced episodes of seed 0 only: leading axis (variants,)
 
 
+class Training(NamedTuple):
+    """One agent's training, each piece a function of its state: per episode ``begin_episode``,
+    per step ``act``, the env step (batched over every agent of the program), ``learn``."""
+
+    init: Callable[..., TrainState]  # (key, params=None, family=None) -> TrainState
+    begin_episode: Callable[[TrainState], TrainState]
+    act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
+    learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
+
+
+class Evaluation(NamedTuple):
+    """The greedy evaluation after each chunk, its episodes stepped in lockstep as training's are."""
+
+    begin: Callable[[TrainState], tuple[TrainState, tuple]]  # -> (state, (key, task, epsilon) per episode)
+    act: Callable[..., jax.Array]  # (state, obs, key, task, epsilon) -> action, for one episode
+    reward: Callable[..., jax.Array]  # (state, next obs, task) -> reward, for one episode
+    end: Callable[[jax.Array], jax.Array]  # episode returns -> mean per task (2, num_tasks)
+    traced: np.ndarray  # the episodes a Trace keeps: the first greedy one of each task
+
+
 class Phase(NamedTuple):
-    """One agent's training, as the pieces a program interleaves (``make_program``): per episode
-    ``begin_episode``, per step ``act``, the env step (batched over every agent of the program),
-    ``learn``; per chunk an evaluation, whose episodes step in lockstep too. Each piece is a
-    function of one agent's state."""
+    """One agent's training and evaluation, as the pieces a program interleaves (``make_program``)."""
 
     agent: Agent
     env: Env
     family: tasks_lib.Task  # the tasks acted on, unless init is given others of the same shape
     skill_mask: jax.Array
-    init: Callable[..., TrainState]  # (key, params=None, family=None) -> TrainState
-    begin_episode: Callable[[TrainState], TrainState]
-    act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
-    learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
-    # the greedy evaluation after each chunk, stepped in lockstep as training is:
-    begin_eval: Callable[[TrainState], tuple[TrainState, tuple]]  # -> (state, (key, task, epsilon) per episode)
-    eval_act: Callable[..., jax.Array]  # (state, obs, key, task, epsilon) -> action, for one episode
-    eval_reward: Callable[..., jax.Array]  # (state, next obs, task) -> reward, for one episode
-    end_eval: Callable[[jax.Array], jax.Array]  # episode returns -> mean per task (2, num_tasks)
-    traced: np.ndarray  # the evaluation episodes a Trace keeps: the first greedy one of each task
+    training: Training
+    evaluation: Evaluation
 
 
 def identity_mask(n: int) -> jax.Array:
@@ -115,9 +124,17 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
     skill_mask = skill_mask(agent) if callable(skill_mask) else skill_mask
     if skill_mask.shape != (num_tasks, agent.num_heads):
         raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, agent.num_heads)}")
-    task_at = lambda tasks, i: jax.tree.map(lambda x: x[i], tasks)
-
     policy = lambda params, task, epsilon: agent.policy(params, skill_mask, task, epsilon)
+    return Phase(agent, env, family, skill_mask, _training(cfg, env, agent, policy, family),
+                 _evaluation(cfg, env, policy, num_tasks))
+
+
+def _task_at(tasks: tasks_lib.Task, i: jax.Array) -> tasks_lib.Task:
+    return jax.tree.map(lambda x: x[i], tasks)
+
+
+def _training(cfg: Config, env: Env, agent: Agent, policy: Callable, family: tasks_lib.Task) -> Training:
+    num_tasks = tasks_lib.num_tasks(family)
 
     def init(key: jax.Array, params: dict | None = None, tasks: tasks_lib.Task | None = None) -> TrainState:
         k_params, k_env, k_state = jax.random.split(key, 3)
@@ -152,7 +169,7 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
     def learn(ts: TrainState, next_env, action, key, weights: LossWeights):
         """Store the transition, sample a batch, update (kept only after warm-up)."""
         warmup = ts.step < cfg.learning_starts
-        reward = tasks_lib.reward(task_at(ts.family, ts.task), next_env.obs, env)
+        reward = tasks_lib.reward(_task_at(ts.family, ts.task), next_env.obs, env)
         transition = buffer_lib.Transition(ts.env.obs, action, next_env.obs, ts.task, reward)
         buf = buffer_lib.add(ts.buffer, transition)
         batch = buffer_lib.sample(buf, key, cfg.batch_size)
@@ -165,7 +182,11 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)
 
-    def begin_eval(ts: TrainState):
+    return Training(init, begin_episode, act, learn)
+
+
+def _evaluation(cfg: Config, env: Env, policy: Callable, num_tasks: int) -> Evaluation:
+    def begin(ts: TrainState):
         """The evaluation's episodes, cfg.eval_episodes per task, greedy then uniformly random:
         each one's key, task and epsilon, flat (2 * num_tasks * eval_episodes,)."""
         key, k_eval = jax.random.split(ts.key)
@@ -174,16 +195,14 @@ def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib
         eps = jnp.broadcast_to(jnp.array([0.0, 1.0])[:, None, None], keys.shape[:3])
         return ts.replace(key=key), (keys.reshape(-1), task_ids.reshape(-1), eps.reshape(-1))
 
-    def eval_act(ts: TrainState, obs, key, task, epsilon):
+    def act(ts: TrainState, obs, key, task, epsilon):
         return policy(ts.params, task, epsilon)(obs, key)
 
-    def eval_reward(ts: TrainState, next_obs, task):
-        return tasks_lib.reward(task_at(ts.family, task), next_obs, env)
+    def reward(ts: TrainState, next_obs, task):
+        return tasks_lib.reward(_task_at(ts.family, task), next_obs, env)
 
-    def end_eval(returns):
+    def end(returns):
         """Episode returns (2 * num_tasks * eval_episodes,) -> mean per task (2, num_tasks)."""
         return returns.reshape(2, num_tasks, cfg.eval_episodes).mean(-1)
 
-    return Phase(agent=agent, env=env, family=family, skill_mask=skill_mask, init=init, begin_episode=begin_episode, act=act,
-                 learn=learn, begin_eval=begin_eval, eval_act=eval_act, eval_reward=eval_reward, end_eval=end_eval,
-                 traced=np.arange(num_tasks) * cfg.eval_episodes)
+    return Evaluation(begin, act, reward, end, traced=np.arange(num_tasks) * cfg.eval_episodes)

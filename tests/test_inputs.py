@@ -188,6 +188,20 @@ def test_bad_set_exits_2_with_one_line(flag, message, capsys, tmp_path):
     assert message in err and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("fields, message", [
+    ({"hidden": 128}, "set it with the library"), ({"w_fit": "lstsq"}, "--w-fit"), ({"batch_size": 0}, "batch_size"),
+    ({"batch": 64}, "no such config field"),
+])
+def test_transfer_overrides_refuse_what_a_transfer_may_not_set(fields, message):
+    """The command line's and the API's one check of a transfer's Config fields."""
+    from sfjax import config
+
+    libs = config.agent_configs(config.Config(), ["representation", "reward"]).values()
+    with pytest.raises(inputs.InputError, match=message):
+        inputs.transfer_overrides(libs, fields)
+    assert inputs.transfer_overrides(libs, {"batch_size": 64}) == {"batch_size": 64}
+
+
 def test_first_seed_gives_the_seeds_of_a_larger_run():
     from sfjax import runner
 

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-CHECK = ("from sfjax import run, runner; import sys; "
-         "print('devices', len(runner.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
+CHECK = ("from sfjax import device, run; import sys; "
+         "print('devices', len(device.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Benchmark (never a test): ``python -m sfjax.bench [--seeds 1 10 40] [--envs 1 40 1000]``.
+"""Benchmark (never a test): ``python experiments/bench.py [--seeds 1 10 40] [--envs 1 40 1000]``.
 
 Prints one table and writes it as JSON to results/bench-<device>.json (rewritten after each row,
 so a run cut short keeps what it measured):

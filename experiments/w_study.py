@@ -49,11 +49,11 @@ def study_specs(libraries: list[stored.Library], steps: int, eval_every: int, w_
 def rows(labels: dict, metrics_by_agent: dict) -> list[dict]:
     out = []
     for agent, m in metrics_by_agent.items():
-        final_return = metrics.mean_ci(m["eval_return"][:, -1, :].mean(-1))
-        nmse = metrics.mean_ci(np.asarray(m["reward_prediction_nmse_on_policy"]).mean(-1))
-        out.append({**labels, "agent": agent,
+        final_return = metrics.mean_ci(m.final_return.mean(-1))
+        nmse = metrics.mean_ci(np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1))
+        out.append({**labels, "agent": agent.name,
                     "final_return": [float(x) for x in final_return], "step_to_95": report.plateau_step_95(m),
-                    "nmse_on_policy": [float(x) for x in nmse], "seeds": int(m["eval_return"].shape[0])})
+                    "nmse_on_policy": [float(x) for x in nmse], "seeds": int(m.eval_return.shape[0])})
     return out
 
 

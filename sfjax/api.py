@@ -18,22 +18,24 @@ import pathlib
 
 import numpy as np
 
-from sfjax import config, inputs, rundir, stored
+from sfjax import config, inputs, rundir, stored, task_inputs
 from sfjax import show as show_lib
 from sfjax import tasks as tasks_lib
 from sfjax.envs import reacher
 from sfjax.envs.base import Env
-from sfjax.stored import Library
+from sfjax.config import AgentId
+from sfjax.metrics import AgentMetrics
+from sfjax.stored import Library, TransferAgents
 
 
 @dataclasses.dataclass
 class TransferResult:
-    stored: Library  # the transferred agents: w' as each agent's "w", on the transfer's tasks
-    metrics: dict  # agent -> metrics (eval_return (seeds, evaluations, tasks), ...)
+    stored: TransferAgents  # the transferred agents: w' as each agent's "w", on the transfer's tasks
+    metrics: dict[AgentId, AgentMetrics]  # eval_return (seeds, evaluations, tasks), ... of every agent
 
     def returns(self) -> dict[str, np.ndarray]:
-        """Each agent's final greedy return per task, averaged over seeds."""
-        return {a: np.asarray(m["eval_return"])[:, -1].mean(0) for a, m in self.metrics.items()}
+        """Each agent's final greedy return per task, averaged over seeds, by display name."""
+        return {a.name: m.final_return.mean(0) for a, m in self.metrics.items()}
 
 
 def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
@@ -77,20 +79,19 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
     from sfjax.transfer import Spec, train_transfers
 
     steps = inputs.transfer_steps(steps)
-    inputs.check_reach(new_tasks, library.env, "new_tasks")
+    task_inputs.check_reach(new_tasks, library.env, "new_tasks")
     inputs.transfer_overrides(library.configs.values(), fields, "")  # the command line's checks of --set
     spec = Spec("", library, new_tasks, dict(steps=steps, finetune=finetune, scratch=baselines, overrides=fields))
     result, = train_transfers([spec], progress, measured=baselines)
-    agents = Library(result.params, result.configs, library.seeds, "custom", new_tasks, first_seed=library.first_seed,
-                     env=library.env)
-    return TransferResult(agents, result.metrics)
+    names = [f"custom{i}" for i in range(tasks_lib.num_tasks(new_tasks))]
+    return TransferResult(result.as_stored(library, tasks_lib.TaskSet("custom", new_tasks, names)), result.metrics)
 
 
 def show(library: Library, out: str | pathlib.Path, transfer: TransferResult | None = None,
          agents: list[str] | None = None, seed: int = 0) -> dict:
     """Greedy episodes as an animated GIF at ``out``: the library's skills on their own tasks, or
     with ``transfer`` its agents on its tasks by GPI. Returns {"frames", "panels", "size"}."""
-    return show_lib.show(library, pathlib.Path(out), agents, seed, None if transfer is None else transfer.stored)
+    return show_lib.show(library if transfer is None else transfer.stored, pathlib.Path(out), agents, seed)
 
 
-__all__ = ["Library", "TransferResult", "load_library", "show", "train_library", "transfer"]
+__all__ = ["AgentId", "AgentMetrics", "Library", "TransferAgents", "TransferResult", "load_library", "show", "train_library", "transfer"]

@@ -9,7 +9,7 @@ import pathlib
 import sys
 import time
 
-from sfjax import config, inputs, rundir, tasks
+from sfjax import config, inputs, rundir, task_inputs, tasks
 from sfjax.cli import DEFAULT_OUT
 from sfjax.envs import reacher
 
@@ -20,11 +20,11 @@ class UsageError(inputs.InputError):
 
 def transfer_tasks(args) -> tasks.TaskSet:
     try:
-        custom = [(inputs.task_from_spec({"goal": [x, y]}, reacher.ENV, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
-        custom += [(inputs.task_from_spec({"speed": [m1, m2]}, reacher.ENV, "--speed"), f"speed({m1:g},{m2:g})")
+        custom = [(task_inputs.task_from_spec({"goal": [x, y]}, reacher.ENV, "--goal"), f"goal({x:g},{y:g})") for x, y in args.goal]
+        custom += [(task_inputs.task_from_spec({"speed": [m1, m2]}, reacher.ENV, "--speed"), f"speed({m1:g},{m2:g})")
                    for m1, m2 in args.speed]
         if args.tasks is not None:
-            custom += inputs.tasks_from_file(args.tasks, reacher.ENV)
+            custom += task_inputs.tasks_from_file(args.tasks, reacher.ENV)
     except ValueError as err:
         raise UsageError(str(err))
     if custom and args.family:
@@ -74,7 +74,7 @@ def _flag_of(field: str, old) -> str:
 
 def _final_returns(by_agent: dict) -> str:
     """The last greedy evaluation of each agent, averaged over seeds and tasks."""
-    return ", ".join(f"{a} {m['eval_return'][:, -1].mean():.1f}" for a, m in by_agent.items())
+    return ", ".join(f"{a.name} {m.final_return.mean():.1f}" for a, m in by_agent.items())
 
 
 def library_command(args) -> None:
@@ -91,7 +91,7 @@ def library_command(args) -> None:
     if not args.no_video:
         _video(trained.traces, run_dir, tasks.named_family("library"), run_dir)
     by_agent = trained.metrics
-    random_ref = next(iter(by_agent.values()))["random_return"].mean()
+    random_ref = next(iter(by_agent.values())).random_return.mean()
     print(f"library: {len(agents)} agents x {seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
           f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {run_dir}")
 
@@ -153,9 +153,8 @@ def _video(traces: dict, run_dir: pathlib.Path, task_set: tasks.TaskSet, library
 
     if show.draw_final(traces, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif", reacher.ENV):
         return
-    library = stored.run_library(library_dir, reacher.ENV)
-    transfer = None if run_dir == library_dir else load_transferred(run_dir, reacher.ENV)[0]
-    drawn = transfer or library
+    drawn = (stored.run_library(library_dir, reacher.ENV) if run_dir == library_dir
+             else load_transferred(run_dir, reacher.ENV, library_dir))
     n = tasks.num_tasks(drawn.tasks)
     agents = drawn.agents[: max(1, show.MAX_PANELS // n)]
-    show.show(library, run_dir / "show.gif", agents, 0, transfer, list(range(min(n, show.MAX_PANELS))), task_set.names)
+    show.show(drawn, run_dir / "show.gif", agents, 0, list(range(min(n, show.MAX_PANELS))), task_set.names)

@@ -18,7 +18,7 @@ import numpy as np
 from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config, LossWeights
-from sfjax.program import stack_variants
+from sfjax.program import phase_key, stack_variants
 from sfjax.train import Phase
 
 
@@ -60,13 +60,9 @@ def merge_groups(groups: Sequence[Group]) -> list[Group]:
     kind; tasks of one shape) as one group: say, the goal and speed transfers of one library, or
     their learners from scratch, whose "library" is their own family: learnt features use only
     its size, reward features its rewards."""
-    digest = lambda tree: tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
     by_key: dict = {}
     for g in groups:
-        agent = g.phase.agent
-        skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
-        key = (agent.cfg, skills, digest(g.phase.skill_mask), g.params is None, tasks_lib.shape(g.phase.family))
-        by_key.setdefault(key, []).append(g)
+        by_key.setdefault((phase_key(g.phase), g.params is None), []).append(g)
     cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
     return [gs[0] if len(gs) == 1 else
             Group([a for g in gs for a in g.agents], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),

@@ -20,7 +20,8 @@ from sfjax import config, rollout, seeding
 from sfjax import tasks as tasks_lib
 from sfjax.agent import Agent, make_agent
 from sfjax.buffer import Transition
-from sfjax.program import over_agents, stack_variants
+from sfjax.metrics import Measured
+from sfjax.program import agent_key, jitted, over_agents, stack_variants
 from sfjax.stored import Library
 from sfjax.train import identity_mask
 
@@ -103,7 +104,8 @@ def program(errors: Sequence[Batch], skills: Sequence[Batch]):
         returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
         return measured, returns
 
-    return jax.jit(run)
+    key = ("measure", tuple(agent_key(b.agent, b.mask) for b in errors), tuple(agent_key(b.agent, b.mask) for b in skills))
+    return jitted(key, lambda: run)
 
 
 def seed_keys(first_seed: int, seeds: int) -> dict:
@@ -113,12 +115,12 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
             "skills": seeding.seed_keys(seeding.SKILLS, first_seed, seeds)}
 
 
-def error_batches(groups, params: dict) -> list[Batch]:
+def error_batches(groups, stacked: Sequence[dict]) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``sfjax.groups.Group``; the learner from
-    scratch, started fresh, has no w' on library features to measure), with their trained
-    ``params`` by agent."""
-    return [Batch(g.agents, g.phase.agent, g.phase.skill_mask, stack_variants([params[a] for a in g.agents]), g.families)
-            for g in groups if g.params is not None]
+    scratch, started fresh, has no w' on library features to measure), with each group's trained
+    params as the program held them (``runner.Trained.stacked``)."""
+    return [Batch(g.agents, g.phase.agent, g.phase.skill_mask, params, g.families)
+            for g, params in zip(groups, stacked) if g.params is not None]
 
 
 def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> list[Batch]:
@@ -144,16 +146,16 @@ def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
             [b.families for b in skills], seed_keys(first_seed, seeds))
 
 
-def measure(by_agent: dict, errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> None:
-    """Into by_agent[agent] (``config.AgentId``), in one program: "reward_prediction_nmse" and
-    "reward_prediction_nmse_on_policy" (seeds, num_tasks) of every errors batch's agents,
-    "skill_returns" (seeds, num_skills, num_tasks) and "best_skill_return" (seeds, num_tasks),
-    the best skill's return on each task, of every skills batch's."""
+def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> dict[config.AgentId, Measured]:
+    """In one program, every errors batch's agents' reward-prediction NMSEs (seeds, num_tasks), and
+    every skills batch's agents' skill returns (seeds, num_skills, num_tasks) with the best skill's
+    return on each task (seeds, num_tasks); by agent."""
     measured, returns = jax.device_get(program(errors, skills)(*_inputs(errors, skills, first_seed, seeds)))
+    fields: dict = {}
     for b, (off, on) in zip(errors, measured):
-        for v, name in enumerate(b.agents):
-            by_agent[name]["reward_prediction_nmse"], by_agent[name]["reward_prediction_nmse_on_policy"] = off[v], on[v]
+        for v, agent in enumerate(b.agents):
+            fields.setdefault(agent, {}).update(reward_prediction_nmse=off[v], reward_prediction_nmse_on_policy=on[v])
     for b, per_skill in zip(skills, returns):
-        for v, name in enumerate(b.agents):
-            by_agent[name]["skill_returns"], by_agent[name]["best_skill_return"] = per_skill[v], per_skill[v].max(1)
-
+        for v, agent in enumerate(b.agents):
+            fields.setdefault(agent, {}).update(skill_returns=per_skill[v], best_skill_return=per_skill[v].max(1))
+    return {agent: Measured(**f) for agent, f in fields.items()}

@@ -1,4 +1,6 @@
-"""Summaries of runs: means with 95% confidence intervals over seeds, CSV and JSON files."""
+"""What a run measured of each agent, typed (``AgentMetrics``), and its files: metrics.json (one
+writer, ``write_metrics``; one reader, ``read_metrics``), eval.csv and final_returns.csv, with
+means and 95% confidence intervals over seeds."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import dataclasses
 import functools
 import hashlib
 import importlib.metadata
+import json
 import os
 import pathlib
 import platform
@@ -17,9 +20,88 @@ import numpy as np
 from scipy import stats
 
 from sfjax import rundir
+from sfjax.config import AgentId
 
 
 PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """A program's wall time, its first chunk's (the compile or its cache load, and one chunk), its
+    rate, and where it resumed from (None: it started fresh). Every agent of a program shares it."""
+
+    wall_s: float
+    first_chunk_s: float
+    agent_steps_per_s: float
+    resumed: dict | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Measured:
+    """What a transfer measures once trained (``sfjax.measure``), over seeds; None: not measured."""
+
+    reward_prediction_nmse: np.ndarray | None = None  # (seeds, tasks): on held-out random-policy transitions
+    reward_prediction_nmse_on_policy: np.ndarray | None = None  # (seeds, tasks): on the agent's own episodes
+    skill_returns: np.ndarray | None = None  # (seeds, skills, tasks): each library skill's greedy return
+    best_skill_return: np.ndarray | None = None  # (seeds, tasks): the best skill's
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentMetrics:
+    """One agent's run over its seeds: what training recorded, its program's timing, and what the
+    transfer measured after (``Measured``)."""
+
+    episode_return: np.ndarray  # (seeds, episodes): training episodes, epsilon-greedy
+    episode_task: np.ndarray  # (seeds, episodes)
+    losses: np.ndarray  # (seeds, episodes, 3): mean L_r, L_aux, L_SF over each episode
+    eval_return: np.ndarray  # (seeds, evaluations, tasks): greedy
+    random_return: np.ndarray  # (seeds, evaluations, tasks): the uniformly random policy
+    eval_steps: np.ndarray  # (evaluations,)
+    timing: Timing
+    measured: Measured = Measured()
+
+    @property
+    def final_return(self) -> np.ndarray:
+        """The last greedy evaluation: (seeds, tasks)."""
+        return np.asarray(self.eval_return)[:, -1]
+
+
+def _fields(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def as_json(agent: AgentId, m: AgentMetrics) -> dict:
+    """metrics.json's entry of one agent: its metrics flat (timing and measurements beside the
+    curves, unmeasured ones left out), and which agent and role it is."""
+    data = {k: getattr(m, k) for k in _fields(AgentMetrics)[:-2]}
+    data.update(dataclasses.asdict(m.timing))
+    data.update({k: v for k, v in dataclasses.asdict(m.measured).items() if v is not None})
+    return {**data, "agent": agent.agent, "role": agent.role}
+
+
+def from_json(name: str, data: dict, plain_role: str = "library") -> tuple[AgentId, AgentMetrics]:
+    """An entry of metrics.json back as (AgentId, AgentMetrics). Files written before entries
+    named their agent and role have only the display name, which ``AgentId.from_name`` reads."""
+    agent = AgentId(data["agent"], data["role"]) if "role" in data else AgentId.from_name(name, plain_role)
+    arrays = {k: np.asarray(v) if isinstance(v, list) else v for k, v in data.items()}
+    pick = lambda cls: {k: arrays.get(k) for k in _fields(cls)}
+    timing = Timing(**{**pick(Timing), "resumed": data.get("resumed")})
+    return agent, AgentMetrics(**{k: arrays[k] for k in _fields(AgentMetrics)[:-2]}, timing=timing,
+                               measured=Measured(**pick(Measured)))
+
+
+def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], header: dict) -> None:
+    """metrics.json: ``header`` (provenance and what the run was), then one entry per agent by its
+    display name."""
+    write_json(path, {**header, **{a.name: as_json(a, m) for a, m in by_agent.items()}})
+
+
+def read_metrics(path: pathlib.Path, plain_role: str = "library") -> dict[AgentId, AgentMetrics]:
+    """Every agent's entry of a metrics.json, by AgentId (the header left out); ``plain_role``: the
+    role of a plain agent name in a file that predates the stored roles ("gpi" in a transfer's)."""
+    data = json.loads(pathlib.Path(path).read_text())
+    return dict(from_json(name, m, plain_role) for name, m in data.items() if isinstance(m, dict) and "eval_return" in m)
 
 
 def commit() -> str:
@@ -114,30 +196,30 @@ def write_json(path: pathlib.Path, data: dict) -> None:
     rundir.write_json(path, to_jsonable(data))
 
 
-def write_eval_csv(path: pathlib.Path, by_agent: dict[str, dict], task_names: list[str]) -> None:
+def write_eval_csv(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str]) -> None:
     """One row per agent, seed, evaluation step and task: greedy and random-agent returns."""
     with rundir.replaced(path) as tmp, tmp.open("w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["agent", "seed", "step", "task", "greedy_return", "random_return"])
         for agent, m in by_agent.items():
-            greedy, rand = np.asarray(m["eval_return"]), np.asarray(m["random_return"])
+            greedy, rand = np.asarray(m.eval_return), np.asarray(m.random_return)
             for seed in range(greedy.shape[0]):
-                for e, step in enumerate(m["eval_steps"]):
+                for e, step in enumerate(m.eval_steps):
                     for t, name in enumerate(task_names):
-                        out.writerow([agent, seed, int(step), name, f"{greedy[seed, e, t]:.4f}", f"{rand[seed, e, t]:.4f}"])
+                        out.writerow([agent.name, seed, int(step), name, f"{greedy[seed, e, t]:.4f}", f"{rand[seed, e, t]:.4f}"])
 
 
-def write_final_table(path: pathlib.Path, by_agent: dict, task_names: list[str]) -> None:
+def write_final_table(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str]) -> None:
     """Final greedy return per agent and task (mean and 95% CI over seeds), and both NMSEs."""
     rows = ["agent,task,final_return_mean,final_return_ci95,"
             "reward_prediction_nmse_random_mean,reward_prediction_nmse_on_policy_mean"]
     for agent, m in by_agent.items():
-        final = np.asarray(m["eval_return"])[:, -1, :]  # (seeds, tasks)
+        final = m.final_return  # (seeds, tasks)
         mean, half = mean_ci(final, axis=0)
-        nmse = [np.asarray(m.get(k, np.full_like(final, np.nan))).mean(0)
-                for k in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy")]
+        nmse = [np.asarray(np.full_like(final, np.nan) if x is None else x).mean(0)
+                for x in (m.measured.reward_prediction_nmse, m.measured.reward_prediction_nmse_on_policy)]
         for t, name in enumerate(task_names):
-            rows.append(f"{agent},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
-        rows.append(f"{agent},all,{final.mean(-1).mean():.3f},{mean_ci(final.mean(-1))[1]:.3f},"
+            rows.append(f"{agent.name},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
+        rows.append(f"{agent.name},all,{final.mean(-1).mean():.3f},{mean_ci(final.mean(-1))[1]:.3f},"
                     f"{nmse[0].mean():.4f},{nmse[1].mean():.4f}")
     rundir.write_text(path, "\n".join(rows) + "\n")

@@ -11,16 +11,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sfjax import config, rundir  # noqa: E402
-from sfjax.metrics import mean_ci, smooth_episodes  # noqa: E402
+from sfjax.config import AgentId  # noqa: E402
+from sfjax.metrics import AgentMetrics, mean_ci, smooth_episodes  # noqa: E402
 
-FINETUNED, SCRATCH = config.FINETUNED, config.SCRATCH  # in the display names a run's metrics key on
 EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
 # one colour per agent in every plot (a fine-tuned agent: its agent's, dotted); others take the rest
-COLORS = {name: f"C{i}" for i, name in enumerate([*config.AGENTS, SCRATCH])}
+COLORS = {name: f"C{i}" for i, name in enumerate([*config.AGENTS, config.SCRATCH])}
 
 
-def agent_color(agent: str) -> str:
-    base = agent.removesuffix(FINETUNED)
+def agent_color(agent: AgentId) -> str:
+    base = config.SCRATCH if agent.role == "scratch" else agent.agent
     if base in COLORS:
         return COLORS[base]
     return f"C{len(COLORS) + sum(map(ord, base)) % (10 - len(COLORS))}"
@@ -32,25 +32,25 @@ def _band(ax, x, per_seed, label, **style):
     ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
 
 
-def episode_length(m: dict) -> int:
+def episode_length(m: AgentMetrics) -> int:
     """Steps per episode of a run's metrics: its steps (the last evaluation's) over its episodes."""
-    return int(np.asarray(m["eval_steps"])[-1]) // np.shape(m["episode_return"])[-1]
+    return int(np.asarray(m.eval_steps)[-1]) // np.shape(m.episode_return)[-1]
 
 
-def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> None:
+def plot_curves(by_agent: dict[AgentId, AgentMetrics], title: str, path: pathlib.Path) -> None:
     """Left: returns of training episodes; right: greedy evaluation. Both averaged over tasks."""
     fig, (ax_train, ax_eval) = plt.subplots(1, 2, figsize=(13, 4), sharey=True, layout="constrained")
     random_ref, lengths = [], set()
     for agent, m in by_agent.items():
-        style = {"color": agent_color(agent), "linestyle": ":" if agent.endswith(FINETUNED) else "-"}
+        style = {"color": agent_color(agent), "linestyle": ":" if agent.role == "finetuned" else "-"}
         length = episode_length(m)
         lengths.add(length)
-        episodes = smooth_episodes(np.asarray(m["episode_return"]), EPISODES_PER_POINT)
+        episodes = smooth_episodes(np.asarray(m.episode_return), EPISODES_PER_POINT)
         steps = (np.arange(episodes.shape[-1]) + 1) * EPISODES_PER_POINT * length
-        _band(ax_train, steps, episodes, agent, **style)
-        _band(ax_eval, np.asarray(m["eval_steps"]), np.asarray(m["eval_return"]).mean(-1), agent,
+        _band(ax_train, steps, episodes, agent.name, **style)
+        _band(ax_eval, np.asarray(m.eval_steps), np.asarray(m.eval_return).mean(-1), agent.name,
               marker="o", ms=3, **style)
-        random_ref.append(np.asarray(m["random_return"]).mean())
+        random_ref.append(np.asarray(m.random_return).mean())
     for ax in (ax_train, ax_eval):
         ax.axhline(np.mean(random_ref), color="grey", linestyle="--", label="random agent")
         ax.set_xlabel("environment steps")
@@ -59,7 +59,7 @@ def plot_curves(by_agent: dict[str, dict], title: str, path: pathlib.Path) -> No
     ax_train.set_title("training episodes (epsilon-greedy)")
     ax_eval.set_title("greedy evaluation")
     fig.legend(*ax_eval.get_legend_handles_labels(), loc="outside right center", fontsize=8)  # off the curves
-    n_seeds = next(iter(by_agent.values()))["eval_return"].shape[0] if by_agent else 0
+    n_seeds = next(iter(by_agent.values())).eval_return.shape[0] if by_agent else 0
     fig.suptitle(f"{title}: mean and 95% CI over {n_seeds} seeds, averaged over tasks")
     save(fig, path, dpi=120)
 

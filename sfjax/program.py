@@ -15,7 +15,38 @@ import jax.numpy as jnp
 import numpy as np
 
 from sfjax import rollout
+from sfjax import tasks as tasks_lib
+from sfjax.agent import Agent
 from sfjax.train import ChunkMetrics, Phase, Trace
+
+_JITTED: dict = {}  # program key -> its jitted function, for the process's lifetime
+
+
+def digest(tree) -> tuple:
+    """A pytree's arrays as hashable bytes: constants a program folds in (rewards, masks)."""
+    return tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
+
+
+def agent_key(agent: Agent, mask: jax.Array) -> tuple:
+    """What a program built on ``agent`` acting by ``mask`` folds in: its config, env, skills (their
+    rewards where reward features read them, their shape otherwise), the mask, its tasks' count."""
+    skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
+    return agent.cfg, agent.env, skills, digest(mask), agent.num_tasks
+
+
+def phase_key(phase: Phase) -> tuple:
+    """Phases of one key build the same program (their tasks are data of one shape)."""
+    return (*agent_key(phase.agent, phase.skill_mask), tasks_lib.shape(phase.family))
+
+
+def jitted(key: tuple, build: Callable[[], Callable], **jit_args) -> Callable:
+    """``jax.jit(build(), **jit_args)``, built once per key in a process: a program built again
+    from equal phases is the same function, so JAX's in-memory cache serves it instead of a new
+    trace, lowering and compile (or persistent-cache load)."""
+    key = (key, tuple(sorted(jit_args.items())))
+    if key not in _JITTED:
+        _JITTED[key] = jax.jit(build(), **jit_args)
+    return _JITTED[key]
 
 
 def over_agents(f: Callable, weighted: bool = False) -> Callable:

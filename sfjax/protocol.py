@@ -55,7 +55,7 @@ class Ran(NamedTuple):
 
 
 def _first_chunk_s(by_agent: dict) -> float:
-    return float(next(iter(by_agent.values()))["first_chunk_s"])  # every agent of a program records the same
+    return float(next(iter(by_agent.values())).timing.first_chunk_s)  # every agent of a program shares it
 
 
 def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
@@ -66,7 +66,7 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
         mine = trained.of_run(f"d{d}")
-        ordered = lambda tree: {a: tree[a] for a in agents}  # as the command line lists them
+        ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
         write_library(out / rundir.run_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics), args)
         commands.append(_command(args))
     return Ran(commands, _first_chunk_s(mine.metrics))

@@ -16,8 +16,9 @@ import pathlib
 import numpy as np
 
 from sfjax import config, metrics, plots, rundir
+from sfjax.config import AgentId
 
-SCRATCH, FINETUNED = config.SCRATCH, config.FINETUNED
+SCRATCH = AgentId("representation", "scratch")  # the learner from scratch
 AGENTS = tuple(config.AGENTS)
 PAPER_LIBRARY = {"representation": "~95, like reward", "reward": "~95", "attached": "clearly lower (fails)"}
 PAPER_GOAL = {"representation": "~90, like reward", "reward": "~90"}
@@ -27,38 +28,38 @@ PAPER_DISTANCE = {"representation": "0.3, actions 2 and 6", "no-aux": "0.15, act
 TITLES = {"library": "Skill library", "goal": "Goal transfer", "speed": "Speed transfer"}
 
 
-def load_phase(folder: pathlib.Path) -> dict:
-    """{agent: metrics} merged from every metrics*.json of a run folder (the first file naming an
-    agent wins), or {} where the folder is absent."""
+def load_phase(folder: pathlib.Path, kind: str = "library") -> dict[AgentId, metrics.AgentMetrics]:
+    """Every agent's metrics from the metrics*.json of a run folder of ``kind`` (``run_folders``;
+    the first file naming an agent wins), or {} where the folder is absent."""
+    plain_role = "library" if kind == "library" else "gpi"  # of a plain name in a file without roles
     merged = {}
     for path in sorted(folder.glob("metrics*.json")):
-        for agent, m in json.loads(path.read_text()).items():
-            if isinstance(m, dict) and agent != "provenance" and agent not in merged:
-                merged[agent] = {k: np.asarray(v) if isinstance(v, list) else v for k, v in m.items()}
+        for agent, m in metrics.read_metrics(path, plain_role).items():
+            merged.setdefault(agent, m)
     return merged
 
 
-def final(m: dict) -> tuple[float, float]:
+def final(m: metrics.AgentMetrics) -> tuple[float, float]:
     """Final greedy return, averaged over tasks: mean and 95% CI half-width over seeds."""
-    mean, half = metrics.mean_ci(m["eval_return"][:, -1, :].mean(-1))
+    mean, half = metrics.mean_ci(m.final_return.mean(-1))
     return float(mean), float(half)
 
 
-def plateau_step(m: dict, tolerance: float = 1.0) -> int:
+def plateau_step(m: metrics.AgentMetrics, tolerance: float = 1.0) -> int:
     """First evaluation step whose seed-mean return is within ``tolerance`` of the run's best."""
-    curve = m["eval_return"].mean(axis=(0, 2))
-    return int(m["eval_steps"][np.argmax(curve >= curve.max() - tolerance)])
+    curve = m.eval_return.mean(axis=(0, 2))
+    return int(m.eval_steps[np.argmax(curve >= curve.max() - tolerance)])
 
 
-def plateau_step_95(m: dict) -> int:
+def plateau_step_95(m: metrics.AgentMetrics) -> int:
     """First evaluation step whose seed-mean return has made 95% of the way from the random agent's
     return to the run's final one."""
-    curve = m["eval_return"].mean(axis=(0, 2))
-    floor = m["random_return"].mean()
-    return int(m["eval_steps"][np.argmax(curve - floor >= 0.95 * (curve[-1] - floor))])
+    curve = m.eval_return.mean(axis=(0, 2))
+    floor = m.random_return.mean()
+    return int(m.eval_steps[np.argmax(curve - floor >= 0.95 * (curve[-1] - floor))])
 
 
-def plateaus(m: dict) -> str:
+def plateaus(m: metrics.AgentMetrics) -> str:
     return f"{plateau_step_95(m)} (95% of final); {plateau_step(m)} (within 1 of best)"
 
 
@@ -83,49 +84,51 @@ def run_folders(root: pathlib.Path):
 def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     """(key, claim, paper, measured) rows from the phases present under root."""
     rows = []
-    found = {folder.name: load_phase(folder) for _, _, folder in run_folders(root)}
+    found = {folder.name: load_phase(folder, kind) for _, kind, folder in run_folders(root)}
 
     def claim(key, text, paper, ours):
         rows.append((key, text, paper, ours))
 
+    steps_of = lambda run: f"{next(iter(run.values())).eval_steps[-1] // 1000}K" if run else ""
     for d in (32, 8):
         lib = found.get(f"library-d{d}", {})
-        steps = f"{lib[next(iter(lib))]['eval_steps'][-1] // 1000}K" if lib else ""
-        for agent in (a for a in AGENTS if a in lib):
-            claim(f"library_d{d}_{agent}", f"library return at {steps}, {agent} (d = {d})",
-                  PAPER_LIBRARY.get(agent, "not shown"), fmt(final(lib[agent])))
-        if "representation" in lib:
+        for agent in (AgentId(a) for a in AGENTS if AgentId(a) in lib):
+            claim(f"library_d{d}_{agent.name}", f"library return at {steps_of(lib)}, {agent.name} (d = {d})",
+                  PAPER_LIBRARY.get(agent.name, "not shown"), fmt(final(lib[agent])))
+        representation = lib.get(AgentId("representation"))
+        if representation is not None:
             claim(f"random_library_d{d}", f"random agent, library goals (d = {d})", "not given",
-                  f"{lib['representation']['random_return'].mean():.1f}")
+                  f"{representation.random_return.mean():.1f}")
             claim(f"library_plateau_d{d}", f"library plateau step, representation (d = {d})", "~20K",
-                  plateaus(lib["representation"]))
+                  plateaus(representation))
         for family in ("goal", "speed"):
             run = found[transfer_folder(root, family, d).name]
             if not run:
                 continue
-            steps = f"{run[next(iter(run))]['eval_steps'][-1] // 1000}K"
             paper = {"goal": PAPER_GOAL, "speed": PAPER_SPEED}[family]
-            for agent in [a for a in AGENTS if a in run] + [SCRATCH] + [a + FINETUNED for a in AGENTS]:
-                if agent in run:
-                    claim(f"{family}_d{d}_{agent}", f"{family} transfer return at {steps}, {agent} (d = {d})",
-                          paper.get(agent, "not shown"), fmt(final(run[agent])))
-            for agent in (a for a in AGENTS if "best_skill_return" in run.get(a, {})):
-                claim(f"{family}_d{d}_{agent}_best_skill", f"{family} tasks, best single library skill per task "
-                      f"(oracle choice), {agent} (d = {d})", "not given",
-                      fmt(metrics.mean_ci(run[agent]["best_skill_return"].mean(-1))))
+            listed = [AgentId(a, "gpi") for a in AGENTS] + [SCRATCH] + [AgentId(a, "finetuned") for a in AGENTS]
+            for agent in (a for a in listed if a in run):
+                claim(f"{family}_d{d}_{agent.name}", f"{family} transfer return at {steps_of(run)}, {agent.name} (d = {d})",
+                      paper.get(agent.name, "not shown"), fmt(final(run[agent])))
+            for agent in (AgentId(a, "gpi") for a in AGENTS):
+                if agent in run and run[agent].measured.best_skill_return is not None:
+                    claim(f"{family}_d{d}_{agent.name}_best_skill", f"{family} tasks, best single library skill per task "
+                          f"(oracle choice), {agent.name} (d = {d})", "not given",
+                          fmt(metrics.mean_ci(run[agent].measured.best_skill_return.mean(-1))))
             claim(f"random_{family}_d{d}", f"random agent, {family} tasks (d = {d})",
                   "above the library's random agent" if family == "goal" else "not given",
-                  f"{run[SCRATCH]['random_return'].mean():.1f}")
-            for agent in ("representation", "reward"):
+                  f"{run[SCRATCH].random_return.mean():.1f}")
+            for agent in (AgentId("representation", "gpi"), AgentId("reward", "gpi")):
                 if family == "goal" and agent in run:
-                    claim(f"goal_plateau_d{d}_{agent}", f"goal transfer plateau step, {agent} (d = {d})", "~2K",
+                    claim(f"goal_plateau_d{d}_{agent.name}", f"goal transfer plateau step, {agent.name} (d = {d})", "~2K",
                           plateaus(run[agent]))
             for agent, m in run.items():
                 for key, policy in (("reward_prediction_nmse_on_policy", "on-policy"), ("reward_prediction_nmse", "random-policy")):
-                    if family == "speed" and key in m and FINETUNED not in agent:
-                        claim(f"nmse_{policy}_speed_d{d}_{agent}", f"{policy} reward-prediction NMSE of phi^T w', "
-                              f"speed tasks, {agent} (d = {d})", PAPER_NMSE.get(agent, "not given"),
-                              fmt(metrics.mean_ci(m[key].mean(-1)), 3))
+                    nmse = getattr(m.measured, key)
+                    if family == "speed" and nmse is not None and agent.role != "finetuned":
+                        claim(f"nmse_{policy}_speed_d{d}_{agent.name}", f"{policy} reward-prediction NMSE of phi^T w', "
+                              f"speed tasks, {agent.name} (d = {d})", PAPER_NMSE.get(agent.name, "not given"),
+                              fmt(metrics.mean_ci(nmse.mean(-1)), 3))
     fig_path = next((p for p in (root / "library-d8" / "figures" / "figures.json", root / "figures" / "figures.json")
                      if p.exists()), None)
     if fig_path is not None:
@@ -142,7 +145,7 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
 def plot_figure4(root: pathlib.Path) -> None:
     """Figure 4's panels, one PNG per phase present: root/figure4_<run folder>.png."""
     for d, kind, folder in run_folders(root):
-        by_agent = load_phase(folder)
+        by_agent = load_phase(folder, kind)
         if by_agent:
             plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", root / f"figure4_{folder.name}.png")
 

@@ -24,7 +24,7 @@ from sfjax import progress as progress_lib
 from sfjax.checkpoints import RunCheckpoints
 from sfjax.config import AgentId
 from sfjax.groups import Group
-from sfjax.program import make_program, over_agents
+from sfjax.program import jitted, make_program, over_agents, phase_key
 from sfjax.stored import task_to_json
 from sfjax.train import ChunkMetrics, Trace, TrainState
 
@@ -59,15 +59,17 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
 
 def _init(g: Group):
     """g's init over (variant, seed): (keys, params or None) -> states, each variant on its tasks."""
-    init = jax.jit(over_agents(lambda key, params, tasks: g.phase.training.init(key, params, tasks), weighted=True))
+    init = jitted(("init", phase_key(g.phase)), lambda: over_agents(g.phase.training.init, weighted=True))
     return lambda keys, params=None: init(keys, params, g.families)
 
 
 def compiled(groups: Sequence[Group]):
-    """(init per group, the program's chunk) jitted: init(keys[, params]) of each group, and
-    chunk(states, weights) of all groups at once, its input states donated."""
-    inits = [_init(g) for g in groups]
-    return inits, jax.jit(make_program([g.phase for g in groups]), donate_argnums=0)
+    """(init per group, the program's chunk) jitted once per program key in a process
+    (``program.jitted``): init(keys[, params]) of each group, and chunk(states, weights) of all
+    groups at once, its input states donated."""
+    phases = [g.phase for g in groups]
+    chunk = jitted(("chunk", *map(phase_key, phases)), lambda: make_program(phases), donate_argnums=0)
+    return [_init(g) for g in groups], chunk
 
 
 def run_phase(
@@ -83,8 +85,8 @@ def run_phase(
     With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
     latest one. ``progress``: a display of its own (a mode of sfjax.progress: "bar" or True,
     "lines", "off" or False), or a caller's display that this phase advances by its steps.
-    Returns the final states, each group's metrics as numpy arrays with leading axes (variants,
-    seeds), and each group's Trace of its final evaluation (None where this call ran no chunk).
+    Returns the final states, each group's metrics (``metrics.AgentMetrics`` of each variant), and
+    each group's Trace of its final evaluation (None where this call ran no chunk).
     """
     shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
     if not shared:
@@ -150,9 +152,9 @@ def run_phase(
         bar.close()
     wall = time.perf_counter() - start
     traces = jax.device_get(traces)
-    timing = {"wall_s": wall, "first_chunk_s": compile_s,
-              "agent_steps_per_s": agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9), "resumed": resumed}
-    return state, [_as_metrics(h, cfg.eval_every, timing) for h in history], traces
+    timing = metrics_lib.Timing(wall, compile_s, agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9), resumed)
+    return state, [[_as_metrics(h, v, cfg.eval_every, timing) for v in range(len(g.agents))]
+                   for g, h in zip(groups, history)], traces
 
 
 def _resumed(step: int, written: dict) -> dict:
@@ -167,33 +169,30 @@ def _resumed(step: int, written: dict) -> dict:
     return {"step": step, "written_by": {**written.get("code", {}), **there}}
 
 
-def _as_metrics(history: ChunkMetrics, eval_every: int, timing: dict) -> dict:
-    n_chunks = history.eval_return.shape[0]
-    seq = lambda x: np.moveaxis(x, 0, 2)  # (chunks, V, S, ...) -> (V, S, chunks, ...)
-    merge = lambda x: seq(x).reshape(*x.shape[1:3], -1, *x.shape[4:])
-    return {
-        "episode_return": merge(history.episode_return),
-        "episode_task": merge(history.episode_task),
-        "losses": merge(history.losses),
-        "eval_return": seq(history.eval_return[:, :, :, 0]),
-        "random_return": seq(history.eval_return[:, :, :, 1]),
-        "eval_steps": np.arange(1, n_chunks + 1) * eval_every,
-        **timing,
-    }
+def _as_metrics(history: ChunkMetrics, variant: int, eval_every: int, timing: metrics_lib.Timing) -> metrics_lib.AgentMetrics:
+    """One variant's metrics from a group's history (chunks, variants, seeds, ...)."""
+    seq = lambda x: np.moveaxis(x[:, variant], 0, 1)  # (chunks, S, ...) -> (S, chunks, ...)
+    merge = lambda x: seq(x).reshape(x.shape[2], -1, *x.shape[4:])  # the chunks' episodes as one axis
+    return metrics_lib.AgentMetrics(
+        episode_return=merge(history.episode_return), episode_task=merge(history.episode_task),
+        losses=merge(history.losses), eval_return=seq(history.eval_return[:, :, :, 0]),
+        random_return=seq(history.eval_return[:, :, :, 1]),
+        eval_steps=np.arange(1, history.eval_return.shape[0] + 1) * eval_every, timing=timing)
 
 
 class Trained(NamedTuple):
     """A program's outputs by agent (``config.AgentId``): final params (seeds, ...), metrics
-    (``_as_metrics``), and the Trace of seed 0's final greedy episodes (for ``show``) of the agents
-    this run traced."""
+    (``metrics.AgentMetrics``), and the Trace of seed 0's final greedy episodes (for ``show``) of
+    the agents this run traced."""
 
-    params: dict
-    metrics: dict
+    params: dict[AgentId, dict]
+    metrics: dict[AgentId, metrics_lib.AgentMetrics]
     traces: dict[AgentId, Trace]
+    stacked: tuple[dict, ...] = ()  # each group's final params as the program holds them: (variants, seeds, ...)
 
     def of_run(self, run: str = "") -> Trained:
-        """The agents of one run of the program, by display name (``AgentId.name``)."""
-        pick = lambda tree: {a.name: v for a, v in tree.items() if a.run == run}
+        """The agents of one run of the program."""
+        pick = lambda tree: {a: v for a, v in tree.items() if a.run == run}
         return Trained(pick(self.params), pick(self.metrics), pick(self.traces))
 
 
@@ -219,11 +218,11 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
     finally:
         if ckpt is not None:
             ckpt.close()
-    out = Trained({}, {}, {})
-    for g, state, m, trace in zip(groups, states, ms, traces):
-        for v, name in enumerate(g.agents):
-            out.params[name] = jax.tree.map(lambda x: np.asarray(x[v]), state.params)
-            out.metrics[name] = {k: (val[v] if isinstance(val, np.ndarray) and val.ndim >= 2 else val) for k, val in m.items()}
+    out = Trained({}, {}, {}, tuple(jax.device_get(state.params) for state in states))
+    for g, stacked, m, trace in zip(groups, out.stacked, ms, traces):
+        for v, (agent, agent_metrics) in enumerate(zip(g.agents, m)):
+            out.params[agent] = jax.tree.map(lambda x: x[v], stacked)
+            out.metrics[agent] = agent_metrics
             if trace is not None:
-                out.traces[name] = jax.tree.map(lambda x: x[v], trace)
+                out.traces[agent] = jax.tree.map(lambda x: x[v], trace)
     return out

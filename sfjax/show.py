@@ -26,7 +26,7 @@ from sfjax import rollout, rundir, seeding  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.agent import Agent, make_agent  # noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
-from sfjax.stored import Library  # noqa: E402
+from sfjax.stored import Library, TransferAgents  # noqa: E402
 from sfjax.train import gpi_mask, identity_mask  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
@@ -91,7 +91,7 @@ def draw_final(traces: dict, family: tasks_lib.Task, names: list[str], num_skill
     episodes = []
     for agent, trace in list(traces.items())[: max(1, MAX_PANELS // tasks)]:
         obs, reward, predicted, skill = (np.asarray(x)[:tasks] for x in trace)
-        episodes += _episodes(f"{agent}: ", names[:tasks], family, obs, reward, predicted, skill)
+        episodes += _episodes(f"{agent.name}: ", names[:tasks], family, obs, reward, predicted, skill)
     return draw(episodes, env, path, num_skills, columns=tasks)
 
 
@@ -166,14 +166,15 @@ def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, colu
     return {"frames": frames, "panels": len(episodes), "size": images[0].size}
 
 
-def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, seed: int = 0,
-         transfer: Library | None = None, tasks: list[int] | None = None, task_names: list[str] | None = None) -> dict:
+def show(stored: Library | TransferAgents, out: pathlib.Path, agents: list[str] | None = None, seed: int = 0,
+         tasks: list[int] | None = None, task_names: list[str] | None = None) -> dict:
     """Greedy episodes of ``agents`` (default: every stored agent) of ``seed`` as a GIF at ``out``,
-    a row of panels per agent and a panel per task. Without ``transfer`` each agent acts on the
-    library's own tasks, each task by its own skill; with ``transfer`` (a transfer's stored
-    agents, ``sfjax.transfer.load_transferred``) on the transfer's tasks by GPI with its w'.
-    ``tasks``: indices of the tasks to draw (default: all). Raises ValueError naming bad input."""
-    stored = transfer or library
+    a row of panels per agent and a panel per task. A library's agents act on its own tasks, each
+    task by its own skill; a transfer's (``sfjax.transfer.load_transferred``) on the transfer's
+    tasks by GPI over its library's skills, with its w'. ``tasks``: indices of the tasks to draw
+    (default: all). Raises ValueError naming bad input."""
+    transfer = isinstance(stored, TransferAgents)
+    library = stored.library if transfer else stored
     agents = agents or stored.agents
     unknown = [a for a in agents if a not in stored.params]
     if unknown:
@@ -184,7 +185,7 @@ def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, s
     tasks = list(range(n)) if tasks is None else tasks
     if any(not 0 <= i < n for i in tasks):
         raise ValueError(f"task indices must lie in [0, {n - 1}], got {tasks}")
-    names = task_names or [f"{stored.family}{i}" for i in range(n)]
+    names = task_names or (stored.task_names if transfer else [f"{stored.family}{i}" for i in range(n)])
     if len(agents) * len(tasks) > MAX_PANELS:
         raise ValueError(f"{len(agents)} agents x {len(tasks)} tasks make more than {MAX_PANELS} panels: "
                          "pick agents or tasks")
@@ -192,7 +193,7 @@ def show(library: Library, out: pathlib.Path, agents: list[str] | None = None, s
     episodes = []
     for i, name in enumerate(agents):
         agent = make_agent(stored.configs[name], library.env, library.tasks, n)
-        mask = gpi_mask(agent) if transfer is not None else identity_mask(n)
+        mask = gpi_mask(agent) if transfer else identity_mask(n)
         params = jax.tree.map(lambda x: x[seed], stored.params[name])
         params = {**params, "w": pick(params["w"])}
         key = jax.random.fold_in(seeding.seed_keys(seeding.SHOW, stored.first_seed + seed, 1)[0], i)

@@ -1,7 +1,8 @@
-"""Skill libraries on disk: the ``Library`` type, and its orbax checkpoint (``save_library``,
-``load_library``, ``run_library``).
+"""What a run stores, typed: a skill ``Library`` and a transfer's ``TransferAgents`` (the w' and new
+skills it learnt on a library's skills), each as one orbax checkpoint (``save``, ``load_library``,
+``run_library``, ``load_transfer_agents``).
 
-A library folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
+A checkpoint folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
 of every array and one of the meta itself, checked on load: a flipped bit is refused, never
 loaded as data). Older formats load unchanged: format 2 stored each agent's config without its
@@ -62,6 +63,34 @@ class Library:
         return next(iter(self.configs.values())).d
 
 
+@dataclasses.dataclass(frozen=True)
+class TransferAgents:
+    """A transfer's stored agents: each GPI agent's w' (its "w") and each fine-tuned agent's new
+    skills, on the transfer's tasks; every agent acts by the skills of ``library``."""
+
+    params: dict  # agent (display name) -> params with a leading seed axis
+    configs: dict[str, Config]  # agent -> its transfer config
+    family: str  # the transfer's task set's name ("speed", "custom-...")
+    tasks: tasks_lib.Task  # the transfer's tasks
+    task_names: list[str]
+    library: Library  # the skills' library
+    path: pathlib.Path | None = None
+
+    agents, d = Library.agents, Library.d
+
+    @property
+    def seeds(self) -> int:
+        return self.library.seeds
+
+    @property
+    def first_seed(self) -> int:
+        return self.library.first_seed
+
+    @property
+    def env(self) -> Env:
+        return self.library.env
+
+
 def task_to_json(family: tasks_lib.Task) -> dict:
     return {k: np.asarray(v).tolist() for k, v in dataclasses.asdict(family).items()}
 
@@ -73,17 +102,18 @@ def task_from_json(data: dict) -> tasks_lib.Task:
     return tasks_lib.Task(**fields)
 
 
-def save_library(path: pathlib.Path, library: Library) -> None:
+def save(path: pathlib.Path, stored: Library | TransferAgents) -> None:
+    """Write a library or a transfer's agents (their library is stored on its own) to ``path``."""
     meta = {
         "format": FORMAT,
-        "configs": {agent: dataclasses.asdict(library.configs[agent]) for agent in sorted(library.params)},
-        "agents": sorted(library.params),
-        "family": library.family,
-        "tasks": task_to_json(library.tasks),
-        "seeds": library.seeds,
-        "first_seed": library.first_seed,
+        "configs": {agent: dataclasses.asdict(stored.configs[agent]) for agent in sorted(stored.params)},
+        "agents": sorted(stored.params),
+        "family": stored.family,
+        "tasks": task_to_json(stored.tasks),
+        "seeds": stored.seeds,
+        "first_seed": stored.first_seed,
     }
-    params = jax.device_get(library.params)
+    params = jax.device_get(stored.params)
     meta["arrays"] = digests(_flat_params(params))
     meta["digest"] = _meta_digest(meta)
     # into a new folder renamed over the old: a failed write leaves the previous library whole
@@ -124,6 +154,23 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
     if not path.is_dir():
         raise LibraryError(f"no skill library in {path.parent} (it has no library/ folder); pass a library's "
                            "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
+    params, configs, meta = _load(path)
+    return Library(params=params, configs=configs, seeds=meta["seeds"], family=meta["family"],
+                   tasks=task_from_json(meta["tasks"]), path=path, first_seed=meta.get("first_seed", 0), env=env)
+
+
+def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[str]) -> TransferAgents:
+    """A transfer's agents at ``path``, acting by ``library``'s skills; raises LibraryError."""
+    path = pathlib.Path(path).absolute()
+    params, configs, meta = _load(path)
+    if (meta["seeds"], meta.get("first_seed", 0)) != (library.seeds, library.first_seed):
+        raise LibraryError(f"the transfer at {path} holds seeds {meta.get('first_seed', 0)} to "
+                           f"{meta.get('first_seed', 0) + meta['seeds'] - 1}, its library at {library.path} others")
+    return TransferAgents(params, configs, meta["family"], task_from_json(meta["tasks"]), task_names, library, path)
+
+
+def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
+    """A checkpoint's params and configs by agent, and its meta, each array checked against its digest."""
     try:
         with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
             meta = ckpt.restore(path, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta
@@ -144,7 +191,4 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    configs = configs_from_meta(meta)
-    return Library(params={a: params[a] for a in meta["agents"]}, configs=configs, seeds=meta["seeds"],
-                   family=meta["family"], tasks=task_from_json(meta["tasks"]), path=path,
-                   first_seed=meta.get("first_seed", 0), env=env)
+    return {a: params[a] for a in meta["agents"]}, configs_from_meta(meta), meta

@@ -22,20 +22,24 @@ from sfjax.agent import make_agent
 from sfjax.config import AgentId
 from sfjax.envs.base import Env
 from sfjax.stored import Library
-from sfjax.train import gpi_mask, identity_mask, make_train
+from sfjax.train import Trace, gpi_mask, identity_mask, make_train
 
-SCRATCH, FINETUNED = config.SCRATCH, config.FINETUNED  # the learner from scratch's name, a fine-tuned agent's suffix
 PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
 
 @dataclasses.dataclass
 class Transferred:
-    """One transfer's outputs, by display name (``config.AgentId.name``)."""
+    """One transfer's outputs, by agent (``config.AgentId``)."""
 
-    params: dict  # agent -> params (seeds, ...), GPI and fine-tuned agents
-    configs: dict  # agent -> its transfer config
-    metrics: dict  # agent -> metrics, the learner from scratch included
-    traces: dict  # agent -> the Trace of its final greedy episodes (``show.draw_final``), where traced
+    params: dict[AgentId, dict]  # params (seeds, ...) of the GPI and fine-tuned agents
+    configs: dict[AgentId, config.Config]  # their transfer configs
+    metrics: dict[AgentId, metrics.AgentMetrics]  # every agent's, the learner from scratch's included
+    traces: dict[AgentId, Trace]  # the final greedy episodes (``show.draw_final``), where traced
+
+    def as_stored(self, library: Library, tasks: tasks_lib.TaskSet) -> stored.TransferAgents:
+        """The agents as a transfer run folder stores them, by display name."""
+        names = lambda tree: {a.name: v for a, v in tree.items()}
+        return stored.TransferAgents(names(self.params), names(self.configs), tasks.name, tasks.tasks, tasks.names, library)
 
 
 def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = "adam",
@@ -90,13 +94,16 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     groups, configs, families = program_groups(specs)
     trained = runner.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
                                   first_seed=first.first_seed, any_code=any_code)
+    by_agent = trained.metrics
     if measured:
         skills = measure.skill_batches([(spec.run, spec.library, family) for spec, family in zip(specs, families)])
-        measure.measure(trained.metrics, measure.error_batches(groups, trained.params), skills, first.first_seed, first.seeds)
+        found = measure.measure(measure.error_batches(groups, trained.stacked), skills, first.first_seed, first.seeds)
+        by_agent = {a: dataclasses.replace(m, measured=found.get(a, m.measured)) for a, m in by_agent.items()}
     results = []
     for spec, cfgs in zip(specs, configs):
         mine = trained.of_run(spec.run)
-        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs}, cfgs, mine.metrics, mine.traces))
+        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs}, cfgs,
+                                   {a: by_agent[a] for a in mine.metrics}, mine.traces))
     return results
 
 
@@ -105,7 +112,7 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
                     overrides: dict | None = None, run: str = ""):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
     fine-tuned), the program's run ``run``, and the transfer config of each GPI and fine-tuned
-    agent by display name. ``overrides``: Config fields set on every agent's transfer config (say
+    agent. ``overrides``: Config fields set on every agent's transfer config (say
     batch_size), checked by Config."""
     overrides = overrides or {}
     ids = lambda role, tree: {AgentId(agent, role, run): value for agent, value in tree.items()}
@@ -118,6 +125,7 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     agents = {a: make_agent(c, env, library.tasks, n_tasks) for a, c in configs.items()}  # w's size, new skills
     start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, agents[a].d), np.float32)} for a, p in library.params.items()}
     groups = groups_lib.groups_by_config(ids("gpi", configs), phases(library.tasks, gpi_mask), ids("gpi", start))
+    transferring = ids("gpi", configs)
 
     if scratch:
         base = library.configs[library.agents[0]]
@@ -131,20 +139,20 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
         ft_start = {a: agents[a].new_skills(p) for a, p in start.items()}  # the library's skill 0, copied per task
         groups += groups_lib.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, gpi_mask),
                                               ids("finetuned", ft_start))
-        configs.update({a.name: c for a, c in ids("finetuned", ft_configs).items()})
-    return groups, configs
+        transferring.update(ids("finetuned", ft_configs))
+    return groups, transferring
 
 
 def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library, tasks: tasks_lib.TaskSet,
                    command: list[str] | None = None) -> None:
+    """The transfer's run folder: its agents' orbax checkpoint (w' and the fine-tuned skills; the
+    skills' own tasks stay in the library), metrics.json, eval.csv, final_returns.csv, the plot."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    # w' and the fine-tuned skills, stored as a Library whose tasks are the transfer's (the skills'
-    # own tasks stay in the library), for ``sfjax.show`` and the Python API
-    stored.save_library(run_dir / PARAMS, Library(result.params, result.configs, library.seeds, tasks.name,
-                                                       tasks.tasks, first_seed=library.first_seed))
+    stored.save(run_dir / PARAMS, result.as_stored(library, tasks))
     by_agent = result.metrics
-    metrics.write_json(run_dir / "metrics.json", {"provenance": metrics.provenance(command, result.configs),
-                                                  "library": str(library.path), "tasks": tasks.names, **by_agent})
+    header = {"provenance": metrics.provenance(command, {a.name: c for a, c in result.configs.items()}),
+              "library": str(library.path), "tasks": tasks.names}
+    metrics.write_metrics(run_dir / "metrics.json", by_agent, header)
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, tasks.names)
     metrics.write_final_table(run_dir / "final_returns.csv", by_agent, tasks.names)
     plots.plot_curves(by_agent, f"Transfer to the {tasks.name} tasks (library d = {library.d})",
@@ -163,9 +171,9 @@ def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir
     return result
 
 
-def load_transferred(run_dir: pathlib.Path, env: Env) -> tuple[Library, list[str], pathlib.Path]:
-    """A transfer run folder's stored agents (a Library of the transfer's tasks in ``env``, w' as
-    each agent's "w"), its task names, and the path of the library it transferred from. Raises
+def load_transferred(run_dir: pathlib.Path, env: Env, library_dir: pathlib.Path | None = None) -> stored.TransferAgents:
+    """A transfer run folder's stored agents, with the library they transferred from (its run folder
+    as the transfer recorded it, unless ``library_dir``), its skills acting in ``env``. Raises
     LibraryError."""
     run_dir = pathlib.Path(run_dir)
     if (run_dir / "library").is_dir() and not (run_dir / PARAMS).exists():
@@ -173,6 +181,6 @@ def load_transferred(run_dir: pathlib.Path, env: Env) -> tuple[Library, list[str
     if not (run_dir / PARAMS).is_dir() or not (run_dir / "metrics.json").is_file():
         raise stored.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
                                   "transfer's run folder, say runs/transfer-speed-d32")
-    agents = stored.load_library(run_dir / PARAMS, env)
     meta = json.loads((run_dir / "metrics.json").read_text())
-    return agents, meta["tasks"], pathlib.Path(meta["library"])
+    library = stored.run_library(library_dir or pathlib.Path(meta["library"]).parent, env)
+    return stored.load_transfer_agents(run_dir / PARAMS, library, meta["tasks"])

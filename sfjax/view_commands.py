@@ -15,22 +15,20 @@ def show_command(args) -> None:
     from sfjax.show import show
     from sfjax.transfer import load_transferred
 
-    transfer, names, picked = None, None, None
+    picked = None
     asked = args.family not in (None, "library") or args.goal or args.speed or args.tasks
     if asked and args.transfer is None:
         raise UsageError("tasks other than the library's need --transfer DIR, the run that learnt their w'")
     wanted = transfer_tasks(args).tasks if asked else None  # checked before anything loads
     if args.transfer is not None:
-        transfer, names, library_path = load_transferred(args.transfer, reacher.ENV)
-        library_dir = args.library or library_path.parent
-        picked = None if wanted is None else _tasks_of(transfer.tasks, wanted, args.transfer)
+        agents = load_transferred(args.transfer, reacher.ENV, args.library)
+        picked = None if wanted is None else _tasks_of(agents.tasks, wanted, args.transfer)
     else:
-        library_dir = args.library or latest_library(DEFAULT_OUT)
-    library = stored.run_library(library_dir, reacher.ENV)
-    path = args.out or (args.transfer or library_dir) / f"show-seed{args.seed}.gif"
+        agents = stored.run_library(args.library or latest_library(DEFAULT_OUT), reacher.ENV)
+    path = args.out or (args.transfer or agents.path.parent) / f"show-seed{args.seed}.gif"
     _check_output_file(path)
     try:
-        drawn = show(library, path, args.agent or None, args.seed, transfer, picked, names)
+        drawn = show(agents, path, args.agent or None, args.seed, picked)
     except ValueError as err:
         raise UsageError(str(err))
     print(f"show: {drawn['panels']} panels x {drawn['frames']} frames written to {path}")

@@ -22,7 +22,7 @@ def untrained_library(tmp_path_factory):
     path = tmp_path_factory.mktemp("lib") / "library-d8"
     stacked = lambda key: jax.tree.map(lambda *x: np.stack(x), *[AGENT.init_params(k) for k in jax.random.split(key, 2)])
     params = {"representation": stacked(jax.random.PRNGKey(0)), "no-aux": stacked(jax.random.PRNGKey(1))}
-    stored.save_library(path / "library", stored.Library(params, {a: CFG for a in params}, 2, "library", LIB))
+    stored.save(path / "library", stored.Library(params, {a: CFG for a in params}, 2, "library", LIB))
     return path
 
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sfjax import commands, inputs, run, tasks
+from sfjax import commands, inputs, run, task_inputs, tasks
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -47,13 +47,13 @@ valid_specs = st.recursive(
 def parse_or_error(text: str) -> list:
     """The property every input must have: valid tasks, or InputError in one line, nothing else."""
     try:
-        parsed = inputs.tasks_from_text(text, "t.json", ENV)
+        parsed = task_inputs.tasks_from_text(text, "t.json", ENV)
     except inputs.InputError as err:
         assert str(err) and "\n" not in str(err)
         return []
     for task, _ in parsed:
         coefficients = np.concatenate([np.asarray(task.goal_weight), np.asarray(task.speed)])
-        assert np.all(np.abs(coefficients) <= inputs.MAX_COEFFICIENT)
+        assert np.all(np.abs(coefficients) <= task_inputs.MAX_COEFFICIENT)
         rewards = jax.vmap(lambda o: tasks.reward(task, o, ENV))(OBS)
         assert np.all(np.isfinite(np.asarray(rewards)))
     return parsed
@@ -114,7 +114,7 @@ def test_a_file_too_deep_for_the_json_reader_is_named(tmp_path):
     deep = tmp_path / "deep.json"
     deep.write_text("[" + '{"sum": [[1, ' * 3000 + '{"speed": [1, 0]}' + "]]}" * 3000 + "]")
     with pytest.raises(inputs.InputError, match="deep.json nests too deep"):
-        inputs.tasks_from_file(deep, ENV)
+        task_inputs.tasks_from_file(deep, ENV)
 
 
 @pytest.mark.parametrize("content, message", [
@@ -143,7 +143,7 @@ def test_task_file_syntax_errors_say_where_and_what(tmp_path, text, message):
     path = tmp_path / "tasks.json"
     path.write_text(text)
     with pytest.raises(inputs.InputError, match=message) as err:
-        inputs.tasks_from_file(path, ENV)
+        task_inputs.tasks_from_file(path, ENV)
     assert "\n" not in str(err.value)
 
 
@@ -277,8 +277,8 @@ def test_the_step_rules_the_help_states_are_the_rules_the_commands_apply():
 
 def test_the_goal_help_gives_the_reachable_range():
     lo, hi = map(float, re.search(r"\[([\d.]+), ([\d.]+)\]", help_of("transfer", "--goal")).groups())
-    assert inputs.task_from_spec({"goal": [0.0, (lo + hi) / 2]}, ENV) is not None
+    assert task_inputs.task_from_spec({"goal": [0.0, (lo + hi) / 2]}, ENV) is not None
     for radius in (lo - 0.002, hi + 0.002):
         with pytest.raises(inputs.InputError):
-            inputs.task_from_spec({"goal": [radius, 0.0]}, ENV)
+            task_inputs.task_from_spec({"goal": [radius, 0.0]}, ENV)
     assert abs(lo - reacher.REACH_MIN) < 1e-3 and abs(hi - reacher.REACH) < 1e-3

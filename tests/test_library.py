@@ -29,29 +29,27 @@ def trained():
 
 
 def test_greedy_return_beats_random_agent(trained):
-    by_agent = trained.metrics
-    m = by_agent["representation"]
-    final = m["eval_return"][:, -2:].mean()  # last two evaluations, every seed and goal
-    assert final > m["random_return"].mean() + MARGIN
-    assert m["eval_return"].shape == (2, 8, 5) and m["episode_return"].shape == (2, 80)
+    m = trained.metrics[AgentId("representation")]
+    final = m.eval_return[:, -2:].mean()  # last two evaluations, every seed and goal
+    assert final > m.random_return.mean() + MARGIN
+    assert m.eval_return.shape == (2, 8, 5) and m.episode_return.shape == (2, 80)
 
 
 def test_seeds_differ(trained):
-    params, by_agent = trained.params, trained.metrics
-    w = params["representation"]["w"]
+    w = trained.params[AgentId("representation")]["w"]
     assert not np.allclose(w[0], w[1])
-    assert not np.allclose(by_agent["representation"]["episode_return"][0], by_agent["representation"]["episode_return"][1])
+    episodes = trained.metrics[AgentId("representation")].episode_return
+    assert not np.allclose(episodes[0], episodes[1])
 
 
 def test_every_task_is_trained(trained):
-    by_agent = trained.metrics
-    counts = np.bincount(by_agent["representation"]["episode_task"].ravel(), minlength=5)
+    counts = np.bincount(trained.metrics[AgentId("representation")].episode_task.ravel(), minlength=5)
     assert np.all(counts > 0)
 
 
 def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
-    params = trained.params
-    stored.save_library(tmp_path / "library", stored.Library(params, {"representation": CFG}, 2, "library", LIB))
+    params = {a.name: p for a, p in trained.params.items()}
+    stored.save(tmp_path / "library", stored.Library(params, {"representation": CFG}, 2, "library", LIB))
     restored = stored.load_library(tmp_path / "library", reacher.ENV)
     assert restored.agents == ["representation"] and restored.seeds == 2 and restored.family == "library"
     assert restored.configs == {"representation": CFG}
@@ -87,11 +85,11 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
     groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = runner.seed_keys(2, 1)
-    _, (batched,), _ = runner.run_phase(groups, [keys], progress=False)
-    _, (alone,), _ = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
-    np.testing.assert_allclose(alone["episode_return"][0, 0], batched["episode_return"][0, 1], rtol=1e-5)
-    np.testing.assert_allclose(alone["losses"][0, 0], batched["losses"][0, 1], rtol=1e-4, atol=1e-6)
-    assert not np.allclose(batched["episode_return"][0, 0], batched["episode_return"][0, 1])
+    _, ((batched,),), _ = runner.run_phase(groups, [keys], progress=False)
+    _, ((alone,),), _ = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
+    np.testing.assert_allclose(alone.episode_return[0], batched.episode_return[1], rtol=1e-5)
+    np.testing.assert_allclose(alone.losses[0], batched.losses[1], rtol=1e-4, atol=1e-6)
+    assert not np.allclose(batched.episode_return[0], batched.episode_return[1])
 
 
 def test_no_prng_key_is_reused():

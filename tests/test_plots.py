@@ -2,14 +2,17 @@
 
 import numpy as np
 
-from sfjax import plots
+from sfjax import metrics, plots
+from sfjax.config import AgentId
 
 
 def curves(agents, seeds=2, evals=3):
+    """Random metrics of the agents named (display names, as the legend shows them)."""
     rng = np.random.default_rng(0)
-    return {a: {"episode_return": rng.random((seeds, 40)), "eval_return": rng.random((seeds, evals, 5)),
-                "random_return": rng.random((seeds, evals, 5)), "eval_steps": np.arange(1, evals + 1) * 1000}
-            for a in agents}
+    return {AgentId.from_name(a, "gpi"): metrics.AgentMetrics(
+        episode_return=rng.random((seeds, 40)), episode_task=np.zeros((seeds, 40), int), losses=np.zeros((seeds, 40, 3)),
+        eval_return=rng.random((seeds, evals, 5)), random_return=rng.random((seeds, evals, 5)),
+        eval_steps=np.arange(1, evals + 1) * 1000, timing=metrics.Timing(1.0, 1.0, 1.0)) for a in agents}
 
 
 def drawn(by_agent, monkeypatch, tmp_path):

@@ -245,7 +245,7 @@ def small_library(tmp_path_factory):
         jax.random.key(0))
     params = {"representation": jax.tree.map(lambda x: np.asarray(x)[None], params)}
     path = tmp_path_factory.mktemp("lib") / "library"
-    stored.save_library(path, stored.Library(params, cfg, 1, LIBRARY.name, LIBRARY.tasks))
+    stored.save(path, stored.Library(params, cfg, 1, LIBRARY.name, LIBRARY.tasks))
     return path, params
 
 

@@ -10,6 +10,7 @@ import textwrap
 import pytest
 
 from sfjax import metrics, rundir, run
+from sfjax.config import AgentId
 
 
 def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
@@ -75,7 +76,9 @@ def test_library_resume_with_another_config_names_the_field_before_compiling(tmp
     trained = []
     from sfjax.runner import Trained
 
-    fake = Trained({}, {"representation": {"eval_return": np.zeros((1, 1, 5)), "random_return": np.zeros((1, 1, 5))}}, {})
+    zeros = np.zeros((1, 1, 5))
+    fake = Trained({}, {AgentId("representation"): metrics.AgentMetrics(zeros, zeros, zeros, zeros, zeros, np.ones(1),
+                                                                        metrics.Timing(1.0, 1.0, 1.0))}, {})
     monkeypatch.setattr(library, "run_library", lambda *a, **k: trained.append(k) or fake)
     flags = ["library", "--agents", "representation", "--out", str(tmp_path), "--no-video"]
     assert run.main(flags + ["--set", "hidden=64"]) == 0

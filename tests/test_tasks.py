@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import inputs, tasks
+from sfjax import task_inputs, tasks
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -86,8 +86,8 @@ def test_stack_pads_goal_terms():
     "make, message",
     [
         (lambda: tasks.family("speeds"), "unknown task family"),
-        (lambda: inputs.check_reach(tasks.goal_task(0.3, 0.0), ENV), "out of reach"),
-        (lambda: inputs.check_reach(tasks.goal_task(0.0, 0.0), ENV), "out of reach"),
+        (lambda: task_inputs.check_reach(tasks.goal_task(0.3, 0.0), ENV), "out of reach"),
+        (lambda: task_inputs.check_reach(tasks.goal_task(0.0, 0.0), ENV), "out of reach"),
         (lambda: tasks.goal_task(float("nan"), 0.1), "finite"),
         (lambda: tasks.speed_task(1.0, float("inf")), "finite"),
         (lambda: tasks.weighted_sum([]), "at least one"),
@@ -126,4 +126,4 @@ def test_added_goal_terms_of_zero_weight_keep_every_reward_to_float32_rounding()
 def test_the_reach_check_passes_the_families_and_the_padding_of_zero_weight():
     """Padded goal terms sit at the base, out of reach, with weight 0: they reward nothing."""
     for name in tasks.FAMILIES:
-        inputs.check_reach(tasks.with_goal_terms(tasks.family(name), 2), ENV)
+        task_inputs.check_reach(tasks.with_goal_terms(tasks.family(name), 2), ENV)

@@ -37,7 +37,7 @@ STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minva
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
     groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    (state,), (out,), _ = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
+    (state,), ((out,),), _ = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
     assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
@@ -46,8 +46,8 @@ def test_one_chunk_on_a_stub_env_of_another_shape():
     goal = 1 - np.linalg.norm(data.next_obs[:, :2] - np.array([0.1, 0.05]), axis=-1)
     speed = data.next_obs[:, 4] - data.next_obs[:, 5]
     np.testing.assert_allclose(data.reward, np.where(data.task == 0, goal, speed), atol=1e-6)
-    assert out["episode_return"].shape == (1, 1, 5) and out["eval_return"].shape == (1, 1, 1, 2)
-    assert np.all(np.isfinite(out["losses"])) and np.all(out["losses"][0, 0, -1] > 0)
+    assert out.episode_return.shape == (1, 5) and out.eval_return.shape == (1, 1, 2)
+    assert np.all(np.isfinite(out.losses)) and np.all(out.losses[0, -1] > 0)
 
 
 def test_cadences_must_be_whole_episodes_of_the_env():
@@ -72,10 +72,11 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     _, together, _ = runner.run_phase(groups, keys, progress=False)
     for g, k, both in zip(groups, keys, together):
         _, (alone,), _ = runner.run_phase([g], [k], progress=False)
-        np.testing.assert_array_equal(both["episode_return"], alone["episode_return"])
-        np.testing.assert_array_equal(both["eval_return"], alone["eval_return"])
-        np.testing.assert_allclose(both["losses"], alone["losses"], rtol=1e-5)
-    assert not np.allclose(together[0]["losses"][0], together[0]["losses"][1])  # the weights differ by variant
+        for b, a in zip(both, alone, strict=True):
+            np.testing.assert_array_equal(b.episode_return, a.episode_return)
+            np.testing.assert_array_equal(b.eval_return, a.eval_return)
+            np.testing.assert_allclose(b.losses, a.losses, rtol=1e-5)
+    assert not np.allclose(together[0][0].losses, together[0][1].losses)  # the weights differ by variant
 
 
 def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
@@ -89,11 +90,26 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     assert merged.agents == [AgentId("representation"), AgentId("representation", run="other")]
     _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
-        _, (alone,), _ = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
-        np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
-        np.testing.assert_array_equal(both["eval_return"][v], alone["eval_return"][0])
-        np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
-    assert not np.allclose(both["episode_return"][0], both["episode_return"][1])  # other rewards, other returns
+        _, ((alone,),), _ = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
+        np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
+        np.testing.assert_array_equal(both[v].eval_return, alone.eval_return)
+        np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
+    assert not np.allclose(both[0].episode_return, both[1].episode_return)  # other rewards, other returns
+
+
+def test_a_program_is_jitted_once_per_key_in_a_process():
+    """Groups built again from equal configs, env, skills and mask get the same jitted chunk (JAX's
+    in-memory cache then serves it); another config, skill mask or reward-feature library does not."""
+    build = lambda cfg=CFG, mask=identity_mask(2), lib=LIB: groups_lib.groups_by_config(
+        {AgentId("representation"): cfg}, lambda c: make_train(c, STUB, lib, lib, mask))
+    chunk = lambda groups: runner.compiled(groups)[1]
+    assert chunk(build()) is chunk(build())
+    assert chunk(build()) is not chunk(build(dataclasses.replace(CFG, batch_size=16)))
+    assert chunk(build()) is not chunk(build(mask=jnp.ones((2, 2), bool)))
+    other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
+    reward = dataclasses.replace(CFG, features="reward")
+    assert chunk(build(reward)) is not chunk(build(reward, lib=other))  # reward features are the library's rewards
+    assert chunk(build()) is chunk(build(lib=other))  # learnt features read its size alone
 
 
 def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewards():
@@ -108,9 +124,9 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
     (merged,) = groups_lib.merge_groups(apart(CFG))
     _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
-        _, (alone,), _ = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
-        np.testing.assert_array_equal(both["episode_return"][v], alone["episode_return"][0])
-        np.testing.assert_allclose(both["losses"][v], alone["losses"][0], rtol=1e-5)
+        _, ((alone,),), _ = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
+        np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
+        np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
 
 
 def test_a_shared_progress_bar_advances_by_each_phase():
@@ -211,10 +227,10 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
     groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
-    (state,), (out,), (trace,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
+    (state,), ((out,),), (trace,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
-    np.testing.assert_allclose(reward.sum(-1), out["eval_return"][0, 0, -1], rtol=1e-5)
+    np.testing.assert_allclose(reward.sum(-1), out.eval_return[0, -1], rtol=1e-5)
     actions = np.argmax((obs[:, 1:] - obs[:, :-1]) / 0.01, -1)  # the stub's action a moves coordinate a
     agent, params = groups[0].phase.agent, jax.tree.map(lambda x: x[0, 0], state.params)
     for task in range(2):
@@ -243,10 +259,10 @@ def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drive
     family = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
     result = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
     by_agent = result.metrics
-    assert set(by_agent) == {"representation", "representation fine-tuned", transfer.SCRATCH}
+    assert {a.name for a in by_agent} == {"representation", "representation fine-tuned", config.SCRATCH}
     for m in by_agent.values():
-        assert m["eval_return"].shape == (1, 2, 2) and np.isfinite(m["eval_return"]).all()
-        assert m["episode_return"].shape == (1, 2_000 // T)
+        assert m.eval_return.shape == (1, 2, 2) and np.isfinite(m.eval_return).all()
+        assert m.episode_return.shape == (1, 2_000 // T)
     assert set(result.traces) == set(by_agent)  # seed 0's final greedy episodes, for show.gif
-    agents, names, _ = transfer.load_transferred(tmp_path / "transfer", STUB)
-    assert agents.env is STUB and names == ["s0", "s1"]
+    agents = transfer.load_transferred(tmp_path / "transfer", STUB)
+    assert agents.env is STUB and agents.task_names == ["s0", "s1"]

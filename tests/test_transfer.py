@@ -92,7 +92,7 @@ def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
     groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
     by_name = {a.name: g.phase.agent.cfg for g in groups for a in g.agents}
     assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
-    assert by_name[transfer.SCRATCH].w_learning_rate is None and configs["representation"].w_fit == "adam"
+    assert by_name["from scratch"].w_learning_rate is None and configs[AgentId("representation", "gpi")].w_fit == "adam"
     groups, _ = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=False, w_fit="lstsq")
     assert {g.phase.agent.fits_w_by_lstsq for g in groups} == {True, False}  # GPI: lstsq; from scratch: Adam
     for bad in (["--w-lr", "-1"], ["--w-lr", "nan"], ["--w-fit", "ridge"]):
@@ -193,6 +193,8 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
                      "--out", out, "--no-progress"]) == 0
     result = json.loads((tmp_path / "transfer-speed-d32-finetune" / "metrics.json").read_text())
     assert set(result) >= {"representation", "from scratch", "representation fine-tuned"}
+    assert (result["representation fine-tuned"]["agent"], result["representation fine-tuned"]["role"]) == (
+        "representation", "finetuned")
     for agent in ("representation", "representation fine-tuned"):
         assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
     for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):
@@ -209,9 +211,13 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     # the default GIF: seed 0 of as many agents as fit 20 panels of the 8 tasks, one frame a step
     from PIL import Image
     assert Image.open(tmp_path / "transfer-speed-d32-finetune" / "show.gif").n_frames == 100
-    stored, names, _ = transfer.load_transferred(tmp_path / "transfer-speed-d32-finetune", reacher.ENV)
-    assert names == tasks.named_family("speed").names and stored.tasks.speed.shape == (8, 2)
-    assert set(stored.agents) == {"representation", "representation fine-tuned"}
+    agents = transfer.load_transferred(tmp_path / "transfer-speed-d32-finetune", reacher.ENV)
+    assert agents.task_names == tasks.named_family("speed").names and agents.tasks.speed.shape == (8, 2)
+    assert set(agents.agents) == {"representation", "representation fine-tuned"}
+    assert agents.library.path == (library / "library").absolute() and agents.library.env is reacher.ENV
+    # each entry names its agent and role, which the readers key on (never the display name)
+    assert metrics.read_metrics(tmp_path / "transfer-speed-d32-finetune" / "metrics.json").keys() == {
+        AgentId("representation", "gpi"), AgentId("representation", "finetuned"), AgentId("representation", "scratch")}
 
 
 @pytest.mark.parametrize(
@@ -272,14 +278,14 @@ def test_measure_matches_each_agent_rolled_out_alone():
     lib = stored.Library(params, configs, 1, "library", LIB, env=ENV)
     speed = tasks.family("speed")
     groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
-    trained = {a: {**jax.tree.map(lambda x: np.asarray(x[v]), g.params),
-                   "w": np.asarray(jax.random.normal(jax.random.key(v), (1, 8, g.phase.agent.d)))}
-               for g in groups for v, a in enumerate(g.agents)}
-    by_agent = {AgentId(name, "gpi"): {} for name in configs}
-    measure.measure(by_agent, measure.error_batches(groups, trained), measure.skill_batches([("", lib, speed)]), 0, 1)
+    stacked = [{**g.params, "w": np.asarray(jax.random.normal(jax.random.key(i), (len(g.agents), 1, 8, g.phase.agent.d)))}
+               for i, g in enumerate(groups)]  # (variants, seeds, ...), as a program holds them
+    trained = {a: jax.tree.map(lambda x: x[v], p) for g, p in zip(groups, stacked) for v, a in enumerate(g.agents)}
+    by_agent = measure.measure(measure.error_batches(groups, stacked), measure.skill_batches([("", lib, speed)]), 0, 1)
+    assert set(by_agent) == {AgentId(name, "gpi") for name in configs}
     got = by_agent[AgentId("representation", "gpi")]
-    assert got["skill_returns"].shape == (1, 5, 8) and got["reward_prediction_nmse_on_policy"].shape == (1, 8)
-    np.testing.assert_array_equal(got["best_skill_return"], got["skill_returns"].max(1))
+    assert got.skill_returns.shape == (1, 5, 8) and got.reward_prediction_nmse_on_policy.shape == (1, 8)
+    np.testing.assert_array_equal(got.best_skill_return, got.skill_returns.max(1))
     keys = measure.seed_keys(0, 1)
 
     skill, task, one = 2, 3, jax.tree.map(lambda x: x[0], params["representation"])
@@ -288,8 +294,8 @@ def test_measure_matches_each_agent_rolled_out_alone():
     reward = lambda obs, action, next_obs: tasks.reward(jax.tree.map(lambda x: x[task], speed), next_obs, ENV)
     episode_keys = jax.random.split(keys["skills"][0], (5, measure.SKILL_EPISODES))[skill]
     expected = np.mean([rollout.rollout(ENV, k, greedy, ENV.episode_length, record=reward).sum() for k in episode_keys])
-    np.testing.assert_allclose(got["skill_returns"][0, skill, task], expected, rtol=1e-5)
-    assert len(np.unique(got["skill_returns"][0, :, task])) > 1  # the skills differ
+    np.testing.assert_allclose(got.skill_returns[0, skill, task], expected, rtol=1e-5)
+    assert len(np.unique(got.skill_returns[0, :, task])) > 1  # the skills differ
 
     gpi = next(g for g in groups if AgentId("representation", "gpi") in g.agents)
     mine = jax.tree.map(lambda x: x[0], trained[AgentId("representation", "gpi")])
@@ -297,11 +303,11 @@ def test_measure_matches_each_agent_rolled_out_alone():
     task_key = jax.random.split(keys["on_policy"][0], 8)[task]
     own = rollout.transitions(ENV, task_key, policy, measure.ON_POLICY_EPISODES)
     expected = measure.prediction_error(gpi.phase.agent, mine, speed, own)[task]
-    np.testing.assert_allclose(got["reward_prediction_nmse_on_policy"][0, task], expected, rtol=1e-5)
+    np.testing.assert_allclose(got.reward_prediction_nmse_on_policy[0, task], expected, rtol=1e-5)
     held_out = rollout.random_transitions(ENV, keys["held_out"], measure.HELD_OUT_EPISODES)
-    np.testing.assert_allclose(got["reward_prediction_nmse"][0],
+    np.testing.assert_allclose(got.reward_prediction_nmse[0],
                                measure.prediction_error(gpi.phase.agent, mine, speed, held_out), rtol=1e-5)
-    assert np.all(np.isfinite(by_agent[AgentId("reward", "gpi")]["reward_prediction_nmse_on_policy"]))
+    assert np.all(np.isfinite(by_agent[AgentId("reward", "gpi")].reward_prediction_nmse_on_policy))
 
 
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):

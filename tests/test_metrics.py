@@ -1,0 +1,49 @@
+"""metrics.json: one writer and one reader of typed metrics, keyed by agent and role."""
+
+import json
+import pathlib
+
+import numpy as np
+
+from sfjax import metrics
+from sfjax.config import AgentId
+
+RESULTS = pathlib.Path(__file__).parent.parent / "results"
+
+
+def some_metrics(seed: int, measured: bool) -> metrics.AgentMetrics:
+    rng = np.random.default_rng(seed)
+    found = metrics.Measured(rng.random((2, 3)), rng.random((2, 3))) if measured else metrics.Measured()
+    return metrics.AgentMetrics(rng.random((2, 20)), rng.integers(0, 3, (2, 20)), rng.random((2, 20, 3)),
+                                rng.random((2, 4, 3)), rng.random((2, 4, 3)), np.arange(1, 5) * 500,
+                                metrics.Timing(12.5, 3.0, 100.0, {"step": 1000}), found)
+
+
+def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
+    by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("representation", "finetuned"):
+                some_metrics(1, True), AgentId("representation", "scratch"): some_metrics(2, False)}
+    metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}, "tasks": ["a", "b", "c"]})
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert list(on_disk) == ["provenance", "tasks", "representation", "representation fine-tuned", "from scratch"]
+    assert "reward_prediction_nmse" not in on_disk["from scratch"]  # not measured: left out, not null
+    back = metrics.read_metrics(tmp_path / "metrics.json")
+    assert list(back) == list(by_agent)
+    for agent, m in by_agent.items():
+        got = back[agent]
+        assert got.timing == m.timing
+        for field in ("episode_return", "episode_task", "losses", "eval_return", "random_return", "eval_steps"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(m, field))
+        for field in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy", "skill_returns"):
+            mine, theirs = getattr(m.measured, field), getattr(got.measured, field)
+            assert (mine is None and theirs is None) or np.array_equal(mine, theirs)
+
+
+def test_a_file_written_before_the_roles_reads_with_each_agents_role():
+    """The committed transfer (its entries keyed by display name alone) reads back typed."""
+    back = metrics.read_metrics(RESULTS / "transfer-speed-d8-finetune" / "metrics.json", plain_role="gpi")
+    assert set(back) == {AgentId("representation", "gpi"), AgentId("no-aux", "gpi"), AgentId("representation", "scratch"),
+                         AgentId("representation", "finetuned"), AgentId("no-aux", "finetuned")}
+    gpi = back[AgentId("representation", "gpi")]
+    assert gpi.eval_return.shape[0] == 10 and gpi.measured.reward_prediction_nmse.shape == (10, 8)
+    assert back[AgentId("representation", "scratch")].measured.reward_prediction_nmse is None
+    assert set(metrics.read_metrics(RESULTS / "library-d8" / "metrics.json")) == {AgentId("representation"), AgentId("no-aux")}

@@ -78,17 +78,27 @@ class Agent:
         jump-start. Works with leading seed axes."""
         return {**params, "psi_new": self.sf_net.copies_of_skill_0(params["psi"], self.num_tasks)}
 
+    def _psi(self, n: jax.Array, x: jax.Array) -> jax.Array:
+        """Psi from the SF network's output n (..., skills, K, d) at its input x: forced (cfg.forced),
+        phi(s, .) + gamma n, phi entering as x holds it (by the agent's detach); otherwise n itself."""
+        if not self.cfg.forced:
+            return n
+        phi = x.reshape(*x.shape[:-1], 1, self.env.num_actions, self.d)  # x: phi(s, .) flattened
+        return phi + self.cfg.gamma * n
+
     def new_successor_features(self, params: dict, obs: jax.Array) -> jax.Array:
         """Psi of the new skills that fine-tuning trains, one per task: (..., N, K, d)."""
-        return self.new_sf_net.apply(params["psi_new"], self.sf_input(params, obs))
+        x = self.sf_input(params, obs)
+        return self._psi(self.new_sf_net.apply(params["psi_new"], x), x)
 
     def successor_features(self, params: dict, obs: jax.Array, detach: jax.Array = 1.0) -> jax.Array:
-        """Psi_j(s, .) for every library skill, then every new skill when fine-tuning: (..., heads, K, d)."""
+        """Psi_j(s, .) for every library skill, then every new skill when fine-tuning: (..., heads, K, d).
+        Everything that reads Psi (acting, GPI, the losses, the measurements, ``show``) reads it here."""
         x = self.sf_input(params, obs, detach)
-        psi = self.sf_net.apply(params["psi"], x)
+        n = self.sf_net.apply(params["psi"], x)
         if "psi_new" in self.learns:
-            psi = jnp.concatenate([psi, self.new_sf_net.apply(params["psi_new"], x)], axis=-3)
-        return psi
+            n = jnp.concatenate([n, self.new_sf_net.apply(params["psi_new"], x)], axis=-3)
+        return self._psi(n, x)
 
     def gpi_action(self, params: dict, obs: jax.Array, w: jax.Array, skill_mask: jax.Array,
                    key: jax.Array, epsilon: jax.Array) -> jax.Array:

@@ -107,6 +107,12 @@ class Config:
     detach: float = 1.0  # 1: Psi's input from phi is detached; 0: Psi's gradient flows into phi
     lambda_aux: float = 0.005  # L_aux's weight
     lambda_fw: float = 0.5  # the forward-prediction term's weight within L_aux
+    # Psi_j(s, a) = phi(s, a) + gamma N_j(s, a), the SF network N predicting only what follows the
+    # first step (the paper's "forcing the Bellman equation", Sec. 4.1), or Psi_j = N_j (False).
+    # Learnt features only: reward features phi = [r_1..r_D](s, a, s') need s', unknown when the
+    # agent scores the actions it has not taken, so a reward-feature config is never forced
+    # (__post_init__ sets False, which the stored config then records)
+    forced: bool = True
 
     def __post_init__(self):
         checks = {
@@ -132,6 +138,8 @@ class Config:
             "lambda_aux": self.lambda_aux >= 0.0,
             "lambda_fw": self.lambda_fw >= 0.0,
         }
+        if self.features == "reward" and self.forced:
+            object.__setattr__(self, "forced", False)  # see the field; frozen, so set once here
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"invalid config value for {', '.join(bad)}: {self}")

@@ -83,11 +83,17 @@ def settable(name: str, not_settable: dict = NOT_SETTABLE, where: str = "--set "
     return name
 
 
+def _boolean(text: str) -> bool:
+    if text.lower() not in ("true", "false"):
+        raise ValueError(text)
+    return text.lower() == "true"
+
+
 def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dict:
     """``--set NAME=VALUE`` pairs as {field: value}, each a Config field typed as the field is;
     Config's own validation then checks the values together."""
     fields = {f.name: f.type for f in dataclasses.fields(config.Config)}
-    parse = {"int": int, "float": float, "str": str}
+    parse = {"int": int, "float": float, "str": str, "bool": _boolean}
     out = {}
     for pair in pairs:
         name, sep, text = pair.partition("=")
@@ -98,7 +104,7 @@ def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dic
         try:
             value = parse[kind](text.strip())
         except ValueError:
-            raise InputError(f"--set {name}={text}: {kind} expected")
+            raise InputError(f"--set {name}={text}: {'true or false' if kind == 'bool' else kind} expected")
         if isinstance(value, float) and not math.isfinite(value):
             raise InputError(f"--set {name}={text}: must be finite")
         out[name] = value

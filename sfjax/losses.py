@@ -28,7 +28,7 @@ def aux_loss(agent, params: dict, phi: jax.Array, batch: Transition, weights: Lo
     return (1.0 - weights.lambda_fw) * l_rec + weights.lambda_fw * l_fw
 
 
-def forced_bellman_target(phi: jax.Array, psi_next: jax.Array, w: jax.Array, gamma: float) -> jax.Array:
+def bellman_target(phi: jax.Array, psi_next: jax.Array, w: jax.Array, gamma: float) -> jax.Array:
     """phi(s, a) + gamma * Psi_j^-(s', a*_j), a*_j = argmax_a Psi_j^-(s', a)^T w_j.
 
     phi: (B, d); psi_next: (B, D, K, d) from the target network; w: (D, d). Returns (B, D, d).
@@ -44,6 +44,13 @@ def sf_loss(agent, params: dict, target_params: dict, phi: jax.Array, batch: Tra
 
     The library phase trains the library's skills, each with its own w_j; fine-tuning trains the
     new skills alone, each with its new task's w' (phi is frozen, so detach does not matter).
+
+    Psi is the agent's (``Agent.successor_features``): forced, Psi(s, a) = phi(s, a) + gamma N(s, a).
+    The target's first term is the current phi(s, a), the same as Psi(s, a)'s own, so the two cancel
+    and the SF network N regresses on Psi^-(s', a*) alone (the loss scaled by gamma^2, which Adam
+    does not see): the paper's "predicting the next state-action SFs". The target network's phi^-
+    and N^- give Psi^-(s', .): a target phi^-(s, a) in the first term would not cancel, and N would
+    have to predict phi's drift since the last target copy.
     """
     if "psi_new" in agent.learns:
         sf = lambda p, obs, detach=1.0: agent.new_successor_features(p, obs)
@@ -54,7 +61,7 @@ def sf_loss(agent, params: dict, target_params: dict, phi: jax.Array, batch: Tra
     psi = sf(params, batch.obs, weights.detach)
     psi_sa = jnp.take_along_axis(psi, batch.action[:, None, None, None], axis=2)[:, :, 0]
     psi_next = sf(target_params, batch.next_obs)
-    target = jax.lax.stop_gradient(forced_bellman_target(phi, psi_next, w, agent.cfg.gamma))
+    target = jax.lax.stop_gradient(bellman_target(phi, psi_next, w, agent.cfg.gamma))
     return jnp.mean(jnp.sum((target - psi_sa) ** 2, axis=-1))
 
 

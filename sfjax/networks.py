@@ -58,7 +58,9 @@ class AuxHeads(nn.Module):
 
 
 class SFNet(nn.Module):
-    """Psi_j(s, .) for D skills: a shared body with one K x d head per skill (fused in one layer)."""
+    """The SF network for D skills: a shared body with one K x d head per skill (fused in one
+    layer). Its output is Psi_j(s, .) itself, or N_j(s, .) of a forced Psi = phi + gamma N
+    (``Agent.successor_features`` composes it)."""
 
     num_skills: int
     d: int

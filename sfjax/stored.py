@@ -5,9 +5,11 @@ skills it learnt on a library's skills), each as one orbax checkpoint (``save``,
 A checkpoint folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
 of every array and one of the meta itself, checked on load: a flipped bit is refused, never
-loaded as data). Older formats load unchanged: format 2 stored each agent's config without its
-loss weights, format 1 one config for every agent; the missing fields are those of the agent its
-name gives. Libraries saved before digests load unchecked. The env a library's skills act in is not stored: its loader names it.
+loaded as data). Older formats load as they were trained: formats 1 to 3 predate ``Config.forced``
+and load unforced; format 2 stored each agent's config without its loss weights, format 1 one
+config for every agent (the missing fields are those of the agent its name gives). Libraries
+saved before digests load unchecked. The env a library's skills act in is not stored: its
+loader names it.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import sys
 import zlib
 
 import jax
@@ -27,7 +30,8 @@ from sfjax.checkpoints import brief, digests, mismatch
 from sfjax.config import Config
 from sfjax.envs.base import Env
 
-FORMAT = 3  # 2: per-agent configs without loss weights (the agent's own, by its name); 1: one config
+FORMAT = 4  # 3: before Config.forced (unforced); 2: per-agent configs without loss weights (the agent's own,
+# by its name); 1: one config
 
 
 class LibraryError(ValueError):
@@ -141,11 +145,13 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
 
 
 def configs_from_meta(meta: dict) -> dict[str, Config]:
-    """Each agent's config as a library's meta of any format stores it."""
+    """Each agent's config as a checkpoint's meta of any format stores it. Formats before 4 were
+    trained unforced (Psi = N: ``Config.forced``) and load so, their transfers too."""
+    unforced = {"forced": False} if meta["format"] < 4 else {}
     if meta["format"] == 1:
-        return config.agent_configs(Config(**meta["config"]), meta["agents"])
+        return config.agent_configs(Config(**meta["config"], **unforced), meta["agents"])
     named = lambda agent: config.AGENTS.get(agent, {}) if meta["format"] == 2 else {}  # 2 stored no loss weights
-    return {agent: Config(**{**named(agent), **c}) for agent, c in meta["configs"].items()}
+    return {agent: Config(**{**named(agent), **c, **unforced}) for agent, c in meta["configs"].items()}
 
 
 def load_library(path: pathlib.Path, env: Env) -> Library:
@@ -187,8 +193,13 @@ def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
     if damaged:
         raise LibraryError(f"the skill library at {path} is damaged: {damaged} does not match the digest saved "
                            "with it; train it again (--force) or restore a copy")
-    if meta.get("format") not in (1, 2, FORMAT):
+    if meta.get("format") not in (1, 2, 3, FORMAT):
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    return {a: params[a] for a in meta["agents"]}, configs_from_meta(meta), meta
+    configs = configs_from_meta(meta)
+    if meta["format"] < 4 and any(c.features == "learnt" for c in configs.values()):
+        print(f"sfjax: note: {path} was saved before forced successor features (format {meta['format']}): its "
+              "learnt-feature agents load unforced (Psi = N), as they were trained, and transfer so",
+              file=sys.stderr, flush=True)
+    return {a: params[a] for a in meta["agents"]}, configs, meta

@@ -41,15 +41,41 @@ def test_shapes_and_phi_range():
     assert reward_agent.successor_features(rparams, obs).shape == (32, D, K, D)
 
 
+@pytest.mark.parametrize("forced", [True, False])
+def test_forced_psi_is_phi_plus_gamma_n_and_unforced_psi_is_n(forced):
+    """Psi of every head, the library's and fine-tuning's new ones, composed from the SF network's
+    output N at random inputs (random N: its output layer re-drawn, not the zeros of a copy)."""
+    agent = make_agent(dataclasses.replace(CFG, forced=forced, train="finetune"), reacher.ENV, LIB, 3)
+    params = agent.new_skills(agent.init_params(jax.random.PRNGKey(0)))
+    params["psi_new"] = agent.new_sf_net.init(jax.random.PRNGKey(4), jnp.zeros(K * CFG.d))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (6, 4))
+    phi = AGENT.features(params, obs)  # (6, K, d)
+    n = jnp.concatenate([agent.sf_net.apply(params["psi"], phi.reshape(6, -1)),
+                         agent.new_sf_net.apply(params["psi_new"], phi.reshape(6, -1))], axis=1)
+    expected = phi[:, None] + CFG.gamma * n if forced else n
+    np.testing.assert_allclose(agent.successor_features(params, obs), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(agent.new_successor_features(params, obs), expected[:, D:], rtol=1e-5, atol=1e-6)
+
+
+def test_reward_features_are_never_forced():
+    """phi = [r_1..r_D](s, a, s') needs s': no forced Psi for the actions not taken."""
+    assert not config.agent_configs(Config(), ["reward"])["reward"].forced
+    assert not Config(features="reward", forced=True).forced and Config().forced
+
+
 @pytest.mark.parametrize("detach, zero", [(1.0, True), (0.0, False)])
-def test_sf_gradient_reaches_phi_only_when_attached(detach, zero):
-    params = AGENT.init_params(jax.random.PRNGKey(0))
+@pytest.mark.parametrize("forced", [True, False])
+def test_sf_gradient_reaches_phi_only_when_attached(detach, zero, forced):
+    """Detached, L_SF trains N alone (phi's own term in a forced Psi detached too); attached, its
+    gradient reaches phi."""
+    agent = make_agent(dataclasses.replace(CFG, forced=forced), reacher.ENV, LIB, D)
+    params = agent.init_params(jax.random.PRNGKey(0))
     params["w"] = jax.random.normal(jax.random.PRNGKey(2), params["w"].shape)
     b = batch(0)
 
     def l_sf(p):
-        phi = AGENT.transition_features(p, b)
-        return losses.sf_loss(AGENT, p, params, phi, b, LossWeights(detach=detach))
+        phi = agent.transition_features(p, b)
+        return losses.sf_loss(agent, p, params, phi, b, LossWeights(detach=detach))
 
     grads = jax.grad(l_sf)(params)
     phi_norm = optax.global_norm(grads["phi"])
@@ -57,13 +83,13 @@ def test_sf_gradient_reaches_phi_only_when_attached(detach, zero):
     assert (float(phi_norm) == 0.0) if zero else (float(phi_norm) > 1e-6)
 
 
-def test_forced_bellman_target_by_hand():
+def test_bellman_target_by_hand():
     rng = np.random.default_rng(3)
     B, d = 4, 3
     phi = rng.normal(size=(B, d)).astype(np.float32)
     psi_next = rng.normal(size=(B, D, K, d)).astype(np.float32)
     w = rng.normal(size=(D, d)).astype(np.float32)
-    out = np.asarray(losses.forced_bellman_target(jnp.asarray(phi), jnp.asarray(psi_next), jnp.asarray(w), 0.9))
+    out = np.asarray(losses.bellman_target(jnp.asarray(phi), jnp.asarray(psi_next), jnp.asarray(w), 0.9))
     for b in range(B):
         for j in range(D):
             a_star = max(range(K), key=lambda a: float(psi_next[b, j, a] @ w[j]))
@@ -90,28 +116,54 @@ def test_gpi_takes_the_max_over_skills_and_actions():
     assert int(jnp.argmax(q_all)) == 1 and float(q_all[1]) == 10.0
 
 
-@pytest.mark.parametrize("features", ["learnt", "reward"])
-def test_probe_psi_times_w_converges_to_true_q(features):
-    """A state that loops onto itself under every action: Q(s, a) = r / (1 - gamma) for every a."""
-    lib = tasks.stack([tasks.goal_task(0.15, 0.0)])
-    agent = make_agent(dataclasses.replace(CFG, features=features, gamma=0.5, learning_rate=3e-3), reacher.ENV, lib, 1)
-    s = jnp.array([0.3, -0.4, 0.0, 0.0])
-    n = K
-    probe = Transition(jnp.tile(s, (n, 1)), jnp.arange(n, dtype=jnp.int32), jnp.tile(s, (n, 1)), jnp.zeros(n, jnp.int32),
-                       jnp.full(n, tasks.reward(jax.tree.map(lambda x: x[0], lib), s, reacher.ENV)))
-    true_q = float(probe.reward[0]) / (1 - agent.cfg.gamma)
+def probe_fit(agent, probe: Transition, steps: int = 3000) -> dict:
+    """The agent's parameters after ``steps`` updates on one batch, the target copied every 100."""
     params = agent.init_params(jax.random.PRNGKey(5))
     weights = LossWeights(lambda_aux=0.0)
     update = jax.jit(lambda params, target, opt_state: agent.update(params, target, opt_state, probe, weights)[:2])
-
     opt_state, target = agent.optimizer.init(params), params
-    for i in range(3000):
+    for i in range(steps):
         if i % 100 == 0:
             target = params
         params, opt_state = update(params, target, opt_state)
-    psi = agent.successor_features(params, s)[0]
-    q = psi @ params["w"][0]
-    np.testing.assert_allclose(q, true_q, rtol=0.02)
+    return params
+
+
+def self_loop(s: jax.Array, rewards: jax.Array) -> Transition:
+    """Every action a from s back to s, with reward rewards[a]."""
+    n = len(rewards)
+    return Transition(jnp.tile(s, (n, 1)), jnp.arange(n, dtype=jnp.int32), jnp.tile(s, (n, 1)), jnp.zeros(n, jnp.int32),
+                      rewards)
+
+
+PROBE_STATE = jnp.array([0.3, -0.4, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("features, forced", [("learnt", True), ("learnt", False), ("reward", False)])
+def test_probe_psi_times_w_converges_to_true_q(features, forced):
+    """A state that loops onto itself under every action: Q(s, a) = r / (1 - gamma) for every a."""
+    lib = tasks.stack([tasks.goal_task(0.15, 0.0)])
+    cfg = dataclasses.replace(CFG, features=features, gamma=0.5, learning_rate=3e-3, forced=forced)
+    agent = make_agent(cfg, reacher.ENV, lib, 1)
+    probe = self_loop(PROBE_STATE, jnp.full(K, tasks.reward(jax.tree.map(lambda x: x[0], lib), PROBE_STATE, reacher.ENV)))
+    params = probe_fit(agent, probe)
+    q = agent.successor_features(params, PROBE_STATE)[0] @ params["w"][0]
+    np.testing.assert_allclose(q, float(probe.reward[0]) / (1 - agent.cfg.gamma), rtol=0.02)
+
+
+@pytest.mark.parametrize("forced", [True, False])
+def test_successor_features_converge_to_their_closed_form(forced):
+    """The self-loop with action 0 the best (reward 1, the others 0.5): the greedy policy stays in s
+    by action 0, so Psi(s, a) = phi(s, a) + gamma / (1 - gamma) phi(s, 0) for every a, phi the
+    agent's own learnt features; forced or not, the SF vectors converge to it."""
+    agent = make_agent(dataclasses.replace(CFG, gamma=0.5, learning_rate=3e-3, forced=forced), reacher.ENV, tasks.stack([tasks.goal_task(0.15, 0.0)]), 1)
+    probe = self_loop(PROBE_STATE, jnp.where(jnp.arange(K) == 0, 1.0, 0.5))
+    params = probe_fit(agent, probe)
+    psi = agent.successor_features(params, PROBE_STATE)[0]  # (K, d)
+    phi = agent.transition_features(params, probe)
+    closed_form = phi + agent.cfg.gamma / (1 - agent.cfg.gamma) * phi[0]
+    np.testing.assert_allclose(psi, closed_form, atol=0.02 * float(jnp.abs(closed_form).max()))
+    np.testing.assert_allclose(psi @ params["w"][0], probe.reward + 1.0, rtol=0.02)  # Q = r_a + gamma V, V = 2
 
 
 def test_config_rejects_bad_values():

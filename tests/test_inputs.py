@@ -169,6 +169,7 @@ def test_set_reaches_the_config_and_changes_the_parameter_shapes():
 
     overrides = inputs.config_overrides(["hidden=128", "batch_size=64", "learning_rate=1e-3"])
     assert overrides == {"hidden": 128, "batch_size": 64, "learning_rate": 1e-3}
+    assert inputs.config_overrides(["forced=False"]) == {"forced": False}  # the unforced ablation
     lib = tasks.named_family("library").tasks
     shapes = lambda cfg: jax.tree.map(lambda x: x.shape, jax.eval_shape(make_agent(cfg, reacher.ENV, lib, 5).init_params,
                                                                          jax.random.key(0)))
@@ -181,6 +182,7 @@ def test_set_reaches_the_config_and_changes_the_parameter_shapes():
     ("hiden=128", "no such config field"), ("hidden=wide", "int expected"), ("hidden", "NAME=VALUE"),
     ("d=8", "--d"), ("features=reward", "--agents"), ("gamma=1.5", "invalid config value for gamma"),
     ("hidden=0", "invalid config value for hidden"), ("learning_rate=nan", "finite"),
+    ("forced=yes", "true or false expected"),
 ])
 def test_bad_set_exits_2_with_one_line(flag, message, capsys, tmp_path):
     assert run.main(["library", "--set", flag, "--out", str(tmp_path)]) == 2

@@ -62,6 +62,7 @@ def test_committed_format_1_library_loads_with_each_agents_own_config():
     assert library.agents == ["no-aux", "representation"] and library.seeds == 10 and library.d == 8
     assert {a: c.features for a, c in library.configs.items()} == {"no-aux": "learnt", "representation": "learnt"}
     assert {a: c.lambda_aux for a, c in library.configs.items()} == {"no-aux": 0.0, "representation": 0.005}
+    assert not any(c.forced for c in library.configs.values())  # trained before forcing: loads unforced
 
 
 def test_a_format_2_library_gets_each_agents_loss_weights_from_its_name():
@@ -69,7 +70,7 @@ def test_a_format_2_library_gets_each_agents_loss_weights_from_its_name():
     old = {a: {k: v for k, v in dataclasses.asdict(c).items() if k not in config.LOSS_WEIGHTS}
            for a, c in config.agent_configs(CFG, list(config.AGENTS)).items()}
     configs = stored.configs_from_meta({"format": 2, "agents": list(old), "configs": old})
-    assert configs == config.agent_configs(CFG, list(config.AGENTS))
+    assert configs == config.agent_configs(dataclasses.replace(CFG, forced=False), list(config.AGENTS))
     assert configs["attached"].detach == 0.0 and configs["reward"].lambda_aux == 0.0
 
 

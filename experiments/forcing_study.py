@@ -66,6 +66,8 @@ def table(out: pathlib.Path) -> list[dict]:
             for role in ("gpi", "finetuned", "scratch"):
                 key = AgentId("representation" if role == "scratch" else agent, role)
                 row[f"{family}_{role}"] = report.fmt(report.final(got[key]))
+            if family == "goal":
+                row["goal_plateau"] = report.plateaus(got[AgentId(agent, "gpi")])
             if family == "speed":
                 nmse = got[AgentId(agent, "gpi")].measured.reward_prediction_nmse_on_policy
                 row["speed_nmse_on_policy"] = report.fmt(metrics.mean_ci(nmse.mean(-1)), 3)
@@ -75,7 +77,7 @@ def table(out: pathlib.Path) -> list[dict]:
 
 COLUMNS = {"agent": "agent", "d": "d", "forced": "forced", "library": "library return",
            "library_plateau": "library plateau step", "goal_gpi": "goal, GPI", "goal_finetuned": "goal, fine-tuned",
-           "goal_scratch": "goal, from scratch", "speed_gpi": "speed, GPI", "speed_finetuned": "speed, fine-tuned",
+           "goal_scratch": "goal, from scratch", "goal_plateau": "goal plateau step, GPI", "speed_gpi": "speed, GPI", "speed_finetuned": "speed, fine-tuned",
            "speed_scratch": "speed, from scratch", "speed_nmse_on_policy": "speed, on-policy NMSE of phi^T w'"}
 
 

@@ -87,6 +87,31 @@ def transfer(library: Library, new_tasks: tasks_lib.Task, steps: int = 5_000, fi
     return TransferResult(result.as_stored(library, tasks_lib.TaskSet("custom", new_tasks, names)), result.metrics)
 
 
+def sweep(grid: dict[str, list], agents: list[str] | str = "representation,reward", seeds: int | None = None,
+          steps: int | None = None, transfer: str | None = None, out: str | pathlib.Path = "runs", preset: str = "quick",
+          progress: bool | str = True, force: bool = False, resume: bool = False, env: Env = reacher.ENV) -> list[dict]:
+    """Every cell of ``grid`` ({Config field: [values]}, every combination) for every agent and
+    seed, in one program, into ``out/sweep-<fields>``; with ``transfer`` ("goal" or "speed") each
+    cell's library then transfers to that family. Checked as the command line's ``sweep`` is.
+    Returns sweep.csv's rows: each cell's values, agent, final returns with 95% CIs and per seed."""
+    from sfjax import sweep as sweep_lib
+
+    names = inputs.agent_names(agents if isinstance(agents, str) else ",".join(agents))
+    grid = inputs.sweep_grid([f"{field}={','.join(map(str, values))}" for field, values in grid.items()])
+    base = inputs.library_config(preset, 32, steps, {}, env.episode_length)
+    seeds = inputs.count("seeds", config.PRESETS[preset].seeds if seeds is None else seeds)
+    sweep_lib.cell_configs(base, names, grid)  # every cell checked before anything compiles
+    run_dir = pathlib.Path(out) / rundir.sweep_name(list(grid), transfer)
+    settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}
+    rundir.claim(run_dir, "sweep", settings, force, resume)
+    try:
+        family = tasks_lib.named_family(transfer) if transfer else None
+        return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, config.PRESETS[preset].transfer_steps,
+                                   progress=progress)
+    finally:
+        rundir.unlock(run_dir)
+
+
 def show(library: Library, out: str | pathlib.Path, transfer: TransferResult | None = None,
          agents: list[str] | None = None, seed: int = 0) -> dict:
     """Greedy episodes as an animated GIF at ``out``: the library's skills on their own tasks, or
@@ -94,4 +119,5 @@ def show(library: Library, out: str | pathlib.Path, transfer: TransferResult | N
     return show_lib.show(library if transfer is None else transfer.stored, pathlib.Path(out), agents, seed)
 
 
-__all__ = ["AgentId", "AgentMetrics", "Library", "TransferAgents", "TransferResult", "load_library", "show", "train_library", "transfer"]
+__all__ = ["AgentId", "AgentMetrics", "Library", "TransferAgents", "TransferResult", "load_library", "show", "sweep",
+           "train_library", "transfer"]

@@ -10,8 +10,8 @@ from sfjax.envs import reacher
 
 DEFAULT_OUT = pathlib.Path("runs")
 DESCRIPTION = ("Successor features and GPI on the Reacher: train skill libraries (library), transfer them (transfer), "
-               "the paper's whole protocol (protocol), look at stored runs (show, figures). --help on each command "
-               "lists its flags.")
+               "the paper's whole protocol (protocol), a grid of configs (sweep), look at stored runs (show, figures). "
+               "--help on each command lists its flags.")
 
 
 def _preset_help() -> str:
@@ -103,6 +103,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="any other config field, say --set hidden=128 --set batch_size=64 (repeatable; "
                           "recorded with the run's configs in metrics.json)")
     common(lib, "library", f"a multiple of {reacher.EPISODE_LENGTH} (an episode), at most {inputs.RANGES['steps'][1]}")
+
+    sw = sub.add_parser("sweep", help="every cell of a grid of config values, every agent and seed, in one program")
+    sw.add_argument("--agents", default="representation,reward",
+                    help=f"comma-separated agents from {', '.join(config.AGENTS)}, or all (default: representation,reward)")
+    sw.add_argument("--set", action="append", default=[], metavar="FIELD=V1,V2,...",
+                    help="a config field and its values, say --set lambda_aux=0,0.1,1 (repeatable: the grid is every "
+                         f"combination, at most {inputs.MAX_CELLS} cells; d and hidden make groups of their own)")
+    sw.add_argument("--seeds", type=_count("seeds"), help=f"number of seeds in {_range('seeds')} (default: the preset's)")
+    sw.add_argument("--then", choices=["transfer"], help="then transfer every cell's library (with --family)")
+    sw.add_argument("--family", choices=["goal", "speed"], help="the tasks --then transfer learns")
+    common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)")
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
     tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")

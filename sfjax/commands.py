@@ -1,10 +1,11 @@
-"""The commands that train: library, transfer, protocol (the command line's; ``sfjax.run`` dispatches).
+"""The commands that train: library, transfer, sweep, protocol (the command line's; ``sfjax.run`` dispatches).
 
 Each checks its inputs and claims its run folder (``sfjax.rundir``) before anything compiles.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import sys
 import time
@@ -129,6 +130,31 @@ def transfer_command(args) -> None:
     by_agent = trained.metrics
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in "
           f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {run_dir}")
+
+
+def sweep_command(args) -> None:
+    from sfjax import sweep
+
+    agents = inputs.agent_names(args.agents)
+    grid = inputs.sweep_grid(args.set)
+    if (args.then is None) != (args.family is None):
+        raise UsageError("--then transfer and --family go together: the family is what the cells transfer to")
+    preset = config.PRESETS[args.preset]
+    base = inputs.library_config(args.preset, 32, args.steps, {}, reacher.ENV.episode_length)
+    seeds = args.seeds or preset.seeds
+    try:
+        sweep.cell_configs(base, agents, grid)  # every cell's config checked before anything compiles
+    except ValueError as err:
+        raise UsageError(f"a cell of the grid: {err}")
+    settings = {"config": dataclasses.asdict(base), "agents": agents, "grid": grid, "seeds": seeds, "family": args.family}
+    run_dir = _run_dir(args, rundir.sweep_name(list(grid), args.family), settings)
+    start = time.perf_counter()
+    family = tasks.named_family(args.family) if args.family else None
+    rows = sweep.run_sweep(base, agents, grid, seeds, run_dir, reacher.ENV, family, preset.transfer_steps,
+                           progress=args.progress, command=args.argv)
+    n = len(sweep.cells(grid))
+    print(f"sweep: {n} cells x {len(agents)} agents x {seeds} seeds in {time.perf_counter() - start:.0f} s; "
+          f"written to {run_dir} (sweep.csv: {len(rows)} rows)")
 
 
 def protocol_command(args) -> None:

@@ -111,6 +111,36 @@ def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dic
     return out
 
 
+MAX_CELLS = 1000
+# a sweep may set d and the loss weights too: each cell is a config of its own
+SWEEP_NOT_SETTABLE = {"steps": "--steps", "train": "the phase", "features": "--agents", "w_fit": "a transfer's --w-fit",
+                      "eval_every": "the preset (the cells' evaluations step together)"}
+
+
+def sweep_grid(pairs: list[str]) -> dict[str, list]:
+    """``--set NAME=V1,V2,...`` pairs as the grid {field: [values]}, each value typed as its field
+    (a number or a boolean), no field twice, at most MAX_CELLS cells (Config checks the values)."""
+    if not pairs:
+        raise InputError("sweep needs at least one --set FIELD=V1,V2,... to sweep")
+    grid = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep or not text.strip():
+            raise InputError(f"--set needs NAME=V1,V2,..., got {pair!r}")
+        if name.strip() in grid:
+            raise InputError(f"--set {name.strip()} is given twice; list its values in one --set")
+        values = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name.strip()] for v in text.split(",")]
+        if any(isinstance(v, str) for v in values):
+            raise InputError(f"--set {name.strip()}: a sweep takes numbers or booleans, got {text}")
+        if len(set(values)) != len(values):
+            raise InputError(f"--set {name.strip()}: a value is listed twice in {text}")
+        grid[name.strip()] = values
+    n = math.prod(len(v) for v in grid.values())
+    if n > MAX_CELLS:
+        raise InputError(f"the grid has {n} cells, more than {MAX_CELLS}: sweep fewer values")
+    return grid
+
+
 def transfer_overrides(library_configs, fields: dict, where: str = "--set ") -> dict:
     """``fields``, Config fields set on every transferring agent, checked: each one a transfer may
     set, their values ones that Config takes for every library config."""

@@ -15,13 +15,18 @@ from sfjax.train import identity_mask, make_train
 LIBRARY = tasks_lib.named_family("library")
 
 
+def library_phase(env: Env):
+    """config -> the library phase of that config in ``env`` (``train.make_train``): each library
+    task by its own skill."""
+    return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
+                             skill_mask=identity_mask(len(LIBRARY.names)))
+
+
 def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[groups_lib.Group]]:
     """({agent: config}, the groups that train them in ``env``, as the program's run ``run``)."""
     configs = config.agent_configs(cfg, agents)
-    make_phase = functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
-                                   skill_mask=identity_mask(len(LIBRARY.names)))
     ids = {config.AgentId(agent, "library", run): c for agent, c in configs.items()}
-    return configs, groups_lib.groups_by_config(ids, make_phase)
+    return configs, groups_lib.groups_by_config(ids, library_phase(env))
 
 
 def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:

@@ -64,6 +64,45 @@ def plot_curves(by_agent: dict[AgentId, AgentMetrics], title: str, path: pathlib
     save(fig, path, dpi=120)
 
 
+def plot_sweep(field: str, values: list, curves: dict, phases: list[str], path: pathlib.Path) -> None:
+    """A sweep's final return against one field's values: a panel per phase (library, transfer),
+    a line per agent with its 95% CI band over seeds. curves: (agent, phase) -> per value, the
+    per-seed returns (seeds,)."""
+    fig, axes = plt.subplots(1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False, layout="constrained")
+    numeric = all(isinstance(v, (int, float)) for v in values)
+    x = np.asarray(values, float) if numeric else np.arange(len(values))
+    for ax, what in zip(axes[0], phases):
+        for (agent, phase), per_value in curves.items():
+            if phase == what:
+                _band(ax, x, np.stack(per_value, axis=1), agent, color=agent_color(AgentId(agent)), marker="o")
+        if numeric and x.min() > 0 and x.max() / x.min() >= 10:
+            ax.set_xscale("log")
+        ax.set_xticks(x, [f"{v:g}" if numeric else str(v) for v in values])
+        ax.set(xlabel=field, ylabel="final greedy return (mean over tasks)", title=what)
+        ax.grid(alpha=0.3)
+    axes[0, -1].legend(fontsize=8)
+    n_seeds = len(next(iter(curves.values()))[0])
+    fig.suptitle(f"Sweep over {field}: mean and 95% CI over {n_seeds} seeds (other swept fields averaged)")
+    save(fig, path, dpi=120)
+
+
+def plot_heatmaps(first: tuple[str, list], second: tuple[str, list], means: dict, path: pathlib.Path) -> None:
+    """A heat map of the final return (mean over seeds) per (agent, phase), over two swept fields."""
+    (f1, v1), (f2, v2) = first, second
+    fig, axes = plt.subplots(1, len(means), figsize=(4 * len(means), 3.6), squeeze=False, layout="constrained")
+    for ax, ((agent, what), grid) in zip(axes[0], means.items()):
+        image = ax.imshow(grid, cmap="viridis", aspect="auto")
+        middle = (grid.min() + grid.max()) / 2
+        for (i, j), value in np.ndenumerate(grid):  # dark text on the bright end of viridis
+            ax.text(j, i, f"{value:.1f}", ha="center", va="center", color="black" if value > middle else "white", fontsize=8)
+        ax.set_xticks(range(len(v2)), [f"{v:g}" for v in v2])
+        ax.set_yticks(range(len(v1)), [f"{v:g}" for v in v1])
+        ax.set(xlabel=f2, ylabel=f1, title=f"{agent}, {what}")
+        fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.suptitle("Final greedy return, mean over seeds and tasks")
+    save(fig, path, dpi=120)
+
+
 def save(fig, path: pathlib.Path, dpi: int) -> None:
     """Write the figure whole or not at all (a failed write keeps the previous file), then close it."""
     with rundir.replaced(path) as tmp:

@@ -1,4 +1,4 @@
-"""Command line: ``python -m sfjax.run library|transfer|protocol|show|figures ...``; ``--help`` on each lists its flags.
+"""Command line: ``python -m sfjax.run library|transfer|protocol|sweep|show|figures ...``; ``--help`` on each lists its flags.
 
 Every input is checked before anything compiles; a bad one ends the run with one line that
 names it and exit code 2. The parser is ``sfjax.cli``; the commands ``sfjax.commands`` (those that
@@ -19,7 +19,7 @@ from sfjax.cli import build_parser
 # (JAX_COMPILATION_CACHE_DIR, where set, wins)
 COMPILE_CACHE = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache") / "sfjax" / "xla"
 COMMANDS = {"library": commands.library_command, "transfer": commands.transfer_command,
-            "protocol": commands.protocol_command, "show": view_commands.show_command,
+            "protocol": commands.protocol_command, "sweep": commands.sweep_command, "show": view_commands.show_command,
             "figures": view_commands.figures_command}
 
 

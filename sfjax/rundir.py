@@ -49,6 +49,11 @@ def run_name(d: int, tasks: str | None = None, finetune: bool = False, w_fit: st
     return name + "".join(f"-{field}{value}" for field, value in sorted((overrides or {}).items()))
 
 
+def sweep_name(fields: list[str], family: str | None = None) -> str:
+    """A sweep's run folder: the fields it sweeps, and the family its cells transfer to."""
+    return "sweep-" + "-".join(fields) + (f"-then-{family}" if family else "")
+
+
 def lock(folder: pathlib.Path) -> None:
     """Hold folder's lock for the rest of the process; RunDirError naming the holder if another has it."""
     folder = pathlib.Path(folder).absolute()

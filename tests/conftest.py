@@ -20,7 +20,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 # 211, 169, 149, 111 and 115 s): run first, so that under --dist loadscope (a module to a worker)
 # the long ones start at once and the short ones fill in around them. pyproject turns off
 # pytest-xdist's own reordering, by number of tests, which started the 11 s module of 25 tests first.
-SLOWEST_FIRST = ["test_protocol", "test_transfer", "test_reliability", "test_train", "test_library", "test_api",
+SLOWEST_FIRST = ["test_protocol", "test_transfer", "test_reliability", "test_train", "test_sweep", "test_library", "test_api",
                  "test_sharding"]
 
 

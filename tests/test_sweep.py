@@ -1,0 +1,94 @@
+"""Sweeps: a grid of configs in one program, each cell as its config trained alone."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from sfjax import api, inputs, metrics, run, stored, sweep, tasks
+from sfjax.config import AgentId
+from sfjax.library import run_library
+from test_train import CFG, STUB
+
+GRID = {"learning_rate": [5e-4, 1e-3]}  # two groups of one program, a cell each
+FAMILY = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The grid on the stub env, 2 seeds, then each cell's transfer to FAMILY, as run_sweep runs it."""
+    out = tmp_path_factory.mktemp("sweep")
+    rows = sweep.run_sweep(CFG, ["representation"], GRID, 2, out, STUB, FAMILY, 2_000, progress=False)
+    return out, rows
+
+
+def test_the_grid_is_every_combination_named_as_run_folders():
+    grid = {"lambda_aux": [0.0, 0.1], "learning_rate": [5e-4, 1e-3]}
+    assert sweep.cells(grid) == [{"lambda_aux": a, "learning_rate": lr} for a in (0.0, 0.1) for lr in (5e-4, 1e-3)]
+    assert sweep.cell_name({"lambda_aux": 0.1, "d": 8}) == "lambda_aux0.1-d8"
+    configs = sweep.cell_configs(CFG, ["representation", "reward"], {"lambda_aux": [0.5]})
+    assert {a.agent: c.lambda_aux for a, c in configs.items()} == {"representation": 0.5, "reward": 0.5}
+    assert configs[AgentId("reward", run="lambda_aux0.5")].features == "reward"
+
+
+def test_each_cell_equals_its_config_trained_alone_bit_for_bit(swept, tmp_path):
+    """The two cells, groups of one program: each one's metrics and parameters equal those of its
+    config's library trained alone by ``library.run_library``."""
+    out, _ = swept
+    configs = sweep.cell_configs(CFG, ["representation"], GRID)
+    for cell in sweep.cells(GRID):
+        name = sweep.cell_name(cell)
+        run_library(configs[AgentId("representation", run=name)], ["representation"], 2, tmp_path / name, STUB,
+                    progress=False)
+        a = metrics.read_metrics(out / name / "metrics.json")[AgentId("representation")]
+        b = metrics.read_metrics(tmp_path / name / "metrics.json")[AgentId("representation")]
+        for field in ("episode_return", "losses", "eval_return", "random_return"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=f"{name} {field}")
+        jax.tree.map(np.testing.assert_array_equal, stored.load_library(out / name / "library", STUB).params,
+                     stored.load_library(tmp_path / name / "library", STUB).params)
+
+
+def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_nothing(swept):
+    out, rows = swept
+    assert [(r["learning_rate"], r["agent"]) for r in rows] == [(5e-4, "representation"), (1e-3, "representation")]
+    last = sweep.cell_name(sweep.cells(GRID)[1])
+    m = metrics.read_metrics(out / last / "metrics.json")[AgentId("representation")]
+    assert rows[1]["library_per_seed"] == pytest.approx(m.final_return.mean(-1).tolist())
+    assert rows[1]["library_return"] == pytest.approx(np.mean(rows[1]["library_per_seed"]))
+    moved = metrics.read_metrics(out / last / "transfer-stub" / "metrics.json")[AgentId("representation", "gpi")]
+    assert rows[1]["stub_per_seed"] == pytest.approx(moved.final_return.mean(-1).tolist())
+    header = (out / "sweep.csv").read_text().splitlines()[0]
+    assert header == "learning_rate,agent,library_return,library_ci95,stub_return,stub_ci95"
+    assert (out / "sweep_learning_rate.png").exists() and json.loads((out / sweep.PHASES).read_text()) == ["library", "transfer"]
+    stamp = (out / last / "metrics.json").stat().st_mtime_ns
+    again = sweep.run_sweep(CFG, ["representation"], GRID, 2, out, STUB, FAMILY, 2_000, progress=False)
+    assert again == rows and (out / last / "metrics.json").stat().st_mtime_ns == stamp  # finished phases skipped
+
+
+def test_two_swept_fields_get_a_heat_map_per_agent_and_phase(tmp_path):
+    grid = {"lambda_aux": [0.0, 0.1], "d": [4, 8]}
+    rows = [{**cell, "agent": "representation", "library_per_seed": [float(i), float(i) + 1]}
+            for i, cell in enumerate(sweep.cells(grid))]
+    sweep.plot(rows, grid, ["representation"], tmp_path)
+    assert {p.name for p in tmp_path.glob("*.png")} == {"sweep_lambda_aux.png", "sweep_d.png", "sweep_heatmap.png"}
+
+
+@pytest.mark.parametrize("flags, message", [
+    ([], "at least one --set"), (["--set", "d=8,8"], "listed twice"), (["--set", "steps=100,200"], "--steps"),
+    (["--set", "gamma=0.5,1.5"], "invalid config value for gamma"), (["--set", "eval_every=500,1000"], "the preset"),
+    (["--set", "d=" + ",".join(map(str, range(1, 41))), "--set", "hidden=" + ",".join(map(str, range(1, 41)))],
+     "1600 cells, more than 1000"), (["--set", "d=8", "--then", "transfer"], "go together"),
+])
+def test_a_bad_grid_exits_2_before_anything_compiles(flags, message, capsys, tmp_path):
+    assert run.main(["sweep", "--preset", "tiny", "--out", str(tmp_path), *flags]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not list(tmp_path.iterdir())  # nothing claimed
+
+
+def test_the_api_checks_the_grid_as_the_command_line_does(tmp_path):
+    with pytest.raises(inputs.InputError, match="listed twice"):
+        api.sweep({"d": [8, 8]}, out=tmp_path)
+    with pytest.raises(ValueError, match="invalid config value for gamma"):
+        api.sweep({"gamma": [0.5, 1.5]}, out=tmp_path)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
-import sys
 import zlib
 
 import jax
@@ -197,9 +196,4 @@ def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    configs = configs_from_meta(meta)
-    if meta["format"] < 4 and any(c.features == "learnt" for c in configs.values()):
-        print(f"sfjax: note: {path} was saved before forced successor features (format {meta['format']}): its "
-              "learnt-feature agents load unforced (Psi = N), as they were trained, and transfer so",
-              file=sys.stderr, flush=True)
-    return {a: params[a] for a in meta["agents"]}, configs, meta
+    return {a: params[a] for a in meta["agents"]}, configs_from_meta(meta), meta

@@ -98,14 +98,10 @@ def sweep(grid: dict[str, list], agents: list[str] | str = "representation,rewar
 
     names = inputs.agent_names(agents if isinstance(agents, str) else ",".join(agents))
     grid = inputs.sweep_grid([f"{field}={','.join(map(str, values))}" for field, values in grid.items()])
-    base = inputs.library_config(preset, 32, steps, {}, env.episode_length)
-    seeds = inputs.count("seeds", config.PRESETS[preset].seeds if seeds is None else seeds)
-    sweep_lib.cell_configs(base, names, grid)  # every cell checked before anything compiles
+    base, seeds, family, settings = sweep_lib.plan(preset, names, grid, steps, seeds, transfer, env.episode_length)
     run_dir = pathlib.Path(out) / rundir.sweep_name(list(grid), transfer)
-    settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}
     rundir.claim(run_dir, "sweep", settings, force, resume)
     try:
-        family = tasks_lib.named_family(transfer) if transfer else None
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, config.PRESETS[preset].transfer_steps,
                                    progress=progress)
     finally:

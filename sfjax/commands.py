@@ -5,7 +5,6 @@ Each checks its inputs and claims its run folder (``sfjax.rundir``) before anyth
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 import sys
 import time
@@ -139,19 +138,12 @@ def sweep_command(args) -> None:
     grid = inputs.sweep_grid(args.set)
     if (args.then is None) != (args.family is None):
         raise UsageError("--then transfer and --family go together: the family is what the cells transfer to")
-    preset = config.PRESETS[args.preset]
-    base = inputs.library_config(args.preset, 32, args.steps, {}, reacher.ENV.episode_length)
-    seeds = args.seeds or preset.seeds
-    try:
-        sweep.cell_configs(base, agents, grid)  # every cell's config checked before anything compiles
-    except ValueError as err:
-        raise UsageError(f"a cell of the grid: {err}")
-    settings = {"config": dataclasses.asdict(base), "agents": agents, "grid": grid, "seeds": seeds, "family": args.family}
+    base, seeds, family, settings = sweep.plan(args.preset, agents, grid, args.steps, args.seeds, args.family,
+                                               reacher.ENV.episode_length)
     run_dir = _run_dir(args, rundir.sweep_name(list(grid), args.family), settings)
     start = time.perf_counter()
-    family = tasks.named_family(args.family) if args.family else None
-    rows = sweep.run_sweep(base, agents, grid, seeds, run_dir, reacher.ENV, family, preset.transfer_steps,
-                           progress=args.progress, command=args.argv)
+    rows = sweep.run_sweep(base, agents, grid, seeds, run_dir, reacher.ENV, family,
+                           config.PRESETS[args.preset].transfer_steps, progress=args.progress, command=args.argv)
     n = len(sweep.cells(grid))
     print(f"sweep: {n} cells x {len(agents)} agents x {seeds} seeds in {time.perf_counter() - start:.0f} s; "
           f"written to {run_dir} (sweep.csv: {len(rows)} rows)")

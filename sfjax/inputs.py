@@ -125,16 +125,17 @@ def sweep_grid(pairs: list[str]) -> dict[str, list]:
     grid = {}
     for pair in pairs:
         name, sep, text = pair.partition("=")
+        name = name.strip()
         if not sep or not text.strip():
             raise InputError(f"--set needs NAME=V1,V2,..., got {pair!r}")
-        if name.strip() in grid:
-            raise InputError(f"--set {name.strip()} is given twice; list its values in one --set")
-        values = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name.strip()] for v in text.split(",")]
+        if name in grid:
+            raise InputError(f"--set {name} is given twice; list its values in one --set")
+        values = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name] for v in text.split(",")]
         if any(isinstance(v, str) for v in values):
-            raise InputError(f"--set {name.strip()}: a sweep takes numbers or booleans, got {text}")
+            raise InputError(f"--set {name}: a sweep takes numbers or booleans, got {text}")
         if len(set(values)) != len(values):
-            raise InputError(f"--set {name.strip()}: a value is listed twice in {text}")
-        grid[name.strip()] = values
+            raise InputError(f"--set {name}: a value is listed twice in {text}")
+        grid[name] = values
     n = math.prod(len(v) for v in grid.values())
     if n > MAX_CELLS:
         raise InputError(f"the grid has {n} cells, more than {MAX_CELLS}: sweep fewer values")

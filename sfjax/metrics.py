@@ -86,8 +86,7 @@ def from_json(name: str, data: dict, plain_role: str = "library") -> tuple[Agent
     agent = AgentId(data["agent"], data["role"]) if "role" in data else AgentId.from_name(name, plain_role)
     arrays = {k: np.asarray(v) if isinstance(v, list) else v for k, v in data.items()}
     pick = lambda cls: {k: arrays.get(k) for k in _fields(cls)}
-    timing = Timing(**{**pick(Timing), "resumed": data.get("resumed")})
-    return agent, AgentMetrics(**{k: arrays[k] for k in _fields(AgentMetrics)[:-2]}, timing=timing,
+    return agent, AgentMetrics(**{k: arrays[k] for k in _fields(AgentMetrics)[:-2]}, timing=Timing(**pick(Timing)),
                                measured=Measured(**pick(Measured)))
 
 

@@ -1,4 +1,4 @@
-"""The README's Python example, run as written."""
+"""The README's Python examples, run as written."""
 
 import pathlib
 import re
@@ -10,12 +10,18 @@ from PIL import Image
 README = pathlib.Path(__file__).parent.parent / "README.md"
 
 
-@pytest.mark.slow
-def test_readme_python_example_runs_as_written(tmp_path, monkeypatch, capsys):
-    block = re.search(r"<!-- api:example -->\s*```python\n(.*?)```", README.read_text(), re.S).group(1)
-    monkeypatch.chdir(tmp_path)
+def run_example(tag: str) -> dict:
+    """The README's python block after ``<!-- api:TAG -->``, run; its namespace."""
+    block = re.search(rf"<!-- api:{tag} -->\s*```python\n(.*?)```", README.read_text(), re.S).group(1)
     namespace = {}
     exec(compile(block, "README.md", "exec"), namespace)
+    return namespace
+
+
+@pytest.mark.slow
+def test_readme_python_example_runs_as_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    namespace = run_example("example")
     returns = namespace["result"].returns()
     assert set(returns) == {"representation"} and returns["representation"].shape == (2,)
     assert np.all(np.isfinite(returns["representation"]))
@@ -23,3 +29,14 @@ def test_readme_python_example_runs_as_written(tmp_path, monkeypatch, capsys):
     gif = Image.open(tmp_path / "runs" / "api" / "transfer.gif")
     assert gif.n_frames == 100
     assert (tmp_path / "runs" / "api" / "library-d32" / "library").is_dir()
+
+
+@pytest.mark.slow
+def test_readme_sweep_example_runs_as_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    rows = run_example("sweep")["rows"]
+    assert [(r["lambda_aux"], r["agent"]) for r in rows] == [(0.0, "representation"), (0.1, "representation")]
+    assert all(len(r["library_per_seed"]) == 2 and np.isfinite(r["library_return"]) for r in rows)
+    assert capsys.readouterr().out.count("representation") >= 2
+    folder = tmp_path / "runs" / "api" / "sweep-lambda_aux"
+    assert (folder / "sweep.csv").read_text().count("\n") == 3 and (folder / "sweep_lambda_aux.png").is_file()

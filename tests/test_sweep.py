@@ -49,6 +49,23 @@ def test_each_cell_equals_its_config_trained_alone_bit_for_bit(swept, tmp_path):
                      stored.load_library(tmp_path / name / "library", STUB).params)
 
 
+def test_loss_weight_cells_equal_the_library_commands_variants_bit_for_bit(tmp_path):
+    """Cells that differ by a loss weight alone are variants of one group, the program ``library``
+    runs for agents that differ the same way: lambda_aux 0.005 and 0 are the representation and
+    no-aux agents. (Against a lone run of one of them, a group of one variant, only rounding
+    differs: XLA vectorises a variant axis of 2 otherwise than one of 1.)"""
+    sweep.run_sweep(CFG, ["representation"], {"lambda_aux": [0.005, 0.0]}, 2, tmp_path / "sweep", STUB, progress=False)
+    run_library(CFG, ["representation", "no-aux"], 2, tmp_path / "library", STUB, progress=False)
+    alone = metrics.read_metrics(tmp_path / "library" / "metrics.json")
+    for cell, agent in (("lambda_aux0.005", "representation"), ("lambda_aux0", "no-aux")):
+        a = metrics.read_metrics(tmp_path / "sweep" / cell / "metrics.json")[AgentId("representation")]
+        for field in ("episode_return", "losses", "eval_return"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(alone[AgentId(agent)], field), err_msg=f"{cell} {field}")
+        jax.tree.map(np.testing.assert_array_equal,
+                     stored.load_library(tmp_path / "sweep" / cell / "library", STUB).params["representation"],
+                     stored.load_library(tmp_path / "library" / "library", STUB).params[agent])
+
+
 def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_nothing(swept):
     out, rows = swept
     assert [(r["learning_rate"], r["agent"]) for r in rows] == [(5e-4, "representation"), (1e-3, "representation")]

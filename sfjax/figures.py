@@ -1,12 +1,14 @@
-"""Interpretability figures (the paper's Figures 5 and 6) from d = 8 libraries.
+"""Interpretability figures (the paper's Figures 5 and 6) from a library of learnt features (the
+paper draws d = 8; the protocol draws its d = 8 and d = 32 libraries).
 
 Figure 5: the learnt features phi(s, .) (averaged over actions) as each state variable is swept
 from s0 = [0, 0, 0, 0]; the task vector w' of the speed task m = (1, 1); and phi^T w' against
 the true reward along a greedy GPI trajectory of that task.
 Figure 6: mean |phi(s, a) - phi(s, a')| over states of random interaction, and phi(s0, a) for
-the two most distant actions. figures.json also holds two other readings of that distance (the
-Euclidean distance and the largest per-feature difference, per state) and every reading's
-largest value and most distant pair over all of the library's seeds.
+the two most distant actions, and that largest distance over all of the library's seeds.
+figures.json also holds two other readings of that distance (the Euclidean distance and the
+largest per-feature difference, per state) and every reading's largest value and most distant
+pair for each seed.
 
 w' here is the least-squares fit of phi^T w' ~ r' on held-out random transitions: the best any
 regression on these features can do, independent of a transfer run's optimiser.
@@ -135,69 +137,86 @@ def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distance
     }
 
 
-def plot_figure5(data: dict[str, dict], path: pathlib.Path) -> None:
+def plot_figure5(data: dict[str, dict], path: pathlib.Path, d: int) -> None:
     agents = list(data)
-    fig = plt.figure(figsize=(6 * len(agents), 13))
+    fig = plt.figure(figsize=(6 * len(agents) + 1.5, 13), layout="constrained")
     grid = fig.add_gridspec(4, 2 * len(agents), height_ratios=[1, 1, 0.9, 0.9])
     for c, agent in enumerate(agents):
-        d = data[agent]
-        for v, sweep in enumerate(d["sweep"]):
+        data_c = data[agent]
+        for v, sweep in enumerate(data_c["sweep"]):
             ax = fig.add_subplot(grid[v // 2, 2 * c + v % 2])
             lines = ax.plot(sweep["values"], sweep["phi_mean_over_actions"], linewidth=1)
             ax.set_xlabel(f"{sweep['variable']} (others at s0 = 0)", fontsize=8)
+            ax.set_ylabel("phi_i(s), mean over actions", fontsize=8)
             ax.set_ylim(-1.05, 1.05)
             if v == 0:
-                ax.set_title(f"{agent} ({AGENTS.get(agent, '')}): phi(s, .), mean over actions", fontsize=9, loc="left")
-                ax.legend(lines, [f"phi_{i}" for i in range(len(lines))], fontsize=6, ncol=2)
-        w = np.asarray(d["task_vector"])
+                ax.set_title(f"{agent} ({AGENTS.get(agent, '')})", fontsize=10, loc="left")
+        w = np.asarray(data_c["task_vector"])
         ax_w = fig.add_subplot(grid[2, 2 * c:2 * c + 2])
         ax_w.bar(np.arange(len(w)), w, color=[f"C{i % 10}" for i in range(len(w))])  # colours of the lines above
         ax_w.set_xticks(np.arange(len(w)), [f"phi_{i}" for i in range(len(w))], fontsize=8)
         ax_w.set_ylabel("weight")
-        ax_w.set_title(f"task vector w' of the speed task m = {tuple(d['speed_task'])} (least squares)", fontsize=9)
+        ax_w.set_title(f"task vector w' of the speed task m = {tuple(data_c['speed_task'])} (least squares)", fontsize=9)
         ax_r = fig.add_subplot(grid[3, 2 * c:2 * c + 2])
-        ax_r.plot(d["trajectory_reward_pred"], label="predicted phi^T w'")
-        ax_r.plot(d["trajectory_reward_true"], label="true reward")
+        ax_r.plot(data_c["trajectory_reward_pred"], label="predicted phi^T w'")
+        ax_r.plot(data_c["trajectory_reward_true"], label="true reward")
         ax_r.set_xlabel("step of a greedy GPI episode of that task")
         ax_r.set_ylabel("reward")
-        ax_r.legend(fontsize=8)
-    fig.suptitle("Figure 5: learnt features, speed task vector and reward prediction (d = 8, one seed)")
-    fig.tight_layout()
+        ax_r.legend(fontsize=8, loc="best")
+    fig.legend(lines, [f"phi_{i}" for i in range(len(lines))], loc="outside right upper", fontsize=9,
+               title="feature")  # one legend for every sweep panel, off the curves
+    fig.suptitle(f"Figure 5: learnt features, speed task vector and reward prediction (d = {d}, one seed)")
     plots.save(fig, path, dpi=110)
 
 
-def plot_figure6(data: dict[str, dict], path: pathlib.Path, actions: tuple) -> None:
-    """``actions``: each action's controls (``Env.actions``), for the labels."""
+def plot_figure6(data: dict[str, dict], over_seeds: dict[str, dict], path: pathlib.Path, actions: tuple, d: int) -> None:
+    """Seed 0's distance matrix and its most distant pair's features per agent (the paper's rows),
+    and below, the largest distance of every seed with its mean and 95% CI. ``actions``: each
+    action's controls (``Env.actions``), for the labels."""
     label = lambda a: [int(c) for c in actions[a]] if actions else ""
     agents = list(data)
-    fig, axes = plt.subplots(2, len(agents), figsize=(5.5 * len(agents), 9), squeeze=False)
-    vmax = max(np.max(d["action_distance"]) for d in data.values())
+    fig, axes = plt.subplots(3, len(agents), figsize=(5.5 * len(agents), 13), squeeze=False, layout="constrained")
+    vmax = max(np.max(data_a["action_distance"]) for data_a in data.values())
+    top = max(max(r[MAIN_READING]["largest_per_seed"]) for r in over_seeds.values())
     for c, agent in enumerate(agents):
-        d = data[agent]
-        i, j = d["most_distant_pair"]
-        im = axes[0, c].imshow(d["action_distance"], vmin=0, vmax=vmax, cmap="viridis")
-        axes[0, c].set_title(f"{agent}: mean |phi(s,a) - phi(s,a')| over {d['distance_states']} states\n"
+        data_a = data[agent]
+        i, j = data_a["most_distant_pair"]
+        im = axes[0, c].imshow(data_a["action_distance"], vmin=0, vmax=vmax, cmap="viridis")
+        axes[0, c].set_title(f"{agent}: mean |phi(s,a) - phi(s,a')| over {data_a['distance_states']} states\n"
                              f"largest: a{i} {label(i)} vs a{j} {label(j)} "
-                             f"({d['action_distance'][i, j]:.3f})", fontsize=9)
+                             f"({data_a['action_distance'][i, j]:.3f})", fontsize=9)
         axes[0, c].set_xlabel("action a'")
         axes[0, c].set_ylabel("action a")
         fig.colorbar(im, ax=axes[0, c], fraction=0.046)
-        phi = np.asarray(d["phi_s0_of_pair"])
+        phi = np.asarray(data_a["phi_s0_of_pair"])
         x = np.arange(phi.shape[1])
         axes[1, c].bar(x - 0.2, phi[0], 0.4, label=f"a{i}")
         axes[1, c].bar(x + 0.2, phi[1], 0.4, label=f"a{j}")
         axes[1, c].set_xticks(x, [f"phi_{k}" for k in x], fontsize=8)
         axes[1, c].set_ylim(-1.05, 1.05)
+        axes[1, c].set_ylabel("phi(s0, a)")
         axes[1, c].set_title("phi(s0, a) at s0 = [0, 0, 0, 0] for the most distant pair", fontsize=9)
-        axes[1, c].legend(fontsize=8)
-    fig.suptitle("Figure 6: action-wise consistency of the learnt features (d = 8, one seed)")
-    fig.tight_layout()
+        axes[1, c].legend(fontsize=8, loc="best")
+        summary = over_seeds[agent][MAIN_READING]
+        per_seed = np.asarray(summary["largest_per_seed"])
+        axes[2, c].plot(np.arange(len(per_seed)), per_seed, "o", color="C0", label="a seed")
+        axes[2, c].axhline(summary["largest_mean"], color="C1", label="mean")
+        axes[2, c].axhspan(summary["largest_mean"] - summary["largest_ci95"], summary["largest_mean"] + summary["largest_ci95"],
+                           color="C1", alpha=0.2, label="95% CI")
+        pair, count = next(iter(summary["most_distant_pairs"].items()))
+        axes[2, c].set(xlabel="seed", ylabel="largest mean |phi(s,a) - phi(s,a')|", ylim=(0, 1.1 * top),
+                       title=f"over {len(per_seed)} seeds: {summary['largest_mean']:.3f} ± {summary['largest_ci95']:.3f}; "
+                             f"most often {pair} ({count} of {len(per_seed)})")
+        axes[2, c].title.set_fontsize(9)
+        axes[2, c].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"Figure 6: action-wise consistency of the learnt features (d = {d}; rows 1-2: seed 0)")
     plots.save(fig, path, dpi=110)
 
 
 def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:
     """For each reading, given as (seeds, K, K): the largest action-feature distance over seeds
-    (mean and 95% CI) and how often each action pair is the most distant."""
+    (mean and 95% CI, and each seed's) and how often each action pair is the most distant (and
+    which it is for each seed)."""
     summary = {}
     for reading, per_seed in distances.items():
         pairs, largest = {}, []
@@ -207,7 +226,9 @@ def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:
             pairs[f"a{i}/a{j}"] = pairs.get(f"a{i}/a{j}", 0) + 1
         mean, half = metrics.mean_ci(np.asarray(largest))
         summary[reading] = {"largest_mean": float(mean), "largest_ci95": float(half), "seeds": len(per_seed),
-                            "most_distant_pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1]))}
+                            "most_distant_pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1])),
+                            "largest_per_seed": [float(x) for x in largest],
+                            "pair_per_seed": [f"a{i}/a{j}" for i, j in map(most_distant_pair, per_seed)]}
     return summary
 
 
@@ -236,8 +257,8 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
             data[name] = figure_data(agent, pick(params), traj_keys[seed], pick(batches), pick(distances))
             over_seeds[name] = summarise_over_seeds(distances)
     out_dir.mkdir(parents=True, exist_ok=True)
-    plot_figure5(data, out_dir / "figure5.png")
-    plot_figure6(data, out_dir / "figure6.png", env.actions)
+    plot_figure5(data, out_dir / "figure5.png", library.d)
+    plot_figure6(data, over_seeds, out_dir / "figure6.png", env.actions, library.d)
     metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
                                                   **data, "over_seeds": over_seeds})
     return data

@@ -5,7 +5,7 @@ in flight resumes from its last chunk):
 1. libraries: the d = 32 library of every agent and the d = 8 library with and without
    auxiliary tasks, in one program (one batched env step for all of them);
 2. transfers: goal and speed transfer with fine-tuning from both libraries, in one program;
-3. figures: Figures 5 and 6 from the d = 8 library;
+3. figures: Figures 5 and 6 from each library (the paper draws d = 8);
 then REPORT.md: the claims against the paper, every phase's command equivalent and timings.
 One progress display covers the whole protocol (phase, steps, ETA): a bar, or a line per chunk.
 The run folders are those the single commands write, so each phase's output reads the same.
@@ -101,12 +101,13 @@ def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> lis
 def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     from sfjax.figures import make_figures
 
-    library = stored.load_library(out / rundir.run_name(8) / "library", env)
-    make_figures(library, out / rundir.run_name(8) / "figures")
-    return Ran([_command(["figures", "--library", str(out / rundir.run_name(8))])])
+    for d in LIBRARIES:
+        library = stored.load_library(out / rundir.run_name(d) / "library", env)
+        make_figures(library, out / rundir.run_name(d) / "figures")
+    return Ran([_command(["figures", "--library", str(out / rundir.run_name(d))]) for d in LIBRARIES])
 
 
-# the figures read the d = 8 library alone: before the transfers, so a kill in the longest phase
+# the figures read the libraries alone: before the transfers, so a kill in the longest phase
 # leaves them done
 PHASES = {"libraries": libraries_phase, "figures": figures_phase, "transfers": transfers_phase}
 

@@ -1,9 +1,8 @@
 """The paper's claims against a protocol's metrics: rows of (claim, paper, measured), Figure 4.
 
 ``claims(root)`` reads the run folders under ``root`` (``library-d32/``, ``library-d8/``,
-``transfer-{goal,speed}-d{32,8}[-finetune]/`` and ``library-d8/figures/figures.json`` (or
-``figures/figures.json``), each
-``metrics*.json`` written by ``python -m sfjax.run``); a phase that is absent gives no rows.
+``transfer-{goal,speed}-d{32,8}[-finetune]/``, each ``metrics*.json`` written by ``python -m
+sfjax.run``, and ``library-d{8,32}/figures/figures.json``); a phase that is absent gives no rows.
 ``write_report`` writes REPORT.md and summary.json from them, with each phase's command, wall
 time and compile time, the commit and the device.
 """
@@ -51,16 +50,22 @@ def plateau_step(m: metrics.AgentMetrics, tolerance: float = 1.0) -> int:
     return int(m.eval_steps[np.argmax(curve >= curve.max() - tolerance)])
 
 
-def plateau_step_95(m: metrics.AgentMetrics) -> int:
-    """First evaluation step whose seed-mean return has made 95% of the way from the random agent's
-    return to the run's final one."""
+def plateau_step_fraction(m: metrics.AgentMetrics, fraction: float) -> int:
+    """First evaluation step whose seed-mean return has made ``fraction`` of the way from the
+    random agent's return to the run's final one (0.8: the curve's knee)."""
     curve = m.eval_return.mean(axis=(0, 2))
     floor = m.random_return.mean()
-    return int(m.eval_steps[np.argmax(curve - floor >= 0.95 * (curve[-1] - floor))])
+    return int(m.eval_steps[np.argmax(curve - floor >= fraction * (curve[-1] - floor))])
+
+
+def plateau_step_95(m: metrics.AgentMetrics) -> int:
+    return plateau_step_fraction(m, 0.95)
 
 
 def plateaus(m: metrics.AgentMetrics) -> str:
-    return f"{plateau_step_95(m)} (95% of final); {plateau_step(m)} (within 1 of best)"
+    """Three readings of where a curve levels off: its knee, 95% of the gain, and the best return's."""
+    return (f"{plateau_step_fraction(m, 0.8)} (80% of the gain: the knee); {plateau_step_95(m)} (95%); "
+            f"{plateau_step(m)} (within 1 of best)")
 
 
 def fmt(pair, digits: int = 1) -> str:
@@ -129,16 +134,17 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
                         claim(f"nmse_{policy}_speed_d{d}_{agent.name}", f"{policy} reward-prediction NMSE of phi^T w', "
                               f"speed tasks, {agent.name} (d = {d})", PAPER_NMSE.get(agent.name, "not given"),
                               fmt(metrics.mean_ci(nmse.mean(-1)), 3))
-    fig_path = next((p for p in (root / "library-d8" / "figures" / "figures.json", root / "figures" / "figures.json")
-                     if p.exists()), None)
-    if fig_path is not None:
+    for d, legacy in ((8, [root / "figures" / "figures.json"]), (32, [])):  # older runs drew d = 8 alone, in root
+        fig_path = next((p for p in [root / f"library-d{d}" / "figures" / "figures.json", *legacy] if p.exists()), None)
+        if fig_path is None:
+            continue
         figs = json.loads(fig_path.read_text())
         for agent, paper in PAPER_DISTANCE.items():
             for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
                 pair, count = next(iter(r["most_distant_pairs"].items()))
-                claim(f"distance_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
-                      f"(d = 8, {r['seeds']} seeds)", paper, f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, "
-                      f"most often {pair} ({count} of {r['seeds']} seeds)")
+                claim(f"distance_d{d}_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
+                      f"(d = {d}, {r['seeds']} seeds)", paper if d == 8 else "not given",
+                      f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, most often {pair} ({count} of {r['seeds']} seeds)")
     return rows
 
 

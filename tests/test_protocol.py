@@ -25,7 +25,7 @@ def protocol_runs(tmp_path_factory, child_env, killed_once):
     ref, killed = root / "ref", root / "killed"
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     for d in protocol.LIBRARIES:
-        shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under library-d8
+        shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under each library
     log = json.loads((ref / protocol.LOG).read_text())
     assert list(log["phases"]) == ["libraries", "figures", "transfers"]
     done = {k: log["phases"][k] for k in ("libraries", "figures")}
@@ -47,7 +47,7 @@ def test_every_phase_writes_its_run_folder(protocol_runs):
     for folder in ("library-d32", "library-d8", "transfer-goal-d32-finetune", "transfer-speed-d32-finetune",
                    "transfer-goal-d8-finetune", "transfer-speed-d8-finetune"):
         assert (ref / folder / "metrics.json").exists(), folder
-    assert (ref / "library-d8" / "figures" / "figures.json").exists()
+    assert all((ref / f"library-d{d}" / "figures" / "figures.json").exists() for d in (8, 32))
     assert (ref / "library-d32" / "library").is_dir() and (ref / "figure4_library-d32.png").exists()
     agents = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
     assert {"representation", "no-aux", "from scratch", "representation fine-tuned"} <= set(agents)
@@ -74,8 +74,10 @@ def test_report_rows_come_from_the_metrics(protocol_runs):
     speed = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
     nmse = np.asarray(speed["representation"]["reward_prediction_nmse_on_policy"]).mean(-1)
     assert summary["nmse_on-policy_speed_d8_representation"] == report.fmt(metrics.mean_ci(nmse), 3)
-    figs = json.loads((ref / "library-d8" / "figures" / "figures.json").read_text())
-    assert summary["distance_mean_abs_no-aux"].startswith(f"{figs['over_seeds']['no-aux']['mean_abs']['largest_mean']:.3f}")
+    for d in (8, 32):
+        figs = json.loads((ref / f"library-d{d}" / "figures" / "figures.json").read_text())["over_seeds"]["no-aux"]
+        largest = figs["mean_abs"]["largest_per_seed"]
+        assert summary[f"distance_d{d}_mean_abs_no-aux"].startswith(report.fmt(metrics.mean_ci(np.asarray(largest)), 3))
 
 
 @pytest.mark.slow

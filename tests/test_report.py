@@ -1,0 +1,25 @@
+"""The report's readings of the metrics."""
+
+import numpy as np
+
+from sfjax import metrics, report
+
+
+def curve_metrics(curve: list[float], random: float) -> metrics.AgentMetrics:
+    """Two seeds whose mean evaluation curve is ``curve`` (one task), the random agent at ``random``."""
+    evals = np.asarray(curve)[None, :, None] + np.array([-1.0, 1.0])[:, None, None]
+    n = len(curve)
+    return metrics.AgentMetrics(np.zeros((2, 10)), np.zeros((2, 10), int), np.zeros((2, 10, 3)), evals,
+                                np.full((2, n, 1), random), np.arange(1, n + 1) * 1000, metrics.Timing(1.0, 1.0, 1.0))
+
+
+def test_plateau_readings_find_the_knee_the_95_percent_step_and_the_best():
+    # gain from the random agent (0) to the final return (100): 80% first at 3K, 95% at 5K; within 1
+    # of the best (101) first at 6K
+    m = curve_metrics([10, 50, 85, 90, 96, 101, 100], random=0.0)
+    assert report.plateau_step_fraction(m, 0.8) == 3000
+    assert report.plateau_step_95(m) == 5000
+    assert report.plateau_step(m) == 6000
+    assert report.plateaus(m) == "3000 (80% of the gain: the knee); 5000 (95%); 6000 (within 1 of best)"
+    # the gain is measured from the random agent's return, not from zero
+    assert report.plateau_step_fraction(curve_metrics([10, 50, 85, 90, 96, 101, 100], random=40.0), 0.8) == 4000

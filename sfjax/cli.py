@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the GIF (default: show-seedN.gif in the transfer's or library's run folder, beside "
                            "the show.gif its own command drew)")
 
-    fig = sub.add_parser("figures", help="Figures 5 and 6 from the d = 8 libraries (with and without auxiliary tasks)")
+    fig = sub.add_parser("figures", help="Figures 5 and 6 from a library with and without auxiliary tasks (the paper's: d = 8)")
     fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
     fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT,

@@ -70,12 +70,11 @@ def figures_command(args) -> None:
     try:
         library = stored.run_library(library_dir, reacher.ENV)
     except stored.LibraryError as err:
-        raise UsageError(f"{err}; the figures need d = 8 libraries: {FIGURES_LIBRARY}")
+        raise UsageError(f"{err}; the figures need a library of learnt features: {FIGURES_LIBRARY}")
     missing = [a for a in ("representation", "no-aux") if a not in library.params]
-    if library.d != 8 or missing:
-        found = f"has d = {library.d}" if library.d != 8 else f"lacks the agents {', '.join(missing)}"
-        raise UsageError(f"the library in {library_dir} {found}; the figures need a d = 8 library with and without "
-                         f"auxiliary tasks: {FIGURES_LIBRARY}")
+    if missing:
+        raise UsageError(f"the library in {library_dir} lacks the agents {', '.join(missing)}; the figures need a library "
+                         f"with and without auxiliary tasks (the paper's has d = 8): {FIGURES_LIBRARY}")
     if not 0 <= args.seed < library.seeds:
         raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library_dir}, got {args.seed}")
     _check_output_file(library_dir / "figures" / "figure5.png")

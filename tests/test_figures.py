@@ -78,6 +78,10 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     for reading in summary.values():
         assert reading["seeds"] == 2 and sum(reading["most_distant_pairs"].values()) == 2
         assert reading["largest_mean"] > 0 and np.isfinite(reading["largest_ci95"])
+        assert reading["largest_mean"] == pytest.approx(np.mean(reading["largest_per_seed"]))
+        assert {p: reading["pair_per_seed"].count(p) for p in reading["pair_per_seed"]} == reading["most_distant_pairs"]
+    seed_1_pair = "a{}/a{}".format(*data["no-aux"]["most_distant_pair"])
+    assert summary["mean_abs"]["pair_per_seed"][1] == seed_1_pair  # the drawn seed's own pair
 
 
 def test_figures_command_names_the_missing_library(tmp_path, capsys):

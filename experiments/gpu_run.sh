@@ -2,7 +2,8 @@
 # One device call: a long command (a study, a sweep) on a GPU, resumed where an earlier call on the
 # same warm machine stopped. Wheels for mujoco/MJX come in .whl/ (experiments/device_wheels.py;
 # carry [".whl"]). RUN_DIR (under runs/, which git ignores, so it is kept between calls on a warm
-# machine) comes back as one archive in 15 MB parts, without training states and parameters.
+# machine) comes back as one archive in 15 MB parts, without training states and parameters
+# (EXCLUDE, tar patterns; say EXCLUDE="./state */params ./library-d32/library" to keep the d = 8 library).
 # Usage (on the GPU machine): SFJAX_COMMIT=<hash> experiments/gpu_run.sh OUT_DIR SECONDS RUN_DIR COMMAND...
 # say: experiments/gpu_run.sh $OUT 510 runs/forcing python experiments/forcing_study.py --out runs/forcing
 # SECONDS bounds the command; SIGTERM lets the chunk in flight finish and save.
@@ -16,5 +17,6 @@ start=$(date +%s)
 timeout -k 60 "$BUDGET" "$@" > "$OUT/run.log" 2>&1
 echo "exit $?, $(( $(date +%s) - start )) s" | tee -a "$OUT/run.log"
 grep -v -i warp "$OUT/run.log" | tail -n 25
-tar -C "$RUN" --exclude=./state --exclude='*/params' --exclude='*/library' -czf - . | split -b 15M - "$OUT/run.tgz."
+EXCLUDE=${EXCLUDE:-./state */params */library}
+set -f; tar -C "$RUN" $(for p in $EXCLUDE; do printf -- "--exclude=%s " "$p"; done) -czf - . | split -b 15M - "$OUT/run.tgz."; set +f
 ls -la "$OUT"

@@ -56,10 +56,10 @@ def env_step_us(n: int, actions: int = 200, step: Callable = reacher.step, reset
     return compile_s, float(np.median(times)) / actions * 1e6
 
 
-def update_us(seeds: int, reps: int = 500) -> float:
-    """Microseconds per gradient step of the representation agent alone, vmapped over seeds,
-    on a full buffer of random transitions."""
-    agent = make_agent(config.Config(learning_starts=0, buffer_size=10_000), ENV, LIB, NUM_SKILLS)
+def update_us(seeds: int, reps: int = 500, **fields) -> float:
+    """Microseconds per gradient step of the representation agent alone (its Config's ``fields``
+    changed, say ``forced=False``), vmapped over seeds, on a full buffer of random transitions."""
+    agent = make_agent(config.Config(learning_starts=0, buffer_size=10_000, **fields), ENV, LIB, NUM_SKILLS)
     cfg, weights = agent.cfg, config.loss_weights(agent.cfg)
 
     def init(key):

@@ -203,10 +203,9 @@ def plot_figure6(data: dict[str, dict], over_seeds: dict[str, dict], path: pathl
         axes[2, c].axhline(summary["largest_mean"], color="C1", label="mean")
         axes[2, c].axhspan(summary["largest_mean"] - summary["largest_ci95"], summary["largest_mean"] + summary["largest_ci95"],
                            color="C1", alpha=0.2, label="95% CI")
-        pair, count = next(iter(summary["most_distant_pairs"].items()))
         axes[2, c].set(xlabel="seed", ylabel="largest mean |phi(s,a) - phi(s,a')|", ylim=(0, 1.1 * top),
                        title=f"over {len(per_seed)} seeds: {summary['largest_mean']:.3f} ± {summary['largest_ci95']:.3f}; "
-                             f"most often {pair} ({count} of {len(per_seed)})")
+                             f"most often {most_often(summary['most_distant_pairs'], len(per_seed))}")
         axes[2, c].title.set_fontsize(9)
         axes[2, c].legend(fontsize=8, loc="lower right")
     fig.suptitle(f"Figure 6: action-wise consistency of the learnt features (d = {d}; rows 1-2: seed 0)")
@@ -230,6 +229,13 @@ def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:
                             "largest_per_seed": [float(x) for x in largest],
                             "pair_per_seed": [f"a{i}/a{j}" for i, j in map(most_distant_pair, per_seed)]}
     return summary
+
+
+def most_often(pairs: dict[str, int], seeds: int) -> str:
+    """The action pairs most often the most distant, ties named together: "a2/a6 and a4/a8 (5 of 10 seeds each)"."""
+    top = max(pairs.values())
+    tied = [pair for pair, count in pairs.items() if count == top]
+    return f"{' and '.join(tied)} ({top} of {seeds} seeds{' each' if len(tied) > 1 else ''})"
 
 
 def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,

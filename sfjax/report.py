@@ -16,6 +16,7 @@ import numpy as np
 
 from sfjax import config, metrics, plots, rundir
 from sfjax.config import AgentId
+from sfjax.figures import most_often
 
 SCRATCH = AgentId("representation", "scratch")  # the learner from scratch
 AGENTS = tuple(config.AGENTS)
@@ -141,10 +142,10 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
         figs = json.loads(fig_path.read_text())
         for agent, paper in PAPER_DISTANCE.items():
             for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
-                pair, count = next(iter(r["most_distant_pairs"].items()))
                 claim(f"distance_d{d}_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
                       f"(d = {d}, {r['seeds']} seeds)", paper if d == 8 else "not given",
-                      f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, most often {pair} ({count} of {r['seeds']} seeds)")
+                      f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, most often "
+                      f"{most_often(r['most_distant_pairs'], r['seeds'])}")
     return rows
 
 

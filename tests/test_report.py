@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from sfjax import metrics, report
+from sfjax import figures, metrics, report
 
 
 def curve_metrics(curve: list[float], random: float) -> metrics.AgentMetrics:
@@ -23,3 +23,8 @@ def test_plateau_readings_find_the_knee_the_95_percent_step_and_the_best():
     assert report.plateaus(m) == "3000 (80% of the gain: the knee); 5000 (95%); 6000 (within 1 of best)"
     # the gain is measured from the random agent's return, not from zero
     assert report.plateau_step_fraction(curve_metrics([10, 50, 85, 90, 96, 101, 100], random=40.0), 0.8) == 4000
+
+
+def test_the_most_often_distant_pair_names_every_pair_tied_for_most():
+    assert figures.most_often({"a4/a8": 5, "a2/a6": 5}, 10) == "a4/a8 and a2/a6 (5 of 10 seeds each)"
+    assert figures.most_often({"a4/a8": 6, "a2/a6": 3, "a0/a1": 1}, 10) == "a4/a8 (6 of 10 seeds)"

@@ -1,6 +1,7 @@
 """Sweeps: a grid of configs in one program, each cell as its config trained alone."""
 
 import json
+import pathlib
 
 import jax
 import numpy as np
@@ -11,6 +12,7 @@ from sfjax.config import AgentId
 from sfjax.library import run_library
 from test_train import CFG, STUB
 
+RESULTS = pathlib.Path(__file__).parent.parent / "results"
 GRID = {"learning_rate": [5e-4, 1e-3]}  # two groups of one program, a cell each
 FAMILY = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
 
@@ -109,3 +111,14 @@ def test_the_api_checks_the_grid_as_the_command_line_does(tmp_path):
         api.sweep({"d": [8, 8]}, out=tmp_path)
     with pytest.raises(ValueError, match="invalid config value for gamma"):
         api.sweep({"gamma": [0.5, 1.5]}, out=tmp_path)
+
+
+def test_every_committed_sweep_table_is_recomputed_from_its_cells_metrics(tmp_path):
+    """sweep.csv under results/ can never drift from the per-cell metrics committed beside it."""
+    folders = sorted(path.parent for path in RESULTS.glob("**/sweep.csv"))
+    assert folders
+    for folder in folders:
+        settings = json.loads((folder / "run.json").read_text())["settings"]
+        family = settings["family"] and tasks.named_family(settings["family"])
+        sweep.write_table(tmp_path / "sweep.csv", sweep.table(folder, settings["grid"], settings["agents"], family))
+        assert (tmp_path / "sweep.csv").read_text() == (folder / "sweep.csv").read_text(), folder

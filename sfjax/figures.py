@@ -17,6 +17,7 @@ One seed is drawn (``seed``, default 0), as the paper shows one.
 
 from __future__ import annotations
 
+import collections
 import functools
 import pathlib
 
@@ -218,16 +219,13 @@ def summarise_over_seeds(distances: dict[str, np.ndarray]) -> dict:
     which it is for each seed)."""
     summary = {}
     for reading, per_seed in distances.items():
-        pairs, largest = {}, []
-        for dist in per_seed:
-            i, j = most_distant_pair(dist)
-            largest.append(dist[i, j])
-            pairs[f"a{i}/a{j}"] = pairs.get(f"a{i}/a{j}", 0) + 1
+        pairs = [most_distant_pair(dist) for dist in per_seed]
+        largest = [float(dist[i, j]) for dist, (i, j) in zip(per_seed, pairs)]
+        names = [f"a{i}/a{j}" for i, j in pairs]
         mean, half = metrics.mean_ci(np.asarray(largest))
         summary[reading] = {"largest_mean": float(mean), "largest_ci95": float(half), "seeds": len(per_seed),
-                            "most_distant_pairs": dict(sorted(pairs.items(), key=lambda kv: -kv[1])),
-                            "largest_per_seed": [float(x) for x in largest],
-                            "pair_per_seed": [f"a{i}/a{j}" for i, j in map(most_distant_pair, per_seed)]}
+                            "most_distant_pairs": dict(collections.Counter(names).most_common()),
+                            "largest_per_seed": largest, "pair_per_seed": names}
     return summary
 
 

@@ -143,7 +143,8 @@ def sweep_command(args) -> None:
     run_dir = _run_dir(args, rundir.sweep_name(list(grid), args.family), settings)
     start = time.perf_counter()
     rows = sweep.run_sweep(base, agents, grid, seeds, run_dir, reacher.ENV, family,
-                           config.PRESETS[args.preset].transfer_steps, progress=args.progress, command=args.argv)
+                           config.PRESETS[args.preset].transfer_steps, progress=args.progress, command=args.argv,
+                           any_code=args.resume_any_code)
     n = len(sweep.cells(grid))
     print(f"sweep: {n} cells x {len(agents)} agents x {seeds} seeds in {time.perf_counter() - start:.0f} s; "
           f"written to {run_dir} (sweep.csv: {len(rows)} rows)")

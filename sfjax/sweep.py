@@ -64,10 +64,11 @@ def plan(preset: str, agents: list[str], grid: dict[str, list], steps: int | Non
 
 
 def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,
-                command: list[str] | None = None) -> None:
+                command: list[str] | None = None, any_code: bool = False) -> None:
     """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
     groups = groups_lib.groups_by_config(configs, library_phase(env))
-    trained = runner.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=run_dir / "state" / "library")
+    trained = runner.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=run_dir / "state" / "library",
+                                  any_code=any_code)
     for run in dict.fromkeys(a.run for a in configs):
         mine = trained.of_run(run)
         write_library(run_dir / run, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
@@ -75,32 +76,33 @@ def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: path
 
 
 def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path, env: Env,
-                   progress=True, command: list[str] | None = None) -> None:
+                   progress=True, command: list[str] | None = None, any_code: bool = False) -> None:
     """Every cell's library transferred to ``family`` in one program, GPI and the learner from scratch,
     each written to run_dir/<cell>/transfer-<family>."""
     libraries = {run: stored.load_library(run_dir / run / "library", env) for run in runs}
     specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
-    results = train_transfers(specs, progress, run_dir / "state" / "transfer", desc=f"sweep {family.name} transfer")
+    results = train_transfers(specs, progress, run_dir / "state" / "transfer", desc=f"sweep {family.name} transfer",
+                              any_code=any_code)
     for spec, result in zip(specs, results):
         write_transfer(run_dir / spec.run / f"transfer-{family.name}", result, spec.library, family, command)
 
 
 def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], seeds: int, run_dir: pathlib.Path,
               env: Env, family: tasks_lib.TaskSet | None = None, transfer_steps: int = 0, progress=True,
-              command: list[str] | None = None) -> list[dict]:
-    """Train (and transfer) every cell, resuming what a killed run left; write sweep.csv and the plots.
-    Returns sweep.csv's rows."""
+              command: list[str] | None = None, any_code: bool = False) -> list[dict]:
+    """Train (and transfer) every cell, resuming what a killed run left (its checkpoints written by
+    other code only with ``any_code``); write sweep.csv and the plots. Returns sweep.csv's rows."""
     configs = cell_configs(base, agents, grid)
     runs = list(dict.fromkeys(a.run for a in configs))
     log_path = run_dir / PHASES
     done = json.loads(log_path.read_text()) if log_path.exists() else []
     run_dir.mkdir(parents=True, exist_ok=True)
     if "library" not in done:
-        train_cells(configs, seeds, run_dir, env, progress, command)
+        train_cells(configs, seeds, run_dir, env, progress, command, any_code)
         done.append("library")
         rundir.write_json(log_path, done)
     if family is not None and "transfer" not in done:
-        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command)
+        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code)
         done.append("transfer")
         rundir.write_json(log_path, done)
     rows = table(run_dir, grid, agents, family)

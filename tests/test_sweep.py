@@ -122,3 +122,25 @@ def test_every_committed_sweep_table_is_recomputed_from_its_cells_metrics(tmp_pa
         family = settings["family"] and tasks.named_family(settings["family"])
         sweep.write_table(tmp_path / "sweep.csv", sweep.table(folder, settings["grid"], settings["agents"], family))
         assert (tmp_path / "sweep.csv").read_text() == (folder / "sweep.csv").read_text(), folder
+
+
+def test_resume_any_code_reaches_the_sweeps_checkpoints(tmp_path, monkeypatch):
+    """`sweep --resume --resume-any-code` hands the flag to the checkpoints of its training program
+    (without it, a sweep stopped under other code could never resume)."""
+    from sfjax import runner
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def stop_at_training(*args, any_code=False, **kwargs):
+        seen.append(any_code)
+        raise Stop
+
+    monkeypatch.setattr(runner, "train_groups", stop_at_training)
+    for flags in ([], ["--resume", "--resume-any-code"]):
+        with pytest.raises(Stop):
+            run.main(["sweep", "--preset", "tiny", "--set", "lambda_aux=0,0.1", "--out", str(tmp_path), "--no-video",
+                      "--progress", "off", *flags])
+    assert seen == [False, True]

@@ -5,6 +5,7 @@
 # library and speed transfer (its features have neither lambda_aux nor d, so it trains once).
 # 10 seeds, the paper's steps. Rerun the same command after an interruption: a finished step is
 # skipped, the one in flight resumes from its last checkpoint.
+# The table of every cell against the reward agent: OUT/SENSITIVITY.md (experiments/sensitivity_table.py).
 # Usage: experiments/sensitivity_study.sh OUT [--progress lines]
 set -euo pipefail
 OUT=${1:?output folder}; shift
@@ -16,3 +17,4 @@ resume() { [ -d "$1" ] && echo --resume || true; }
     --no-video "$@" $(resume "$OUT/library-d32")
 [ -f "$OUT/transfer-speed-d32/metrics.json" ] || python -m sfjax.run transfer --family speed --library "$OUT/library-d32" \
     --preset paper --out "$OUT" --no-video "$@" $(resume "$OUT/transfer-speed-d32")
+python experiments/sensitivity_table.py "$OUT"

@@ -1,0 +1,84 @@
+"""The speed-transfer claim's sensitivity as one table: every cell of the representation agent's
+sweep (experiments/sensitivity_study.sh) against the reward agent trained beside it.
+
+Usage: python experiments/sensitivity_table.py STUDY_DIR
+Reads STUDY_DIR/sweep-*-then-speed/ (the cells' libraries and speed transfers), STUDY_DIR/library-d32/
+and STUDY_DIR/transfer-speed-d32/ (the reward agent's), and writes STUDY_DIR/SENSITIVITY.md and
+sensitivity.json: per cell the library return, the speed tasks' GPI return, its difference from
+the reward agent's with Welch's t-test over seeds, the learner from scratch and the on-policy NMSE.
+The learner from scratch is the representation agent (its loss weights) with the library's other
+settings: one per d, the same in every lambda_aux cell of that d.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+
+import numpy as np
+from scipy import stats
+
+from sfjax import metrics, report, rundir, sweep
+from sfjax.config import AgentId
+
+GPI, SCRATCH = AgentId("representation", "gpi"), AgentId("representation", "scratch")
+REWARD = AgentId("reward", "gpi")
+
+
+def per_seed(m: metrics.AgentMetrics) -> np.ndarray:
+    return m.final_return.mean(-1)
+
+
+def nmse(m: metrics.AgentMetrics) -> str:
+    return report.fmt(metrics.mean_ci(m.measured.reward_prediction_nmse_on_policy.mean(-1)), 3)
+
+
+def rows(study: pathlib.Path) -> list[dict]:
+    """The reward agent's row, then one row per cell of the sweep, in the grid's order."""
+    (swept,) = study.glob("sweep-*-then-*")
+    settings = json.loads((swept / "run.json").read_text())["settings"]
+    grid, family = settings["grid"], settings["family"]
+    reward_library = report.load_phase(study / "library-d32")[AgentId("reward")]
+    reward = report.load_phase(study / f"transfer-{family}-d32", "speed")
+    baseline = per_seed(reward[REWARD])
+    out = [{"agent": "reward", **{field: "" for field in grid}, "library": report.fmt(report.final(reward_library)),
+            "speed_gpi": report.fmt(report.final(reward[REWARD])), "speed_gpi_per_seed": baseline.tolist(),
+            "minus_reward": "", "welch_p": "", "speed_scratch": report.fmt(report.final(reward[SCRATCH])),
+            "nmse_on_policy": nmse(reward[REWARD])}]
+    for cell in sweep.cells(grid):
+        name = sweep.cell_name(cell)
+        library = report.load_phase(swept / name)[AgentId("representation")]
+        moved = report.load_phase(swept / name / f"transfer-{family}", "speed")
+        gpi = per_seed(moved[GPI])
+        test = stats.ttest_ind(gpi, baseline, equal_var=False)
+        out.append({"agent": "representation", **cell, "library": report.fmt(report.final(library)),
+                    "speed_gpi": report.fmt(report.final(moved[GPI])), "speed_gpi_per_seed": gpi.tolist(),
+                    "minus_reward": f"{gpi.mean() - baseline.mean():+.1f}", "welch_p": f"{test.pvalue:.1g}",
+                    "speed_scratch": report.fmt(report.final(moved[SCRATCH])), "nmse_on_policy": nmse(moved[GPI])})
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    fields = [k for k in rows[0] if k not in ("agent", "library", "speed_gpi", "speed_gpi_per_seed", "minus_reward",
+                                              "welch_p", "speed_scratch", "nmse_on_policy")]
+    head = ["agent", *fields, "library return", "speed, GPI", "GPI minus reward features'", "Welch p",
+            "speed, from scratch", "speed, on-policy NMSE of phi^T w'"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        cells = [r["agent"], *(str(r[f]) for f in fields), r["library"], r["speed_gpi"], r["minus_reward"], r["welch_p"],
+                 r["speed_scratch"], r["nmse_on_policy"]]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write(study: pathlib.Path) -> str:
+    found = rows(study)
+    rundir.write_json(study / "sensitivity.json", found)
+    text = markdown(found)
+    rundir.write_text(study / "SENSITIVITY.md", text)
+    return text
+
+
+if __name__ == "__main__":
+    print(write(pathlib.Path(sys.argv[1])))

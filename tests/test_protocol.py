@@ -218,7 +218,7 @@ def test_source_digest_changes_with_the_code_alone(tmp_path):
 
 
 def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
-    """Phases logged before the log kept device and commit (session 6's H100 libraries, resumed
+    """Phases logged before the log kept device and commit (libraries trained on one machine, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""
     (tmp_path / "library-d32").mkdir()
     (tmp_path / "library-d32" / "metrics.json").write_text(json.dumps({"provenance": {"device": "H100", "commit": "abc"}}))

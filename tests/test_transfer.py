@@ -183,7 +183,7 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
 
 @pytest.mark.slow
 def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch, library_reference):
-    """The session's library run (the representation agent; reward features' transfer and
+    """The test session's shared library run (the representation agent; reward features' transfer and
     fine-tuning run in the tiny protocol's tests) restored by the transfer command."""
     out, library = str(tmp_path), library_reference / "library-d32"
     # the default GIF is drawn from the final evaluation's trace, with no rollout of its own

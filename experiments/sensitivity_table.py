@@ -19,7 +19,7 @@ import sys
 import numpy as np
 from scipy import stats
 
-from sfjax import metrics, report, rundir, sweep
+from sfjax import metrics, plots, report, rundir, sweep
 from sfjax.config import AgentId
 
 GPI, SCRATCH = AgentId("representation", "gpi"), AgentId("representation", "scratch")
@@ -72,9 +72,24 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot(rows: list[dict], path: pathlib.Path) -> None:
+    """The speed tasks' GPI return against lambda_aux, a line per d, the reward agent's as a flat
+    line beside them (its features have neither field)."""
+    swept = [r for r in rows if r["agent"] == "representation"]
+    values = sorted({r["lambda_aux"] for r in swept})
+    curves = {}
+    for d in sorted({r.get("d") for r in swept}, key=str):  # a line per d where d is swept
+        by_value = {r["lambda_aux"]: np.asarray(r["speed_gpi_per_seed"]) for r in swept if r.get("d") == d}
+        label = "representation" + ("" if d is None else f", d = {d}")
+        curves[(label, "speed tasks, GPI")] = [by_value[v] for v in values]
+    curves[("reward", "speed tasks, GPI")] = [np.asarray(rows[0]["speed_gpi_per_seed"])] * len(values)
+    plots.plot_sweep("lambda_aux", values, curves, ["speed tasks, GPI"], path, "a cell each")
+
+
 def write(study: pathlib.Path) -> str:
     found = rows(study)
     rundir.write_json(study / "sensitivity.json", found)
+    plot(found, study / "sensitivity.png")
     text = markdown(found)
     rundir.write_text(study / "SENSITIVITY.md", text)
     return text

@@ -64,25 +64,31 @@ def plot_curves(by_agent: dict[AgentId, AgentMetrics], title: str, path: pathlib
     save(fig, path, dpi=120)
 
 
-def plot_sweep(field: str, values: list, curves: dict, phases: list[str], path: pathlib.Path) -> None:
+def plot_sweep(field: str, values: list, curves: dict, phases: list[str], path: pathlib.Path,
+               averaged: str = "other swept fields averaged") -> None:
     """A sweep's final return against one field's values: a panel per phase (library, transfer),
     a line per agent with its 95% CI band over seeds. curves: (agent, phase) -> per value, the
-    per-seed returns (seeds,)."""
-    fig, axes = plt.subplots(1, len(phases), figsize=(5.5 * len(phases), 4), squeeze=False, layout="constrained")
+    per-seed returns (seeds,); ``averaged`` says in the title what each point is over."""
+    fig, axes = plt.subplots(1, len(phases), figsize=(max(5.5 * len(phases), 8), 4), squeeze=False, layout="constrained")
     numeric = all(isinstance(v, (int, float)) for v in values)
+    positive = [v for v in values if numeric and v > 0]
+    if positive and 0 in values and max(positive) / min(positive) >= 10:
+        numeric = False  # decades and 0 (say lambda_aux 0, 0.1, 1): evenly spaced, as labels
     x = np.asarray(values, float) if numeric else np.arange(len(values))
+    spare = iter(f"C{i}" for i in range(len(COLORS), 10))  # lines not named after an agent, in order
+    colors = {agent: COLORS.get(agent) or next(spare, "black") for agent in dict.fromkeys(a for a, _ in curves)}
     for ax, what in zip(axes[0], phases):
         for (agent, phase), per_value in curves.items():
             if phase == what:
-                _band(ax, x, np.stack(per_value, axis=1), agent, color=agent_color(AgentId(agent)), marker="o")
+                _band(ax, x, np.stack(per_value, axis=1), agent, color=colors[agent], marker="o")
         if numeric and x.min() > 0 and x.max() / x.min() >= 10:
             ax.set_xscale("log")
-        ax.set_xticks(x, [f"{v:g}" if numeric else str(v) for v in values])
+        ax.set_xticks(x, [f"{v:g}" if isinstance(v, (int, float)) else str(v) for v in values])
         ax.set(xlabel=field, ylabel="final greedy return (mean over tasks)", title=what)
         ax.grid(alpha=0.3)
-    axes[0, -1].legend(fontsize=8)
+    fig.legend(*axes[0, -1].get_legend_handles_labels(), loc="outside right center", fontsize=8)  # off the lines
     n_seeds = len(next(iter(curves.values()))[0])
-    fig.suptitle(f"Sweep over {field}: mean and 95% CI over {n_seeds} seeds (other swept fields averaged)")
+    fig.suptitle(f"Final return against {field}: mean and 95% CI over {n_seeds} seeds ({averaged})")
     save(fig, path, dpi=120)
 
 

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import runpy
 
 import jax
 import numpy as np
@@ -122,6 +123,15 @@ def test_every_committed_sweep_table_is_recomputed_from_its_cells_metrics(tmp_pa
         family = settings["family"] and tasks.named_family(settings["family"])
         sweep.write_table(tmp_path / "sweep.csv", sweep.table(folder, settings["grid"], settings["agents"], family))
         assert (tmp_path / "sweep.csv").read_text() == (folder / "sweep.csv").read_text(), folder
+
+
+def test_the_committed_sensitivity_table_is_recomputed_from_its_cells_and_the_reward_agent():
+    """results/sensitivity/SENSITIVITY.md (experiments/sensitivity_table.py) from the per-seed
+    metrics committed beside it: every cell's and the reward agent's numbers, the Welch tests too."""
+    table = runpy.run_path(str(RESULTS.parent / "experiments" / "sensitivity_table.py"))
+    rows = table["rows"](RESULTS / "sensitivity")
+    assert len(rows) == 7 and rows[0]["agent"] == "reward"  # the reward agent and the six cells
+    assert table["markdown"](rows) == (RESULTS / "sensitivity" / "SENSITIVITY.md").read_text()
 
 
 def test_resume_any_code_reaches_the_sweeps_checkpoints(tmp_path, monkeypatch):

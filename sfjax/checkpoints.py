@@ -7,7 +7,6 @@ digests guard stored libraries (``sfjax.stored``).
 
 from __future__ import annotations
 
-import functools
 import json
 import pathlib
 import sys
@@ -120,7 +119,7 @@ class RunCheckpoints:
         chunk may donate the state's buffers and the runner fill in the metrics array."""
         host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
         state, history = host(state), host(history)
-        integrity = {"state": digests(state), "history": digests(history), "code": code_identity(),
+        integrity = {"state": digests(state), "history": digests(history), "code": metrics.running_code(),
                      "host": metrics.host()}
         self._written(self.manager.wait_until_finished)  # the previous save's failure, named as its own
         self.pending_bytes = sum(x.nbytes for x in (*state.values(), *history.values()))
@@ -143,10 +142,10 @@ class RunCheckpoints:
                                   "resume with the flags it was started with, or start again with --force")
         integrity = self._restore_json(chunk, "integrity")
         code = integrity.get("code", {})
-        if code.get("source") != code_identity()["source"] and not self.any_code:
+        if code.get("source") != metrics.running_code()["source"] and not self.any_code:
             raise CheckpointError(
                 f"checkpoint {self.path}/{chunk} was written by other code (sources {code.get('source')}, commit "
-                f"{code.get('commit')}; now {code_identity()['source']}, {code_identity()['commit']}): its resume "
+                f"{code.get('commit')}; now {metrics.running_code()['source']}, {metrics.running_code()['commit']}): its resume "
                 "would not equal an uninterrupted run of either; pass --resume-any-code to go on anyway, or --force")
         abstract = lambda tree: jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
         try:
@@ -186,7 +185,3 @@ class RunCheckpoints:
     def close(self) -> None:
         self._written(self.manager.close)
 
-
-@functools.cache  # the code this process imported, whatever is edited while it runs
-def code_identity() -> dict:
-    return {"source": metrics.source_digest(), "commit": metrics.commit()}

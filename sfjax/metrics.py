@@ -125,6 +125,12 @@ def source_digest(package: pathlib.Path = pathlib.Path(__file__).parent) -> str:
     return digest.hexdigest()[:12]
 
 
+@functools.cache  # read once a process (sfjax.run reads it first): the code it imported, whatever is edited while it runs
+def running_code() -> dict:
+    """The commit and sources' digest of the code this process runs, for provenance and checkpoints."""
+    return {"commit": commit(), "source": source_digest()}
+
+
 @functools.cache  # read once a process: every checkpoint records it
 def host() -> dict:
     """The CPUs a run's numbers depend on: XLA's CPU programs split work by the core count, so bit
@@ -158,7 +164,7 @@ def provenance(command: list[str] | None, configs: dict) -> dict:
             return "unknown"
 
     return {"command": command_line(command) if command is not None else "python API",
-            "commit": commit(), "source": source_digest(), "versions": {p: version(p) for p in PACKAGES},
+            **running_code(), "versions": {p: version(p) for p in PACKAGES},
             "device": jax.devices()[0].device_kind, **host(),
             "matmul_precision": jax.config.jax_default_matmul_precision or "default",
             "configs": {a: dataclasses.asdict(c) for a, c in configs.items()}}

@@ -12,7 +12,7 @@ import os
 import pathlib
 import sys
 
-from sfjax import commands, inputs, rundir, signals, view_commands
+from sfjax import commands, inputs, metrics, rundir, signals, view_commands
 from sfjax.cli import build_parser
 
 # XLA programs compiled once are kept here, so a second run of a command compiles nothing
@@ -35,6 +35,7 @@ def use_compilation_cache() -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    metrics.running_code()  # before any work: a long run records the code it started with, not later edits
     with signals.handled():
         return _main(argv)
 

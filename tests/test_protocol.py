@@ -217,6 +217,15 @@ def test_source_digest_changes_with_the_code_alone(tmp_path):
     assert metrics.source_digest(tmp_path) != first
 
 
+def test_provenance_names_the_code_the_process_started_with(monkeypatch):
+    """Sources edited (or committed) while a long run goes on leave its metrics' provenance and its
+    checkpoints naming the code it imported."""
+    started = metrics.running_code()
+    monkeypatch.setattr(metrics, "source_digest", lambda *args: "edited000000")
+    monkeypatch.setattr(metrics, "commit", lambda: "later")
+    assert {key: metrics.provenance(["library"], {})[key] for key in started} == started
+
+
 def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device and commit (libraries trained on one machine, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""

@@ -212,7 +212,7 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_pa
 
 def test_a_checkpoint_of_other_code_is_refused_unless_any_code(tmp_path, monkeypatch):
     ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 1})
-    monkeypatch.setattr(checkpoints, "code_identity", lambda: {"source": "0123456789ab", "commit": "old"})
+    monkeypatch.setattr(metrics, "running_code", lambda: {"source": "0123456789ab", "commit": "old"})
     ckpt.save(1, small_state(), {"m": np.zeros(3)})
     ckpt.close()
     monkeypatch.undo()

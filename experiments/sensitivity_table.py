@@ -34,41 +34,44 @@ def nmse(m: metrics.AgentMetrics) -> str:
     return report.fmt(metrics.mean_ci(m.measured.reward_prediction_nmse_on_policy.mean(-1)), 3)
 
 
+def row(agent: str, cell: dict, library: metrics.AgentMetrics, moved: dict, gpi: AgentId) -> dict:
+    """One agent's library and transfer (``moved``, its GPI agent ``gpi``) as a row of the table."""
+    return {"agent": agent, **cell, "library": report.fmt(report.final(library)),
+            "speed_gpi": report.fmt(report.final(moved[gpi])), "speed_gpi_per_seed": per_seed(moved[gpi]).tolist(),
+            "minus_reward": "", "welch_p": "", "speed_scratch": report.fmt(report.final(moved[SCRATCH])),
+            "nmse_on_policy": nmse(moved[gpi])}
+
+
 def rows(study: pathlib.Path) -> list[dict]:
     """The reward agent's row, then one row per cell of the sweep, in the grid's order."""
     (swept,) = study.glob("sweep-*-then-*")
     settings = json.loads((swept / "run.json").read_text())["settings"]
     grid, family = settings["grid"], settings["family"]
-    reward_library = report.load_phase(study / "library-d32")[AgentId("reward")]
     reward = report.load_phase(study / f"transfer-{family}-d32", "speed")
+    out = [row("reward", {field: "" for field in grid}, report.load_phase(study / "library-d32")[AgentId("reward")],
+               reward, REWARD)]
     baseline = per_seed(reward[REWARD])
-    out = [{"agent": "reward", **{field: "" for field in grid}, "library": report.fmt(report.final(reward_library)),
-            "speed_gpi": report.fmt(report.final(reward[REWARD])), "speed_gpi_per_seed": baseline.tolist(),
-            "minus_reward": "", "welch_p": "", "speed_scratch": report.fmt(report.final(reward[SCRATCH])),
-            "nmse_on_policy": nmse(reward[REWARD])}]
     for cell in sweep.cells(grid):
         name = sweep.cell_name(cell)
-        library = report.load_phase(swept / name)[AgentId("representation")]
-        moved = report.load_phase(swept / name / f"transfer-{family}", "speed")
-        gpi = per_seed(moved[GPI])
-        test = stats.ttest_ind(gpi, baseline, equal_var=False)
-        out.append({"agent": "representation", **cell, "library": report.fmt(report.final(library)),
-                    "speed_gpi": report.fmt(report.final(moved[GPI])), "speed_gpi_per_seed": gpi.tolist(),
-                    "minus_reward": f"{gpi.mean() - baseline.mean():+.1f}", "welch_p": f"{test.pvalue:.1g}",
-                    "speed_scratch": report.fmt(report.final(moved[SCRATCH])), "nmse_on_policy": nmse(moved[GPI])})
+        found = row("representation", cell, report.load_phase(swept / name)[AgentId("representation")],
+                    report.load_phase(swept / name / f"transfer-{family}", "speed"), GPI)
+        gpi = np.asarray(found["speed_gpi_per_seed"])
+        found["minus_reward"] = f"{gpi.mean() - baseline.mean():+.1f}"
+        found["welch_p"] = f"{stats.ttest_ind(gpi, baseline, equal_var=False).pvalue:.1g}"
+        out.append(found)
     return out
 
 
+COLUMNS = {"library": "library return", "speed_gpi": "speed, GPI", "minus_reward": "GPI minus reward features'",
+           "welch_p": "Welch p", "speed_scratch": "speed, from scratch", "nmse_on_policy": "speed, on-policy NMSE of phi^T w'"}
+
+
 def markdown(rows: list[dict]) -> str:
-    fields = [k for k in rows[0] if k not in ("agent", "library", "speed_gpi", "speed_gpi_per_seed", "minus_reward",
-                                              "welch_p", "speed_scratch", "nmse_on_policy")]
-    head = ["agent", *fields, "library return", "speed, GPI", "GPI minus reward features'", "Welch p",
-            "speed, from scratch", "speed, on-policy NMSE of phi^T w'"]
+    fields = [k for k in rows[0] if k not in (*COLUMNS, "agent", "speed_gpi_per_seed")]  # the swept ones
+    head = ["agent", *fields, *COLUMNS.values()]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
-        cells = [r["agent"], *(str(r[f]) for f in fields), r["library"], r["speed_gpi"], r["minus_reward"], r["welch_p"],
-                 r["speed_scratch"], r["nmse_on_policy"]]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join([r["agent"], *(str(r[f]) for f in [*fields, *COLUMNS])]) + " |")
     return "\n".join(lines) + "\n"
 
 

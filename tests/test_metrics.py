@@ -1,14 +1,11 @@
 """metrics.json: one writer and one reader of typed metrics, keyed by agent and role."""
 
 import json
-import pathlib
 
 import numpy as np
 
 from sfjax import metrics
 from sfjax.config import AgentId
-
-RESULTS = pathlib.Path(__file__).parent.parent / "results"
 
 
 def some_metrics(seed: int, measured: bool) -> metrics.AgentMetrics:
@@ -38,12 +35,18 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
             assert (mine is None and theirs is None) or np.array_equal(mine, theirs)
 
 
-def test_a_file_written_before_the_roles_reads_with_each_agents_role():
-    """The committed transfer (its entries keyed by display name alone) reads back typed."""
-    back = metrics.read_metrics(RESULTS / "transfer-speed-d8-finetune" / "metrics.json", plain_role="gpi")
-    assert set(back) == {AgentId("representation", "gpi"), AgentId("no-aux", "gpi"), AgentId("representation", "scratch"),
-                         AgentId("representation", "finetuned"), AgentId("no-aux", "finetuned")}
-    gpi = back[AgentId("representation", "gpi")]
-    assert gpi.eval_return.shape[0] == 10 and gpi.measured.reward_prediction_nmse.shape == (10, 8)
+def test_a_file_written_before_the_roles_reads_with_each_agents_role(tmp_path):
+    """Entries of files that predate the stored agent and role are keyed by display name alone."""
+    by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("no-aux", "finetuned"): some_metrics(1, True),
+                AgentId("representation", "scratch"): some_metrics(2, False)}
+    metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
+    entries = json.loads((tmp_path / "metrics.json").read_text())
+    for entry in entries.values():
+        entry.pop("agent", None), entry.pop("role", None)
+    (tmp_path / "metrics.json").write_text(json.dumps(entries))
+    back = metrics.read_metrics(tmp_path / "metrics.json", plain_role="gpi")
+    assert list(back) == list(by_agent)
+    finetuned = AgentId("no-aux", "finetuned")
+    np.testing.assert_array_equal(back[finetuned].eval_return, by_agent[finetuned].eval_return)
     assert back[AgentId("representation", "scratch")].measured.reward_prediction_nmse is None
-    assert set(metrics.read_metrics(RESULTS / "library-d8" / "metrics.json")) == {AgentId("representation"), AgentId("no-aux")}
+    assert AgentId("representation", "library") in metrics.read_metrics(tmp_path / "metrics.json")  # a library's role

@@ -1,5 +1,8 @@
 """The report's readings of the metrics."""
 
+import json
+import pathlib
+
 import numpy as np
 
 from sfjax import figures, metrics, report
@@ -28,3 +31,19 @@ def test_plateau_readings_find_the_knee_the_95_percent_step_and_the_best():
 def test_the_most_often_distant_pair_names_every_pair_tied_for_most():
     assert figures.most_often({"a4/a8": 5, "a2/a6": 5}, 10) == "a4/a8 and a2/a6 (5 of 10 seeds each)"
     assert figures.most_often({"a4/a8": 6, "a2/a6": 3, "a0/a1": 1}, 10) == "a4/a8 (6 of 10 seeds)"
+
+
+CANONICAL = pathlib.Path(__file__).parent.parent / "results" / "protocol-paper"  # the canonical paper run
+
+
+def test_the_canonical_reports_claims_are_recomputed_from_its_committed_files():
+    """Every number of the committed paper run's REPORT.md claims table (and summary.json) is
+    computed again from the per-seed files committed beside it, so the table cannot drift from them."""
+    rows = report.claims(CANONICAL)
+    keys = {key for key, *_ in rows}
+    for d in (8, 32):  # every phase and both libraries' Figure 6 distances are among them
+        assert {f"library_d{d}_representation", f"goal_d{d}_representation", f"speed_d{d}_representation",
+                f"nmse_on-policy_speed_d{d}_representation", f"distance_d{d}_mean_abs_representation"} <= keys, d
+    assert "speed_d32_reward" in keys
+    assert report.claims_table(rows) in (CANONICAL / "REPORT.md").read_text()
+    assert json.loads((CANONICAL / "summary.json").read_text()) == {key: ours for key, _, _, ours in rows}

@@ -13,7 +13,7 @@ from sfjax.agent import make_agent
 from sfjax.envs import reacher
 from sfjax.train import gpi_mask
 
-LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "library-d8"  # the committed d = 8 library
+LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "protocol-paper" / "library-d8"  # the paper run's d = 8 library
 
 
 @pytest.fixture(scope="module")

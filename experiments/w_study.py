@@ -7,7 +7,7 @@ one row per (library d, family, setting, agent): final return, the step to 95% o
 return (from the random agent's), on-policy reward-prediction NMSE, each mean and 95% CI over
 seeds, with the run's provenance; ``sfjax.report`` reads it into the claims' w' table.
 
-Usage: python experiments/w_study.py --library results/library-d8 [--library DIR ...]
+Usage: python experiments/w_study.py --library results/protocol-paper/library-d8 [--library DIR ...]
        [--out results/w-study/w_study.json] [--steps 10000] [--eval-every 200] [--eval-episodes 4]
        [--agents representation]
 """

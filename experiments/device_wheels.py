@@ -1,6 +1,6 @@
 """The wheels a device call carries for MuJoCo and MJX (the device image has JAX, not MuJoCo).
 
-    python experiments/device_wheels.py [DIR]   # default .whl, where gpu_protocol.sh looks
+    python experiments/device_wheels.py [DIR]   # default .whl, where gpu_run.sh looks
 
 CPython 3.12 manylinux builds of what sfjax imports, with MJX's test models (6.5 of its 7.3 MB)
 left out of its wheel: 11.5 MB in all instead of 18, so one call's 64 MiB holds the tree, the

@@ -42,7 +42,8 @@ def test_a_file_written_before_the_roles_reads_with_each_agents_role(tmp_path):
     metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
     entries = json.loads((tmp_path / "metrics.json").read_text())
     for entry in entries.values():
-        entry.pop("agent", None), entry.pop("role", None)
+        for key in ("agent", "role"):
+            entry.pop(key, None)
     (tmp_path / "metrics.json").write_text(json.dumps(entries))
     back = metrics.read_metrics(tmp_path / "metrics.json", plain_role="gpi")
     assert list(back) == list(by_agent)

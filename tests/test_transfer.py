@@ -88,8 +88,8 @@ def test_w_learning_rate_is_adams_step_of_w_alone():
 
 
 def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
-    library_dir = str(PAPER_LIBRARY)
-    lib = stored.load_library(pathlib.Path(library_dir) / "library", reacher.ENV)
+    library_dir = str(PAPER_LIBRARY)  # as the command line takes it
+    lib = stored.load_library(PAPER_LIBRARY / "library", reacher.ENV)
     groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
     by_name = {a.name: g.phase.agent.cfg for g in groups for a in g.agents}
     assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
@@ -312,8 +312,8 @@ def test_measure_matches_each_agent_rolled_out_alone():
 
 
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
-    library_dir = str(PAPER_LIBRARY)
-    lib = stored.load_library(pathlib.Path(library_dir) / "library", reacher.ENV)
+    library_dir = str(PAPER_LIBRARY)  # as the command line takes it
+    lib = stored.load_library(PAPER_LIBRARY / "library", reacher.ENV)
     groups, _ = transfer.transfer_groups(lib, tasks.family("goal"), 2_000, finetune=True,
                                          overrides={"batch_size": 64, "epsilon": 0.05})
     assert {(g.phase.agent.cfg.batch_size, g.phase.agent.cfg.epsilon) for g in groups} == {(64, 0.05)}

@@ -2,8 +2,7 @@
 
 Usage: python experiments/report.py RESULTS_DIR
 A thin wrapper of ``sfjax.report`` (what ``python -m sfjax.run protocol`` writes as REPORT.md):
-writes figure4_*.png and summary.json into RESULTS_DIR and prints the claims table (and the w' study
-runs of experiments/w_study.py that RESULTS_DIR/w-study/ holds) as Markdown.
+writes figure4_*.png and summary.json into RESULTS_DIR and prints the claims table as Markdown.
 """
 
 import pathlib
@@ -14,4 +13,3 @@ from sfjax import report
 if __name__ == "__main__":
     root = pathlib.Path(sys.argv[1])
     print(report.claims_table(report.write_summary(root)))
-    print(report.w_study_sections(root))

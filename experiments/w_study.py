@@ -1,97 +1,126 @@
-"""How w' is fitted, against how fast and how well GPI transfers (issue 15's w' study).
+"""How w' is fitted, against how fast and how well GPI transfers: the w' study.
 
-Every agent of each library transfers to the goal and the speed tasks with w' fitted by Adam at
-each rate of --w-lrs and by ridge regression (lstsq), evaluated every --eval-every steps (the
-default 1K cadence cannot show a ~2K plateau); all of it one compiled program. Writes a JSON of
-one row per (library d, family, setting, agent): final return, the step to 95% of the final
-return (from the random agent's), on-policy reward-prediction NMSE, each mean and 95% CI over
-seeds, with the run's provenance; ``sfjax.report`` reads it into the claims' w' table.
+Every agent of each library transfers to the goal and the speed tasks by GPI alone, with w'
+fitted by Adam at each rate of --w-lrs and by ridge regression (lstsq), evaluated every
+--eval-every steps (the default 1K cadence cannot show a ~2K plateau); all of one library's cells
+in one compiled program, resumable after a kill. Each cell is a transfer run folder under --out
+(``transfer-<family>-d<d>-<fit>``: per-seed metrics.json, eval.csv, final_returns.csv), listed in
+cells.json; W_STUDY.md and w_study.json hold the table computed from those folders alone (run the
+same command again, or ``--table-only``, to rebuild it without training): per cell and agent, the
+final return, the knee (80% of the way from the random agent's return to the final one), the 95%
+reading, and the on-policy NMSE of phi^T w', each over seeds. The speed rows get a reference: the
+best constant action's return per task (``sfjax.measure.constant_action_returns``).
 
-Usage: python experiments/w_study.py --library results/protocol-paper/library-d8 [--library DIR ...]
-       [--out results/w-study/w_study.json] [--steps 10000] [--eval-every 200] [--eval-episodes 4]
-       [--agents representation]
+Usage: python experiments/w_study.py --library runs/protocol/library-d8 [--library DIR ...]
+       [--out runs/w-study] [--steps 10000] [--eval-every 200] [--eval-episodes 4] [--table-only]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pathlib
 import sys
 import time
 
 import numpy as np
 
-from sfjax import metrics, progress, report, stored
+from sfjax import metrics, progress, report, rundir, stored
 from sfjax import tasks as tasks_lib
-from sfjax.transfer import Spec, train_transfers
 from sfjax.envs import reacher
+from sfjax.transfer import Spec, train_transfers, write_transfer
 
-W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4 is the paper's single learning rate
+W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
 FAMILIES = ("goal", "speed")
+CELLS = "cells.json"  # folder -> its labels (d, family, fit, library)
 
 
-def settings(w_lrs) -> dict[str, dict]:
-    """Setting name -> transfer_groups' w' keywords."""
-    return {**{f"adam {lr:g}": dict(w_fit="adam", w_lr=lr) for lr in w_lrs}, "lstsq": dict(w_fit="lstsq")}
+def fits(w_lrs) -> dict[str, dict]:
+    """Fit name -> transfer_groups' w' keywords."""
+    return {**{f"adam-{lr:g}": dict(w_fit="adam", w_lr=lr) for lr in w_lrs}, "lstsq": dict(w_fit="lstsq")}
 
 
-def study_specs(libraries: list[stored.Library], steps: int, eval_every: int, w_lrs,
-                eval_episodes: int) -> list[tuple[dict, Spec]]:
-    """(labels of the row, transfer spec) of every library, family and setting: GPI only."""
-    return [(dict(d=lib.d, family=family, setting=name),
-             Spec(f"d{lib.d} {family} {name}", lib, tasks_lib.named_family(family).tasks,
-                  dict(steps=steps, finetune=False, eval_every=eval_every, scratch=False,
-                       overrides={"eval_episodes": eval_episodes}, **fit)))
-            for lib in libraries for family in FAMILIES for name, fit in settings(w_lrs).items()]
+def cell_folder(family: str, d: int, fit: str) -> str:
+    return f"transfer-{family}-d{d}-{fit}"
 
 
-def rows(labels: dict, metrics_by_agent: dict) -> list[dict]:
-    out = []
-    for agent, m in metrics_by_agent.items():
-        final_return = metrics.mean_ci(m.final_return.mean(-1))
-        nmse = metrics.mean_ci(np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1))
-        out.append({**labels, "agent": agent.name,
-                    "final_return": [float(x) for x in final_return], "step_to_95": report.plateau_step_95(m),
-                    "nmse_on_policy": [float(x) for x in nmse], "seeds": int(m.eval_return.shape[0])})
-    return out
+def train_library(library: stored.Library, out: pathlib.Path, args, shown) -> None:
+    """Every family and fit of one library: one program, each cell written as a run folder."""
+    cells = [(family, name, fit) for family in FAMILIES for name, fit in fits(args.w_lrs).items()]
+    specs = [Spec(f"d{library.d}-{family}-{name}", library, tasks_lib.named_family(family).tasks,
+                  dict(steps=args.steps, finetune=False, eval_every=args.eval_every, scratch=False,
+                       overrides={"eval_episodes": args.eval_episodes}, **fit))
+             for family, name, fit in cells]
+    results = train_transfers(specs, shown, out / "state" / f"d{library.d}", desc=f"w' study, d = {library.d}")
+    for (family, name, _), result in zip(cells, results):
+        write_transfer(out / cell_folder(family, library.d, name), result, library, tasks_lib.named_family(family), sys.argv)
+
+
+def table(out: pathlib.Path) -> list[dict]:
+    """One row per cell and agent, from the cells' run folders."""
+    rows = []
+    for folder, labels in rundir.read_json(out / CELLS).items():
+        for agent, m in metrics.read_metrics(out / folder / "metrics.json").items():
+            nmse = np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1)
+            rows.append({**labels, "agent": agent.name, "final_return": [float(x) for x in report.final(m)],
+                         "knee": report.plateau_step_fraction(m, 0.8), "step_to_95": report.plateau_step_95(m),
+                         "nmse_on_policy": [float(x) for x in metrics.mean_ci(nmse)], "seeds": int(m.eval_return.shape[0])})
+    return rows
+
+
+def markdown(rows: list[dict], reference: dict | None) -> str:
+    """The table; the speed family's reference row: the best constant action's return, averaged over tasks."""
+    lines = ["| d | family | w' fit | agent | final return | knee (80%) | 95% reading | on-policy NMSE |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {r['d']} | {r['family']} | {r['fit']} | {r['agent']} | {report.fmt(r['final_return'])} | {r['knee']} | "
+              f"{r['step_to_95']} | {report.fmt(r['nmse_on_policy'], 3)} |" for r in rows]
+    if reference:
+        lines.append(f"| | speed | best constant action | (reference) | {reference['mean']:.1f} | | | |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--library", action="append", required=True, type=pathlib.Path,
+    parser.add_argument("--library", action="append", default=[], type=pathlib.Path,
                         help="a library run folder (holding library/); repeat for several")
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/w-study/w_study.json"))
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/w-study"))
     parser.add_argument("--steps", type=int, default=10_000)
     parser.add_argument("--eval-every", type=int, default=200)
     parser.add_argument("--eval-episodes", type=int, default=4, help="greedy episodes per task an evaluation")
-    parser.add_argument("--agents", default="all", help="comma-separated library agents (each library keeps "
-                        "those it holds), or all")
-    parser.add_argument("--w-lrs", default=",".join(f"{lr:g}" for lr in W_LRS), help="Adam rates of w'")
+    parser.add_argument("--w-lrs", default=",".join(f"{lr:g}" for lr in W_LRS), type=lambda s: [float(x) for x in s.split(",")],
+                        help="Adam rates of w'")
+    parser.add_argument("--table-only", action="store_true", help="rebuild W_STUDY.md from the cells under --out")
     progress.add_flags(parser)
     args = parser.parse_args(argv)
+    out, shown = args.out, progress.mode(args.progress)
     try:
         libraries = [stored.load_library(folder / "library", reacher.ENV) for folder in args.library]
-        if args.agents != "all":
-            keep = args.agents.split(",")  # each library keeps those of them it holds
-            libraries = [dataclasses.replace(lib, params={a: p for a, p in lib.params.items() if a in keep},
-                                             configs={a: c for a, c in lib.configs.items() if a in keep})
-                         for lib in libraries]
-            if not all(lib.params for lib in libraries):
-                raise ValueError(f"a library holds none of the agents {args.agents}")
-        w_lrs = [float(x) for x in args.w_lrs.split(",")]
-        specs = study_specs(libraries, args.steps, args.eval_every, w_lrs, args.eval_episodes)
-    except (stored.LibraryError, KeyError, ValueError) as e:
+    except stored.LibraryError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    start = time.perf_counter()
-    results = train_transfers([spec for _, spec in specs], progress=args.progress, desc="w' study")
-    table = [row for (labels, _), result in zip(specs, results) for row in rows(labels, result.metrics)]
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    metrics.write_json(args.out, {"provenance": metrics.provenance(sys.argv, {}), "wall_s": time.perf_counter() - start,
-                                  "steps": args.steps, "eval_every": args.eval_every,
-                                  "eval_episodes": args.eval_episodes, "rows": table})
-    print(report.w_study_table(table))
+    cells = rundir.read_json(out / CELLS) if (out / CELLS).exists() else {}
+    for library in [] if args.table_only else libraries:
+        mine = {cell_folder(family, library.d, name): {"d": library.d, "family": family, "fit": name,
+                                                       "library": str(library.path.parent)}
+                for family in FAMILIES for name in fits(args.w_lrs)}
+        if all((out / folder / "metrics.json").exists() for folder in mine):
+            continue
+        start = time.perf_counter()
+        train_library(library, out, args, shown)
+        for labels in mine.values():
+            labels.update(wall_s=time.perf_counter() - start, **{k: metrics.provenance(sys.argv, {})[k]
+                                                                 for k in ("device", "commit")})
+        cells.update(mine)
+        rundir.write_json(out / CELLS, cells)
+    if not cells:
+        print(f"error: no cells under {out}: pass --library", file=sys.stderr)
+        return 2
+    from sfjax.measure import constant_action_returns
+
+    reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed").tasks, seeds=10)
+    rows = table(out)
+    metrics.write_json(out / "w_study.json", {"rows": rows, "constant_action": reference})
+    rundir.write_text(out / "W_STUDY.md", markdown(rows, reference))
+    print(markdown(rows, reference))
     return 0
 
 

@@ -159,3 +159,22 @@ def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
         for v, agent in enumerate(b.agents):
             fields.setdefault(agent, {}).update(skill_returns=per_skill[v], best_skill_return=per_skill[v].max(1))
     return {agent: Measured(**f) for agent, f in fields.items()}
+
+
+def constant_action_returns(env, family: tasks_lib.Task, seeds: int, episodes: int = SKILL_EPISODES) -> dict:
+    """A reference for a family of tasks: every constant action's return on each task (episodes
+    from seeds * episodes random resets), and the best constant action per task (an oracle of
+    env.num_actions fixed policies, chosen by true return). Keys: "per_action" (actions, tasks),
+    "best_action" and "best" (tasks,), "mean" (the best, averaged over tasks)."""
+    keys = seeding.seed_keys(seeding.CONSTANT, 0, seeds * episodes)
+
+    def episode_return(action, key):
+        _, _, next_obs = rollout.rollout(env, key, lambda obs, k: action, env.episode_length)
+        return jax.vmap(lambda o: tasks_lib.rewards(family, o, env))(next_obs).sum(0)
+
+    per_action = jax.jit(jax.vmap(lambda a: jax.vmap(lambda k: episode_return(a, k))(keys).mean(0)))(
+        jnp.arange(env.num_actions))
+    per_action = jax.device_get(per_action)
+    best = per_action.max(0)
+    return {"per_action": per_action.tolist(), "best_action": per_action.argmax(0).tolist(), "best": best.tolist(),
+            "mean": float(best.mean()), "episodes": seeds * episodes}

@@ -14,6 +14,7 @@ TRAIN = 0  # a phase's training and evaluation (``sfjax.runner``)
 HELD_OUT = 10_000  # a transfer's held-out random episodes, one set for every seed (``sfjax.measure``)
 ON_POLICY = 10_001  # a transfer's on-policy episodes of each agent
 SKILLS = 10_002  # each library skill's episodes on the new tasks
+CONSTANT = 10_003  # the constant-action reference's episodes (``sfjax.measure.constant_action_returns``)
 SHOW = 20_000  # the episodes ``sfjax.show`` draws
 FIGURES = 30_000  # the random states and the greedy episode of Figures 5 and 6
 

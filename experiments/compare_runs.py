@@ -5,17 +5,18 @@ Reads each folder's summary.json (written with its REPORT.md); prints a Markdown
 both hold whose values are "mean ± half-width", then how many pairs overlap.
 """
 
-import json
 import pathlib
 import re
 import sys
+
+from sfjax import rundir
 
 INTERVAL = re.compile(r"^(-?[\d.]+) ± ([\d.]+)")
 
 
 def intervals(folder: pathlib.Path) -> dict[str, tuple[float, float]]:
     out = {}
-    for key, value in json.loads((folder / "summary.json").read_text()).items():
+    for key, value in rundir.read_json(folder / "summary.json").items():
         match = INTERVAL.match(value)
         if match:
             out[key] = (float(match[1]), float(match[2]))

@@ -14,7 +14,6 @@ Usage: python experiments/forcing_study.py [--preset paper] [--out runs/forcing]
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -96,7 +95,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     preset, out = config.PRESETS[args.preset], args.out
     log_path = out / "forcing-phases.json"
-    log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": args.preset, "phases": {}}
+    log = rundir.read_json(log_path) if log_path.exists() else {"preset": args.preset, "phases": {}}
     if log["preset"] != args.preset:
         print(f"error: {out} holds a study of preset {log['preset']}", file=sys.stderr)
         return 2

@@ -12,7 +12,6 @@ settings: one per d, the same in every lambda_aux cell of that d.
 
 from __future__ import annotations
 
-import json
 import pathlib
 import sys
 
@@ -45,7 +44,7 @@ def row(agent: str, cell: dict, library: metrics.AgentMetrics, moved: dict, gpi:
 def rows(study: pathlib.Path) -> list[dict]:
     """The reward agent's row, then one row per cell of the sweep, in the grid's order."""
     (swept,) = study.glob("sweep-*-then-*")
-    settings = json.loads((swept / "run.json").read_text())["settings"]
+    settings = rundir.read_json(swept / "run.json")["settings"]
     grid, family = settings["grid"], settings["family"]
     reward = report.load_phase(study / f"transfer-{family}-d32", "speed")
     out = [row("reward", {field: "" for field in grid}, report.load_phase(study / "library-d32")[AgentId("reward")],

@@ -117,6 +117,7 @@ class RunCheckpoints:
         """Start writing the chunk's checkpoint; orbax writes it in a thread while the next chunk
         trains (the next save, or close, waits for it). It writes host copies, so that the next
         chunk may donate the state's buffers and the runner fill in the metrics array."""
+        rundir.check_held(self.path)
         host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
         state, history = host(state), host(history)
         integrity = {"state": digests(state), "history": digests(history), "code": metrics.running_code(),

@@ -37,14 +37,18 @@ def transfer_tasks(args) -> tasks.TaskSet:
     return tasks.named_family(args.family)
 
 
-def _run_dir(args, name: str, settings: dict, owned: list[str] | None = None) -> pathlib.Path:
+def _run_dir(args, name: str, settings: dict, owned: list[str] | None = None, finished: str | None = None) -> pathlib.Path:
     """args.out/name (args.out itself where name is ""), claimed for this command (sfjax.rundir)."""
     run_dir = args.out / name if name else args.out
     if args.resume_any_code and not args.resume:
         raise UsageError("--resume-any-code goes with --resume")
     try:
-        removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned)
+        removed = rundir.claim(run_dir, args.command, settings, args.force, args.resume, owned, finished)
     except rundir.RunDirError as err:
+        if any(field == "library_digest" for field, _, _ in err.fields):
+            raise UsageError(f"the library at {settings['library']} is not the one {run_dir} transferred from "
+                             "(it was trained again or replaced since): its w' were fitted on the old library's "
+                             "skills; --force starts the transfer again on this library") from None
         flags = sorted({_flag_of(field, old) for field, old, _ in err.fields})
         raise UsageError(str(err) + (f" ({' '.join(flags)})" if flags else "")) from None
     if removed:
@@ -84,7 +88,8 @@ def library_command(args) -> None:
     seeds = args.seeds or config.PRESETS[args.preset].seeds
     from sfjax.library import library_settings, run_library
 
-    run_dir = _run_dir(args, rundir.run_name(args.d), library_settings(cfg, agents, seeds, args.first_seed))
+    run_dir = _run_dir(args, rundir.run_name(args.d), library_settings(cfg, agents, seeds, args.first_seed),
+                       finished="library")
     start = time.perf_counter()
     trained = run_library(cfg, agents, seeds, run_dir, reacher.ENV, progress=args.progress, command=args.argv,
                           first_seed=args.first_seed, any_code=args.resume_any_code)
@@ -116,10 +121,10 @@ def transfer_command(args) -> None:
     if args.w_fit == "lstsq" and args.w_lr is not None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
     inputs.transfer_overrides(library.configs.values(), overrides)
-    settings = {"library": str(library_dir.absolute()), "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
+    settings = {"library": str(library_dir.absolute()), "library_digest": library.digest, "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
                 "w_fit": args.w_fit, "w_lr": args.w_lr, "overrides": overrides}
     run_dir = _run_dir(args, rundir.run_name(library.d, task_set.name, args.finetune, args.w_fit, args.w_lr, overrides),
-                       settings)
+                       settings, finished="params")
     start = time.perf_counter()
     trained = run_transfer(library, task_set, steps, run_dir, progress=args.progress, finetune=args.finetune,
                            command=args.argv, w_fit=args.w_fit, w_lr=args.w_lr, overrides=overrides,

@@ -6,7 +6,7 @@ import dataclasses
 import functools
 import pathlib
 
-from sfjax import config, metrics, plots, runner, stored
+from sfjax import config, metrics, plots, rundir, runner, stored
 from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
 from sfjax.envs.base import Env
@@ -38,7 +38,7 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
                   command: list[str] | None = None, first_seed: int = 0) -> None:
     """The library folder: orbax checkpoint, metrics.json, eval.csv and library.png; params and
     by_agent by ``config.AgentId``, configs by agent name."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+    rundir.writing(run_dir)
     stored.save(run_dir / "library", stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
                                                     LIBRARY.tasks, first_seed=first_seed))
     metrics.write_metrics(run_dir / "metrics.json", by_agent, {"provenance": metrics.provenance(command, configs)})

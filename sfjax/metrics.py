@@ -9,7 +9,6 @@ import dataclasses
 import functools
 import hashlib
 import importlib.metadata
-import json
 import os
 import pathlib
 import platform
@@ -99,7 +98,7 @@ def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], hea
 def read_metrics(path: pathlib.Path, plain_role: str = "library") -> dict[AgentId, AgentMetrics]:
     """Every agent's entry of a metrics.json, by AgentId (the header left out); ``plain_role``: the
     role of a plain agent name in a file that predates the stored roles ("gpi" in a transfer's)."""
-    data = json.loads(pathlib.Path(path).read_text())
+    data = rundir.read_json(path)
     return dict(from_json(name, m, plain_role) for name, m in data.items() if isinstance(m, dict) and "eval_return" in m)
 
 

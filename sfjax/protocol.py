@@ -148,7 +148,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
     preset = config.PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / LOG
-    log = json.loads(log_path.read_text()) if log_path.exists() else {"preset": preset_name, "phases": {}}
+    log = rundir.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
     steps = phase_steps(preset)

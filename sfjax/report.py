@@ -9,7 +9,6 @@ time and compile time, the commit and the device.
 
 from __future__ import annotations
 
-import json
 import pathlib
 
 import numpy as np
@@ -139,7 +138,7 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
         fig_path = next((p for p in [root / f"library-d{d}" / "figures" / "figures.json", *legacy] if p.exists()), None)
         if fig_path is None:
             continue
-        figs = json.loads(fig_path.read_text())
+        figs = rundir.read_json(fig_path)
         for agent, paper in PAPER_DISTANCE.items():
             for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
                 claim(f"distance_d{d}_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
@@ -170,27 +169,6 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     return rows
 
 
-W_STUDY = "w-study"  # experiments/w_study.py's outputs (w_study*.json, one a run), under a results root
-
-
-def w_study_sections(root: pathlib.Path) -> str:
-    """Every w' study run under root/w-study as a Markdown section, or ""."""
-    text = ""
-    for path in sorted((root / W_STUDY).glob("w_study*.json")):
-        study = json.loads(path.read_text())
-        text += (f"\n## How w' is fitted ({path.name}: {study['steps']} steps, evaluated every {study['eval_every']})\n\n"
-                 + w_study_table(study["rows"]) + "\n")
-    return text
-
-
-def w_study_table(rows: list[dict]) -> str:
-    """The w' study (experiments/w_study.py) as Markdown: one row per d, family, setting, agent."""
-    lines = ["| d | family | w' fit | agent | final return | step to 95% of final | on-policy NMSE |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    return "\n".join(lines + [f"| {r['d']} | {r['family']} | {r['setting']} | {r['agent']} | {fmt(r['final_return'])} | "
-                              f"{r['step_to_95']} | {fmt(r['nmse_on_policy'], 3)} |" for r in rows])
-
-
 def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
     rows = write_summary(root)
@@ -203,6 +181,5 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or its "
                   "load from JAX's compilation cache, and one chunk of steps).")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
-    text += w_study_sections(root)
     rundir.write_text(root / "REPORT.md", text)
     return text

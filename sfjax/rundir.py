@@ -14,6 +14,7 @@ import errno
 import fcntl
 import fnmatch
 import glob
+import hashlib
 import json
 import os
 import pathlib
@@ -21,6 +22,7 @@ import re
 import shutil
 
 MARKER = "run.json"  # the command and settings that wrote a run folder
+STATE = "state"  # a run's training state, checkpointed after every chunk
 LOCK = ".lock"  # the advisory lock of the folder's writer, holding its pid
 _held: dict[pathlib.Path, int] = {}  # folder -> the open descriptor of its lock, for the process's life
 
@@ -55,7 +57,8 @@ def sweep_name(fields: list[str], family: str | None = None) -> str:
 
 
 def lock(folder: pathlib.Path) -> None:
-    """Hold folder's lock for the rest of the process; RunDirError naming the holder if another has it."""
+    """Hold folder's lock for the rest of the process; RunDirError naming the holder if another
+    process holds it, or holds a folder above or below it (a protocol's --out and its phases' folders)."""
     folder = pathlib.Path(folder).absolute()
     if folder in _held:
         return
@@ -74,6 +77,65 @@ def lock(folder: pathlib.Path) -> None:
     os.ftruncate(fd, 0)
     os.pwrite(fd, str(os.getpid()).encode(), 0)
     _held[folder] = fd
+    try:
+        _check_nested(folder)
+    except RunDirError:
+        unlock(folder)
+        raise
+
+
+def _holder(lock_path: pathlib.Path) -> str | None:
+    """The pid written in lock_path if another process holds that lock now, else None."""
+    try:
+        fd = os.open(lock_path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # released by the close below
+        return None
+    except BlockingIOError:
+        return os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+    finally:
+        os.close(fd)
+
+
+def _check_nested(folder: pathlib.Path) -> None:
+    """RunDirError if another process writes a folder that holds ``folder`` or lies inside it."""
+    for above in folder.parents:
+        holder = None if above in _held else _holder(above / LOCK)
+        if holder:
+            raise RunDirError(f"run folder {folder} lies inside {above}, which process {holder} is writing (a "
+                              "protocol, a sweep or a run of its own); wait for it to end, or pick another --out")
+    for below in folder.rglob(LOCK):
+        inner = below.parent.absolute()
+        holder = None if inner == folder or inner in _held else _holder(below)
+        if holder:
+            raise RunDirError(f"run folder {folder} holds {inner}, which process {holder} is writing; wait for it "
+                              "to end, or pick another --out")
+
+
+def check_held(path: pathlib.Path) -> None:
+    """RunDirError if a run folder this process holds, at or above ``path``, was removed or replaced
+    since it was claimed (its lock is not the one held): writing on would make a folder without
+    its run.json and lock, open to a second writer."""
+    path = pathlib.Path(path).absolute()
+    for folder, fd in _held.items():
+        if folder != path and folder not in path.parents:
+            continue
+        try:
+            same = os.stat(folder / LOCK).st_ino == os.fstat(fd).st_ino
+        except OSError:
+            same = False
+        if not same:
+            raise RunDirError(f"run folder {folder} was removed or replaced while this run wrote it; stopped "
+                              "without writing there again (start the run again, with --force if the folder is back)")
+
+
+def writing(folder: pathlib.Path) -> None:
+    """Before a run writes its outputs into ``folder`` (its own, or a phase's inside a protocol's or
+    sweep's): the folders it holds are still its own, and ``folder`` is locked for it too."""
+    check_held(folder)
+    lock(folder)
 
 
 def unlock(folder: pathlib.Path) -> None:
@@ -84,8 +146,8 @@ def unlock(folder: pathlib.Path) -> None:
 
 def read_marker(folder: pathlib.Path) -> dict | None:
     try:
-        return json.loads((folder / MARKER).read_text())
-    except (OSError, ValueError):
+        return read_json(folder / MARKER)
+    except DamagedFile:
         return None
 
 
@@ -116,11 +178,13 @@ def contents(folder: pathlib.Path) -> list[pathlib.Path]:
 
 
 def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resume: bool,
-          owned: list[str] | None = None) -> list[pathlib.Path]:
+          owned: list[str] | None = None, finished: str | None = None) -> list[pathlib.Path]:
     """Take ``folder`` for ``command`` run with ``settings`` (JSON-able); returns what --force removed.
 
     ``owned``: glob patterns of the names the command writes inside a folder it may share with
     other files (the protocol's --out); None: the folder is the command's own, and --force empties it.
+    ``finished``: the output whose presence means the run is done (a library's library/): --resume
+    refuses such a folder without a checkpoint in STATE, which would train it again from zero.
     """
     folder = pathlib.Path(folder)
     if force and resume:
@@ -150,11 +214,19 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         if changed(old, new):
             raise RunDirError(f"{folder} was started with other settings ({'; '.join(differences(old, new))}); resume "
                               "it with the flags it was started with, or start again with --force", changed(old, new))
+        if finished and (folder / finished).exists() and not has_checkpoint(folder / STATE):
+            raise RunDirError(f"nothing to resume: {folder} holds a finished {command} run ({finished}/) and no "
+                              f"checkpoint in {STATE}/ to continue from, so it stands as it is; --force trains it again")
     elif found:
         raise RunDirError(f"run folder {folder} exists; pass --resume to continue it or --force to start again")
     check_writable(folder)
     write_json(folder / MARKER, {"command": command, "settings": settings})
     return removed
+
+
+def has_checkpoint(state: pathlib.Path) -> bool:
+    """Whether a run's state folder holds a chunk's checkpoint (orbax names them by their step)."""
+    return state.is_dir() and any(p.is_dir() and p.name.isdigit() for p in state.iterdir())
 
 
 def check_writable(folder: pathlib.Path) -> None:
@@ -176,6 +248,7 @@ def replaced(path: pathlib.Path):
     """Yields a temporary path beside ``path`` to write the new file or folder into; on success it
     replaces ``path`` (a folder: by two renames, the old one deleted after), on failure it is removed."""
     path = pathlib.Path(path)
+    check_held(path)
     tmp = _partial(path)
     # the temporary path and what its writer made beside it (orbax: a folder of its own, renamed onto it)
     leftovers = lambda: [tmp, *tmp.parent.glob(f"{glob.escape(tmp.name)}.*")]
@@ -209,8 +282,42 @@ def write_text(path: pathlib.Path, text: str) -> None:
         tmp.write_text(text)
 
 
-def write_json(path: pathlib.Path, data) -> None:
-    write_text(path, json.dumps(data, indent=1))
+DIGEST = "digest"  # the key of a JSON file's digest of the rest of its contents
+MIGRATE = "experiments/migrate_results.py"  # adds digests to files written before them
+
+
+class DamagedFile(RunDirError):
+    """A JSON file read back that is not as it was written: not JSON, or unlike its digest."""
+
+
+def json_digest(data: dict) -> str:
+    body = {k: v for k, v in data.items() if k != DIGEST}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def write_json(path: pathlib.Path, data: dict) -> None:
+    """``data`` (a dict) as JSON, with the digest of its contents that ``read_json`` checks."""
+    data = json.loads(json.dumps(data))  # as it will read back: the digest is of what the file holds
+    write_text(path, json.dumps({**data, DIGEST: json_digest(data)}, indent=1))
+
+
+def read_json(path: pathlib.Path) -> dict:
+    """A file ``write_json`` wrote, without its digest; DamagedFile in one line if it is unreadable,
+    not JSON, or unlike its digest (a flipped bit, an edit, a truncation)."""
+    path = pathlib.Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as err:
+        raise DamagedFile(f"cannot read {path}: {err.strerror}") from None
+    except ValueError as err:
+        raise DamagedFile(f"{path} is damaged: not valid JSON ({err}); restore a copy, or run again with --force") from None
+    if not isinstance(data, dict) or DIGEST not in data:
+        raise DamagedFile(f"{path} has no digest of its contents (written by older sfjax, or damaged): "
+                          f"`python {MIGRATE} FOLDER` adds digests to a run folder written before them")
+    if data[DIGEST] != json_digest(data):
+        raise DamagedFile(f"{path} is damaged: its contents do not match the digest written with them; restore "
+                          "a copy, or run again with --force")
+    return {k: v for k, v in data.items() if k != DIGEST}
 
 
 # errors of a write that could not complete: the message a user can act on, by errno

@@ -56,6 +56,7 @@ class Library:
     path: pathlib.Path | None = None
     first_seed: int = 0  # the library's seeds are first_seed, ..., first_seed + seeds - 1
     env: Env | None = None  # the env the skills act in: the loader's (not stored); None only to save
+    digest: str | None = None  # its meta's digest, which covers every array's: what a transfer is bound to
 
     @property
     def agents(self) -> list[str]:
@@ -161,7 +162,8 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
                            "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
     params, configs, meta = _load(path)
     return Library(params=params, configs=configs, seeds=meta["seeds"], family=meta["family"],
-                   tasks=task_from_json(meta["tasks"]), path=path, first_seed=meta.get("first_seed", 0), env=env)
+                   tasks=task_from_json(meta["tasks"]), path=path, first_seed=meta.get("first_seed", 0), env=env,
+                   digest=meta.get("digest"))
 
 
 def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[str]) -> TransferAgents:

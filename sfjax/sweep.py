@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import pathlib
 
 import numpy as np
@@ -95,16 +94,16 @@ def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], see
     configs = cell_configs(base, agents, grid)
     runs = list(dict.fromkeys(a.run for a in configs))
     log_path = run_dir / PHASES
-    done = json.loads(log_path.read_text()) if log_path.exists() else []
+    done = rundir.read_json(log_path)["done"] if log_path.exists() else []
     run_dir.mkdir(parents=True, exist_ok=True)
     if "library" not in done:
         train_cells(configs, seeds, run_dir, env, progress, command, any_code)
         done.append("library")
-        rundir.write_json(log_path, done)
+        rundir.write_json(log_path, {"done": done})
     if family is not None and "transfer" not in done:
         transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code)
         done.append("transfer")
-        rundir.write_json(log_path, done)
+        rundir.write_json(log_path, {"done": done})
     rows = table(run_dir, grid, agents, family)
     write_table(run_dir / "sweep.csv", rows)
     plot(rows, grid, agents, run_dir)

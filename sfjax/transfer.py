@@ -10,12 +10,11 @@ The agent gets only the task index and the reward: w' is fitted by L_r on its ow
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 
 import numpy as np
 
-from sfjax import config, measure, metrics, plots, runner, stored
+from sfjax import config, measure, metrics, plots, rundir, runner, stored
 from sfjax import groups as groups_lib
 from sfjax import tasks as tasks_lib
 from sfjax.agent import make_agent
@@ -147,11 +146,11 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
                    command: list[str] | None = None) -> None:
     """The transfer's run folder: its agents' orbax checkpoint (w' and the fine-tuned skills; the
     skills' own tasks stay in the library), metrics.json, eval.csv, final_returns.csv, the plot."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+    rundir.writing(run_dir)
     stored.save(run_dir / PARAMS, result.as_stored(library, tasks))
     by_agent = result.metrics
     header = {"provenance": metrics.provenance(command, {a.name: c for a, c in result.configs.items()}),
-              "library": str(library.path), "tasks": tasks.names}
+              "library": str(library.path), "library_digest": library.digest, "tasks": tasks.names}
     metrics.write_metrics(run_dir / "metrics.json", by_agent, header)
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, tasks.names)
     metrics.write_final_table(run_dir / "final_returns.csv", by_agent, tasks.names)
@@ -181,6 +180,6 @@ def load_transferred(run_dir: pathlib.Path, env: Env, library_dir: pathlib.Path 
     if not (run_dir / PARAMS).is_dir() or not (run_dir / "metrics.json").is_file():
         raise stored.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
                                   "transfer's run folder, say runs/transfer-speed-d32")
-    meta = json.loads((run_dir / "metrics.json").read_text())
+    meta = rundir.read_json(run_dir / "metrics.json")
     library = stored.run_library(library_dir or pathlib.Path(meta["library"]).parent, env)
     return stored.load_transfer_agents(run_dir / PARAMS, library, meta["tasks"])

@@ -1,10 +1,9 @@
 """metrics.json: one writer and one reader of typed metrics, keyed by agent and role."""
 
-import json
 
 import numpy as np
 
-from sfjax import metrics
+from sfjax import metrics, rundir
 from sfjax.config import AgentId
 
 
@@ -20,7 +19,7 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
     by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("representation", "finetuned"):
                 some_metrics(1, True), AgentId("representation", "scratch"): some_metrics(2, False)}
     metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}, "tasks": ["a", "b", "c"]})
-    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    on_disk = rundir.read_json(tmp_path / "metrics.json")
     assert list(on_disk) == ["provenance", "tasks", "representation", "representation fine-tuned", "from scratch"]
     assert "reward_prediction_nmse" not in on_disk["from scratch"]  # not measured: left out, not null
     back = metrics.read_metrics(tmp_path / "metrics.json")
@@ -40,11 +39,11 @@ def test_a_file_written_before_the_roles_reads_with_each_agents_role(tmp_path):
     by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("no-aux", "finetuned"): some_metrics(1, True),
                 AgentId("representation", "scratch"): some_metrics(2, False)}
     metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
-    entries = json.loads((tmp_path / "metrics.json").read_text())
+    entries = rundir.read_json(tmp_path / "metrics.json")
     for entry in entries.values():
         for key in ("agent", "role"):
             entry.pop(key, None)
-    (tmp_path / "metrics.json").write_text(json.dumps(entries))
+    rundir.write_json(tmp_path / "metrics.json", entries)
     back = metrics.read_metrics(tmp_path / "metrics.json", plain_role="gpi")
     assert list(back) == list(by_agent)
     finetuned = AgentId("no-aux", "finetuned")

@@ -26,10 +26,10 @@ def protocol_runs(tmp_path_factory, child_env, killed_once):
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     for d in protocol.LIBRARIES:
         shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under each library
-    log = json.loads((ref / protocol.LOG).read_text())
+    log = rundir.read_json(ref / protocol.LOG)
     assert list(log["phases"]) == ["libraries", "figures", "transfers"]
     done = {k: log["phases"][k] for k in ("libraries", "figures")}
-    (killed / protocol.LOG).write_text(json.dumps({**log, "phases": done}))
+    rundir.write_json(killed / protocol.LOG, {**log, "phases": done})
     shutil.copy(ref / rundir.MARKER, killed / rundir.MARKER)  # the protocol's claim on its folder
     killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
@@ -168,20 +168,6 @@ def test_the_command_line_offers_the_protocols_own_presets_and_phases():
     assert list(choices["until"]) == list(protocol.PHASES)
 
 
-def test_report_holds_every_w_study_run(tmp_path):
-    """Each experiments/w_study.py output under w-study/ (one file a run) becomes a section of its rows."""
-    row = dict(d=8, family="speed", setting="lstsq", agent="representation", final_return=[570.6, 128.4],
-               step_to_95=1800, nmse_on_policy=[0.072, 0.018])
-    (tmp_path / report.W_STUDY).mkdir()
-    for name, d in (("w_study.json", 8), ("w_study_d32.json", 32)):
-        (tmp_path / report.W_STUDY / name).write_text(json.dumps(dict(steps=10_000, eval_every=200, rows=[{**row, "d": d}])))
-    text = report.w_study_sections(tmp_path)
-    assert text.count("## How w' is fitted") == 2
-    assert "| 8 | speed | lstsq | representation | 570.6 ± 128.4 | 1800 | 0.072 ± 0.018 |" in text
-    assert "| 32 | speed | lstsq |" in text
-    assert report.w_study_sections(tmp_path / "absent") == ""
-
-
 def test_provenance_names_a_script_as_it_was_run():
     """An experiment's sys.argv is recorded as ``python SCRIPT ...``, the CLI's arguments as ``python -m sfjax.run ...``."""
     assert metrics.command_line(["experiments/w_study.py", "--library", "a b"]) == "python experiments/w_study.py --library 'a b'"
@@ -244,7 +230,7 @@ def test_compare_runs_flags_intervals_that_do_not_overlap(tmp_path, capsys):
     for name, values in (("a", {"x": "1.0 ± 0.5", "y": "1.0 ± 0.1", "n": "3000 (95% of final)"}),
                          ("b", {"x": "1.9 ± 0.5", "y": "1.5 ± 0.1"})):
         (tmp_path / name).mkdir()
-        (tmp_path / name / "summary.json").write_text(json.dumps(values))
+        rundir.write_json(tmp_path / name / "summary.json", values)
     compare["main"](tmp_path / "a", tmp_path / "b")
     out = capsys.readouterr().out
     assert "| x | 1 ± 0.5 | 1.9 ± 0.5 | yes |" in out and "| y | 1 ± 0.1 | 1.5 ± 0.1 | **no** |" in out

@@ -1,11 +1,10 @@
 """The report's readings of the metrics."""
 
-import json
 import pathlib
 
 import numpy as np
 
-from sfjax import figures, metrics, report
+from sfjax import figures, metrics, report, rundir
 
 
 def curve_metrics(curve: list[float], random: float) -> metrics.AgentMetrics:
@@ -46,4 +45,4 @@ def test_the_canonical_reports_claims_are_recomputed_from_its_committed_files():
                 f"nmse_on-policy_speed_d{d}_representation", f"distance_d{d}_mean_abs_representation"} <= keys, d
     assert "speed_d32_reward" in keys
     assert report.claims_table(rows) in (CANONICAL / "REPORT.md").read_text()
-    assert json.loads((CANONICAL / "summary.json").read_text()) == {key: ours for key, _, _, ours in rows}
+    assert rundir.read_json(CANONICAL / "summary.json") == {key: ours for key, _, _, ours in rows}

@@ -1,7 +1,6 @@
 """Run folders: only what a command made is removed, one writer at a time, outputs written whole."""
 
 import errno
-import json
 import os
 import subprocess
 import sys
@@ -28,7 +27,7 @@ def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
     removed = rundir.claim(out, "protocol", {"preset": "tiny"}, force=True, resume=False, owned=OUTPUTS)
     assert sorted(p.name for p in removed) == ["REPORT.md", "library-d32", "transfer-goal-d32-finetune"]
     assert all(path.read_text() == "precious" for path in keep)
-    assert json.loads((out / rundir.MARKER).read_text()) == {"command": "protocol", "settings": {"preset": "tiny"}}
+    assert rundir.read_json(out / rundir.MARKER) == {"command": "protocol", "settings": {"preset": "tiny"}}
 
 
 def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, monkeypatch):
@@ -45,14 +44,14 @@ def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, mon
 @pytest.mark.parametrize("found, message", [
     ({}, "nothing to resume: .* is empty; drop --resume"),
     ({"library-d32/metrics.json": "{}"}, "holds no protocol run"),
-    ({rundir.MARKER: json.dumps({"command": "library", "settings": {}})}, "holds a library run, not a protocol run"),
-    ({rundir.MARKER: json.dumps({"command": "protocol", "settings": {"preset": "quick"}})},
+    ({rundir.MARKER: {"command": "library", "settings": {}}}, "holds a library run, not a protocol run"),
+    ({rundir.MARKER: {"command": "protocol", "settings": {"preset": "quick"}}},
      "other settings \\(preset: was 'quick', now 'tiny'\\)"),
 ])
 def test_resume_refuses_a_folder_another_command_or_config_or_nothing_wrote(tmp_path, found, message):
     for name, text in found.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / name).write_text(text)
+        rundir.write_json(tmp_path / name, text) if isinstance(text, dict) else (tmp_path / name).write_text(text)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.raises(rundir.RunDirError, match=message):
         rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=True)
@@ -132,7 +131,7 @@ def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
     with rundir.replaced(folder) as tmp:
         tmp.mkdir()
         (tmp / "params").write_text("new params")
-    assert json.loads(path.read_text()) == {"new": 1} and (folder / "params").read_text() == "new params"
+    assert rundir.read_json(path) == {"new": 1} and (folder / "params").read_text() == "new params"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]
 
 

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import api, inputs, metrics, run, stored, sweep, tasks
+from sfjax import api, inputs, metrics, run, rundir, stored, sweep, tasks
 from sfjax.config import AgentId
 from sfjax.library import run_library
 from test_train import CFG, STUB
@@ -80,7 +80,7 @@ def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_not
     assert rows[1]["stub_per_seed"] == pytest.approx(moved.final_return.mean(-1).tolist())
     header = (out / "sweep.csv").read_text().splitlines()[0]
     assert header == "learning_rate,agent,library_return,library_ci95,stub_return,stub_ci95"
-    assert (out / "sweep_learning_rate.png").exists() and json.loads((out / sweep.PHASES).read_text()) == ["library", "transfer"]
+    assert (out / "sweep_learning_rate.png").exists() and rundir.read_json(out / sweep.PHASES) == {"done": ["library", "transfer"]}
     stamp = (out / last / "metrics.json").stat().st_mtime_ns
     again = sweep.run_sweep(CFG, ["representation"], GRID, 2, out, STUB, FAMILY, 2_000, progress=False)
     assert again == rows and (out / last / "metrics.json").stat().st_mtime_ns == stamp  # finished phases skipped

@@ -1,0 +1,157 @@
+"""A finished run is never lost and never reported with other numbers: runs inside runs are locked,
+a resume with nothing to resume refuses, a transfer is bound to its library, files read back are
+checked against their digests."""
+
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from sfjax import metrics, report, rundir, run
+
+PAPER = rundir.pathlib.Path(__file__).parents[1] / "results" / "protocol-paper"
+
+
+@pytest.fixture
+def holder(child_env):
+    """holder(folder): a child process that holds folder's run lock until the test ends."""
+    children = []
+
+    def hold(folder):
+        code = textwrap.dedent(f"""
+            import sys
+            from sfjax import rundir
+            rundir.lock({str(folder)!r})
+            print("held", flush=True)
+            sys.stdin.read()
+        """)
+        child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 env=child_env, text=True)
+        children.append(child)
+        assert child.stdout.readline().strip() == "held"
+        return child
+
+    yield hold
+    for child in children:
+        child.stdin.close()
+        child.wait(timeout=60)
+
+
+def test_a_run_inside_a_folder_another_process_writes_is_refused(tmp_path, holder):
+    """The protocol holds OUT: a library, transfer or second protocol there is refused; and a
+    protocol is refused where a run inside its --out is being written."""
+    out = tmp_path / "protocol"
+    holder(out)
+    for folder in (out / "library-d32", out / "transfer-goal-d32-finetune"):
+        with pytest.raises(rundir.RunDirError, match="lies inside .*which process"):
+            rundir.lock(folder)
+        assert rundir.pathlib.Path(folder).absolute() not in rundir._held
+    inner = tmp_path / "other" / "library-d8"
+    holder(inner)
+    with pytest.raises(rundir.RunDirError, match="holds .*library-d8, which process"):
+        rundir.claim(tmp_path / "other", "protocol", {"preset": "tiny"}, force=True, resume=False)
+    assert inner.exists() and (tmp_path / "other").absolute() not in rundir._held
+
+
+def test_the_cli_refuses_a_library_inside_a_running_protocol_before_touching_it(tmp_path, holder, capsys):
+    out = tmp_path / "protocol"
+    finished = out / "library-d32" / "metrics.json"
+    finished.parent.mkdir(parents=True)
+    finished.write_text("the protocol's library")
+    holder(out)
+    code = run.main(["library", "--preset", "tiny", "--out", str(out), "--force", "--no-progress", "--no-video"])
+    assert code == 2 and "lies inside" in capsys.readouterr().err
+    assert finished.read_text() == "the protocol's library"
+
+
+def test_a_process_holds_its_own_folders_nested(tmp_path):
+    """A protocol's phases lock their folders inside the --out the same process holds."""
+    rundir.lock(tmp_path / "protocol")
+    rundir.writing(tmp_path / "protocol" / "library-d32")
+    assert (tmp_path / "protocol" / "library-d32").absolute() in rundir._held
+    for folder in (tmp_path / "protocol" / "library-d32", tmp_path / "protocol"):
+        rundir.unlock(folder)
+
+
+def test_a_run_folder_removed_mid_run_is_not_written_again(tmp_path):
+    folder = tmp_path / "library-d32"
+    rundir.claim(folder, "library", {}, force=False, resume=False)
+    shutil.rmtree(folder)
+    with pytest.raises(rundir.RunDirError, match="removed or replaced while this run wrote it"):
+        rundir.write_json(folder / "metrics.json", {"x": 1})
+    with pytest.raises(rundir.RunDirError, match="removed or replaced"):
+        rundir.writing(folder)
+    assert not folder.exists()
+    rundir.unlock(folder)
+
+
+def test_resume_without_a_checkpoint_beside_a_finished_library_refuses(library_reference, tmp_path, library_cmd,
+                                                                         capsys):
+    """state/ deleted to save space: --resume would train again from zero over the finished library."""
+    out = tmp_path / "runs"
+    shutil.copytree(library_reference, out, ignore=shutil.ignore_patterns(".lock"))
+    shutil.rmtree(out / "library-d32" / "state")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert run.main(library_cmd[3:] + ["--out", str(out), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "nothing to resume" in err and "no checkpoint in state/" in err and "--force" in err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != rundir.LOCK} == before
+
+
+def test_a_resumed_transfer_refuses_a_library_trained_again(tmp_path, monkeypatch, capsys):
+    """The transfer's run.json binds it to its library's digest: after the library changed, --resume
+    would keep the old library's w' and measure the new library's skills."""
+    from sfjax import transfer
+
+    monkeypatch.setattr(transfer, "run_transfer", lambda *a, **k: pytest.fail("trained"))
+    library = tmp_path / "library-d8"
+    shutil.copytree(PAPER / "library-d8", library)
+    args = ["transfer", "--family", "goal", "--library", str(library), "--out", str(tmp_path), "--no-progress", "--no-video"]
+    folder = tmp_path / "transfer-goal-d8"
+    rundir.claim(folder, "transfer", {}, force=False, resume=False)  # the folder as the first run left it
+    rundir.unlock(folder)
+    settings = {"library": str(library.absolute()), "library_digest": "0123abcd", "tasks": "goal", "steps": 5000,
+                "finetune": False, "w_fit": "adam", "w_lr": None, "overrides": {}}
+    rundir.write_json(folder / rundir.MARKER, {"command": "transfer", "settings": settings})
+    assert run.main(args + ["--resume"]) == 2
+    assert "is not the one" in capsys.readouterr().err
+
+
+def flip_digit(path):
+    """One digit of a JSON file changed in place (as a flipped bit in a number would)."""
+    text = path.read_text()
+    at = next(i for i in range(len(text) // 2, len(text)) if text[i] in "123456789")
+    path.write_text(text[:at] + str(int(text[at]) - 1) + text[at + 1:])
+
+
+@pytest.mark.parametrize("name", ["library-d32/metrics.json", "library-d8/figures/figures.json",
+                                  "transfer-speed-d32-finetune/metrics.json"])
+def test_a_report_refuses_a_changed_number_in_the_files_it_reads(tmp_path, name):
+    root = tmp_path / "protocol"
+    shutil.copytree(PAPER, root, ignore=shutil.ignore_patterns("library", "*.png"))
+    report.claims(root)  # intact: reads
+    flip_digit(root / name)
+    with pytest.raises(rundir.DamagedFile, match=f"{name.split('/')[-1]} is damaged: its contents do not match"):
+        report.claims(root)
+
+
+@pytest.mark.parametrize("text, message", [("{\"a\": 1", "not valid JSON"), ("{\"a\": 1}", "has no digest"),
+                                           ("[1, 2]", "has no digest")])
+def test_a_json_file_read_back_is_refused_in_one_line(tmp_path, text, message):
+    (tmp_path / "metrics.json").write_text(text)
+    with pytest.raises(rundir.DamagedFile, match=message):
+        metrics.read_metrics(tmp_path / "metrics.json")
+
+
+def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
+    old = {"provenance": {"commit": "abc"}, "representation": {"eval_return": [[1.5]]}}
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "metrics.json").write_text(json.dumps(old))
+    (tmp_path / "sweep-phases.json").write_text(json.dumps(["library"]))
+    subprocess.run([sys.executable, "experiments/migrate_results.py", str(tmp_path)], check=True,
+                   cwd=PAPER.parents[1], capture_output=True)
+    assert rundir.read_json(tmp_path / "a" / "metrics.json") == old
+    assert rundir.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}

@@ -31,7 +31,7 @@ class Transferred:
     """One transfer's outputs, by agent (``config.AgentId``)."""
 
     params: dict[AgentId, dict]  # params (seeds, ...) of the GPI and fine-tuned agents
-    configs: dict[AgentId, config.Config]  # their transfer configs
+    configs: dict[AgentId, config.Config]  # every agent's transfer config, the learner from scratch's included
     metrics: dict[AgentId, metrics.AgentMetrics]  # every agent's, the learner from scratch's included
     traces: dict[AgentId, Trace]  # the final greedy episodes (``show.draw_final``), where traced
 
@@ -101,17 +101,25 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     results = []
     for spec, cfgs in zip(specs, configs):
         mine = trained.of_run(spec.run)
-        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs}, cfgs,
+        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs and a.role != "scratch"}, cfgs,
                                    {a: by_agent[a] for a in mine.metrics}, mine.traces))
     return results
+
+
+def scratch_config(library: Library) -> config.Config:
+    """The learner from scratch: the representation agent at the library's settings (d, widths,
+    steps), forced as the library's learnt-feature agents are, or as the paper's method is
+    (``Config.forced``) beside a library of reward features alone, whose configs are unforced."""
+    learnt = [c for c in library.configs.values() if c.features == "learnt"]
+    scratch = config.agent_configs(learnt[0] if learnt else library.configs[library.agents[0]], ["representation"])
+    return scratch["representation"] if learnt else dataclasses.replace(scratch["representation"], forced=config.Config.forced)
 
 
 def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
                     w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
                     overrides: dict | None = None, run: str = ""):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
-    fine-tuned), the program's run ``run``, and the transfer config of each GPI and fine-tuned
-    agent. ``overrides``: Config fields set on every agent's transfer config (say
+    fine-tuned), the program's run ``run``, and the transfer config of each agent. ``overrides``: Config fields set on every agent's transfer config (say
     batch_size), checked by Config."""
     overrides = overrides or {}
     ids = lambda role, tree: {AgentId(agent, role, run): value for agent, value in tree.items()}
@@ -127,11 +135,11 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     transferring = ids("gpi", configs)
 
     if scratch:
-        base = library.configs[library.agents[0]]
-        scratch_cfg = dataclasses.replace(transfer_config(config.agent_configs(base, ["representation"])["representation"],
-                                                          steps, "all", eval_every=eval_every), **overrides)
+        scratch_cfg = dataclasses.replace(transfer_config(scratch_config(library), steps, "all", eval_every=eval_every),
+                                          **overrides)
         groups += groups_lib.groups_by_config({AgentId("representation", "scratch", run): scratch_cfg},
                                               phases(family, identity_mask(n_tasks)))
+        transferring[AgentId("representation", "scratch", run)] = scratch_cfg  # for the provenance; it stores nothing
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}

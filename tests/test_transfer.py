@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import pathlib
 
@@ -6,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import commands, metrics, networks, run, show, stored, tasks, transfer
+from sfjax import commands, config, metrics, networks, run, show, stored, tasks, transfer
 from sfjax.agent import make_agent
 from sfjax.buffer import Transition
 from sfjax.config import AgentId, Config, LossWeights
@@ -345,3 +346,20 @@ def test_goal_and_speed_transfers_of_a_library_share_their_groups():
     assert sum(g.agents[0].role == "scratch" for g in groups) == len(specs) // len(protocol.FAMILIES)
     alone = [a for s in specs for g in transfer.program_groups([s])[0] for a in g.agents]
     assert sorted(a for g in groups for a in g.agents) == sorted(alone)  # every agent, once
+
+
+def test_the_learner_from_scratch_is_forced_whatever_the_librarys_first_agent():
+    """Beside a library of reward features alone (never forced) the learner from scratch is still the
+    paper's forced representation agent; beside an unforced representation agent it is unforced too;
+    its config is what the transfer records."""
+    lib = stored.load_library(PAPER_LIBRARY / "library", reacher.ENV)
+    reward = dataclasses.replace(lib.configs["representation"], **config.AGENTS["reward"])
+    assert reward.forced is False
+    alone = dataclasses.replace(lib, configs={"reward": reward}, params={"reward": lib.params["representation"]})
+    got = transfer.scratch_config(alone)
+    assert got.forced is True and got.features == "learnt" and got.d == lib.d
+    unforced = dataclasses.replace(lib, configs={"reward": reward, "representation": dataclasses.replace(
+        lib.configs["representation"], forced=False)}, params={"reward": {}, "representation": {}})
+    assert transfer.scratch_config(unforced).forced is False
+    _, configs = transfer.transfer_groups(alone, tasks.family("speed"), 2_000, finetune=False)
+    assert configs[AgentId("representation", "scratch")].forced is True

@@ -113,15 +113,16 @@ class RunCheckpoints:
                                     f"needs about {self.pending_bytes / 2**20:,.0f} MiB); free space and "
                                     "continue with --resume") from None
 
-    def save(self, chunk: int, state, history) -> None:
+    def save(self, chunk: int, state, history, timing: dict | None = None) -> None:
         """Start writing the chunk's checkpoint; orbax writes it in a thread while the next chunk
         trains (the next save, or close, waits for it). It writes host copies, so that the next
-        chunk may donate the state's buffers and the runner fill in the metrics array."""
+        chunk may donate the state's buffers and the runner fill in the metrics array. ``timing``:
+        the run's wall time so far, which a resume adds to (kept with the integrity record)."""
         rundir.check_held(self.path)
         host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
         state, history = host(state), host(history)
-        integrity = {"state": digests(state), "history": digests(history), "code": metrics.running_code(),
-                     "host": metrics.host()}
+        integrity = {"state": digests(state), "history": digests(history), "meta": rundir.json_digest(self.meta),
+                     "code": metrics.running_code(), "host": metrics.host(), "timing": timing or {}}
         self._written(self.manager.wait_until_finished)  # the previous save's failure, named as its own
         self.pending_bytes = sum(x.nbytes for x in (*state.values(), *history.values()))
         self._written(lambda: self.manager.save(chunk, args=ocp.args.Composite(
@@ -137,11 +138,15 @@ class RunCheckpoints:
     def restore(self, chunk: int, like_state, like_metrics):
         """(state, metrics, the integrity record: the code and host that wrote it) of ``chunk``."""
         meta = self._restore_json(chunk, "meta")
+        integrity = self._restore_json(chunk, "integrity")
+        if "meta" in integrity and integrity["meta"] != rundir.json_digest(meta):
+            raise DamagedCheckpoint(f"checkpoint {self.path}/{chunk} is damaged: its meta does not match the digest "
+                                    "saved with it")
         diff = rundir.differences(meta, self.meta)
         if diff:
             raise CheckpointError(f"checkpoint {self.path} was written by an incompatible run ({'; '.join(diff)}); "
-                                  "resume with the flags it was started with, or start again with --force")
-        integrity = self._restore_json(chunk, "integrity")
+                                  "resume with the flags it was started with (its run.json records them), or pick "
+                                  "another --out (--force would delete it)")
         code = integrity.get("code", {})
         if code.get("source") != metrics.running_code()["source"] and not self.any_code:
             raise CheckpointError(

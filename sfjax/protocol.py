@@ -47,15 +47,18 @@ def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[gr
 
 
 class Ran(NamedTuple):
-    """What a phase tells the protocol's log: its command equivalents, and the wall time of its
-    program's first chunk (its compile, or its load from the cache, and one chunk; 0 for the figures)."""
+    """What a phase tells the protocol's log: its command equivalents, the wall time of its
+    program's first chunk (its compile, or its load from the cache, and one chunk; 0 for the figures),
+    and the training time of earlier runs that this one resumed."""
 
     commands: list[str]
     first_chunk_s: float = 0.0
+    earlier_s: float = 0.0
 
 
-def _first_chunk_s(by_agent: dict) -> float:
-    return float(next(iter(by_agent.values())).timing.first_chunk_s)  # every agent of a program shares it
+def _ran(commands: list[str], by_agent: dict) -> Ran:
+    timing = next(iter(by_agent.values())).timing  # every agent of a program shares it
+    return Ran(commands, float(timing.first_chunk_s), float((timing.resumed or {}).get("earlier_s", 0.0)))
 
 
 def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
@@ -69,7 +72,7 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
         ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
         write_library(out / rundir.run_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics), args)
         commands.append(_command(args))
-    return Ran(commands, _first_chunk_s(mine.metrics))
+    return _ran(commands, mine.metrics)
 
 
 def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
@@ -90,7 +93,7 @@ def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
         args = transfer_args(preset, out, task_set.name, spec.library.d)
         write_transfer(out / rundir.run_name(spec.library.d, task_set.name, finetune=True), result, spec.library, task_set, args)
         commands.append(_command(args))
-    return Ran(commands, _first_chunk_s(results[0].metrics))
+    return _ran(commands, results[0].metrics)
 
 
 def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
@@ -163,7 +166,7 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
         ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
-        wall_s, where = time.perf_counter() - start, metrics.provenance(None, {})
+        wall_s, where = time.perf_counter() - start + ran.earlier_s, metrics.provenance(None, {})
         log["phases"][name] = {"commands": ran.commands, "wall_s": wall_s, "compile_s": ran.first_chunk_s,
                                "device": where["device"], "commit": where["commit"]}
         rundir.write_json(log_path, log)

@@ -104,18 +104,25 @@ def run_phase(
     n_chunks = cfg.steps // cfg.eval_every
     shapes = [m._replace(trace=None) for m in jax.eval_shape(chunk, state, weights)[1]]  # traces: the last only
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
-    first, resumed = 0, None
+    first, resumed, before = 0, None, {}
     if checkpoints is not None and checkpoints.latest_chunk() is not None:
         first, state, history, written = checkpoints.restore_latest(state, history)
         history = jax.tree.map(np.asarray, history)
         resumed = _resumed(first * cfg.eval_every, written)
+        before = written.get("timing", {})  # the wall time of the chunks trained before, by earlier runs
+        resumed["earlier_s"] = before.get("wall_s", 0.0)
     agents = sum(len(g.agents) for g in groups) * seeds
     bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
                                                        desc=desc, unit="step")
     if shared:
         bar.update(first * cfg.eval_every)
     start = time.perf_counter()
-    compile_s = 0.0
+    compile_s = before.get("first_chunk_s", 0.0)
+
+    def so_far(done: int) -> dict:  # the run's timing after step ``done``, this process's rate
+        elapsed = time.perf_counter() - start
+        return {"wall_s": before.get("wall_s", 0.0) + elapsed, "first_chunk_s": compile_s,
+                "agent_steps_per_s": agents * (done - first * cfg.eval_every) / max(elapsed, 1e-9)}
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
     with signals.chunk_loop() as stop:
         if first:
@@ -127,14 +134,15 @@ def run_phase(
             traces = [m.trace for m in metrics]  # kept on the device: only the last one is fetched
             metrics = jax.device_get([m._replace(trace=None) for m in metrics])
             stop.chunk_done()  # from now on a stop waits for the chunk in flight
-            if i == first:
+            if i == 0:
                 compile_s = time.perf_counter() - start  # the compile (or its pick-up), then one chunk
             done = (i + 1) * cfg.eval_every
             for g, ts, m in zip(groups, state, metrics):
                 check_finite(m, ts.params, done, g.agents)
             jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
+            last = so_far(done)
             if checkpoints is not None:
-                checkpoints.save(i + 1, state, history)
+                checkpoints.save(i + 1, state, history, last)
                 stop.saved = (f"the newest complete checkpoint under {checkpoints.path} is kept (step {done}, "
                               "or the one before while its write finishes)")
             bar.set_postfix(
@@ -150,9 +158,10 @@ def run_phase(
                                   f"state {saved}")
     if not shared:
         bar.close()
-    wall = time.perf_counter() - start
     traces = jax.device_get(traces)
-    timing = metrics_lib.Timing(wall, compile_s, agents * (n_chunks - first) * cfg.eval_every / max(wall, 1e-9), resumed)
+    # the whole run's: a resume adds its own time to the earlier runs' (a finished run's stays as it was)
+    timing = metrics_lib.Timing(**(last if first < n_chunks else
+                                   {"wall_s": 0.0, "first_chunk_s": 0.0, "agent_steps_per_s": 0.0, **before}), resumed=resumed)
     return state, [[_as_metrics(h, v, cfg.eval_every, timing) for v in range(len(g.agents))]
                    for g, h in zip(groups, history)], traces
 

@@ -155,3 +155,37 @@ def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
                    cwd=PAPER.parents[1], capture_output=True)
     assert rundir.read_json(tmp_path / "a" / "metrics.json") == old
     assert rundir.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
+
+
+def test_a_flipped_bit_in_a_checkpoints_meta_falls_back_to_the_one_before(tmp_path, capsys):
+    """Damaged meta reads as another run's settings: it is told apart by the digest saved beside it."""
+    import numpy as np
+
+    from sfjax import checkpoints
+
+    ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 12})
+    for chunk in (1, 2):
+        ckpt.save(chunk, {"w": np.full(3, float(chunk))}, {"m": np.zeros(3)})
+    ckpt.close()
+    meta = tmp_path / "s" / "2" / "meta" / "metadata"
+    meta.write_text(meta.read_text().replace("12", "13"))  # 0x32 -> 0x33: one bit
+    again = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 12})
+    chunk, state, _, _ = again.restore_latest({"w": np.zeros(3)}, {"m": np.zeros(3)})
+    assert chunk == 1 and state["w"].tolist() == [1.0] * 3
+    assert "its meta does not match the digest" in capsys.readouterr().err
+    other = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 5})  # a real mismatch stays a refusal
+    with pytest.raises(checkpoints.CheckpointError, match="incompatible run .*run.json records them"):
+        other.restore_latest({"w": np.zeros(3)}, {"m": np.zeros(3)})
+
+
+def test_resuming_a_finished_run_keeps_its_timing(library_reference, tmp_path, library_cmd):
+    """--resume of a finished run trains nothing and rewrites metrics.json: with the run's own
+    timing (the checkpoint keeps it), not the resume's zero seconds."""
+    out = tmp_path / "runs"
+    shutil.copytree(library_reference, out, ignore=shutil.ignore_patterns(".lock"))
+    timing = lambda: {k: rundir.read_json(out / "library-d32" / "metrics.json")["representation"][k]
+                      for k in ("wall_s", "first_chunk_s", "agent_steps_per_s")}
+    before = timing()
+    assert before["wall_s"] > 0 and before["first_chunk_s"] > 0
+    assert run.main(library_cmd[3:] + ["--out", str(out), "--resume"]) == 0
+    assert timing() == before

@@ -12,15 +12,15 @@ import os
 import pathlib
 import sys
 
-from sfjax import commands, inputs, metrics, rundir, signals, view_commands
-from sfjax.cli import build_parser
-
 # XLA programs compiled once are kept here, so a second run of a command compiles nothing
 # (JAX_COMPILATION_CACHE_DIR, where set, wins)
 COMPILE_CACHE = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache") / "sfjax" / "xla"
-COMMANDS = {"library": commands.library_command, "transfer": commands.transfer_command,
-            "protocol": commands.protocol_command, "sweep": commands.sweep_command, "show": view_commands.show_command,
-            "figures": view_commands.figures_command}
+
+
+def build_parser():
+    from sfjax.cli import build_parser
+
+    return build_parser()
 
 
 def use_compilation_cache() -> None:
@@ -35,16 +35,27 @@ def use_compilation_cache() -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    metrics.running_code()  # before any work: a long run records the code it started with, not later edits
+    from sfjax import signals  # standard library only: its handlers are in place before JAX loads (seconds)
+
     with signals.handled():
+        from sfjax import metrics
+
+        metrics.running_code()  # before any work: a long run records the code it started with, not later edits
         return _main(argv)
 
 
 def _main(argv: list[str]) -> int:
+    from sfjax import commands, inputs, rundir, signals, view_commands
+
+    commands_by_name = {"library": commands.library_command, "transfer": commands.transfer_command,
+                        "protocol": commands.protocol_command, "sweep": commands.sweep_command,
+                        "show": view_commands.show_command, "figures": view_commands.figures_command}
     args = build_parser().parse_args(argv)
     args.argv = argv
+    signals.resumable(args.command in ("library", "transfer", "protocol", "sweep"))
     use_compilation_cache()
-    logging.getLogger("absl").setLevel(logging.CRITICAL)  # orbax logs each failed write's traceback; ours is one line
+    for logger in ("absl", "asyncio"):  # orbax logs each failed write's traceback, asyncio its tasks'; ours is one line
+        logging.getLogger(logger).setLevel(logging.CRITICAL)
     if not getattr(sys.unraisablehook, "sfjax", False):  # once a process, though main may run many times
         sys.unraisablehook = _unraisable(sys.unraisablehook)
     from sfjax.checkpoints import CheckpointError
@@ -52,7 +63,7 @@ def _main(argv: list[str]) -> int:
     from sfjax.runner import Interrupted, NumericalError
 
     try:
-        COMMANDS[args.command](args)
+        commands_by_name[args.command](args)
     except (inputs.InputError, LibraryError, CheckpointError, rundir.RunDirError) as err:
         print(f"sfjax: error: {err}", file=sys.stderr, flush=True)
         return 2
@@ -74,10 +85,14 @@ def _main(argv: list[str]) -> int:
 
 def _unraisable(hook):
     """sys.unraisablehook without the closed-event-loop errors of tensorstore writes still in flight
-    when a failed orbax save has closed its loop (dozens of tracebacks after the one line that says
-    what failed); every other unraisable error as before."""
+    when a failed orbax save has closed its loop, nor orbax's coroutines left unawaited when a
+    damaged checkpoint's read is abandoned (pages of tracebacks after the one line that says what
+    failed, or that the run fell back to the checkpoint before); every other unraisable error as before."""
     def filtered(unraisable):
-        if not (isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed"):
+        closed = isinstance(unraisable.exc_value, RuntimeError) and str(unraisable.exc_value) == "Event loop is closed"
+        code = getattr(unraisable.object, "cr_code", None)
+        orbax = code is not None and any(part in code.co_filename for part in ("orbax", "tensorstore"))
+        if not (closed or orbax):
             hook(unraisable)
 
     filtered.sfjax = True
@@ -85,4 +100,8 @@ def _unraisable(hook):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # before the handlers were in place: the interpreter's first instants
+        print("sfjax: interrupted while starting; nothing was run", file=sys.stderr)
+        sys.exit(130)

@@ -21,10 +21,13 @@ import pathlib
 import re
 import shutil
 
+from sfjax import signals
+
 MARKER = "run.json"  # the command and settings that wrote a run folder
 STATE = "state"  # a run's training state, checkpointed after every chunk
 LOCK = ".lock"  # the advisory lock of the folder's writer, holding its pid
 _held: dict[pathlib.Path, int] = {}  # folder -> the open descriptor of its lock, for the process's life
+_in_flight: list = []  # each write in flight's leftovers(): its temporary paths
 
 
 class RunDirError(ValueError):
@@ -254,6 +257,7 @@ def replaced(path: pathlib.Path):
     leftovers = lambda: [tmp, *tmp.parent.glob(f"{glob.escape(tmp.name)}.*")]
     for p in leftovers():
         _remove(p)
+    _in_flight.append(leftovers)
     try:
         yield tmp
         if tmp.is_dir():
@@ -266,8 +270,19 @@ def replaced(path: pathlib.Path):
         else:
             os.replace(tmp, path)
     finally:
+        _in_flight.remove(leftovers)
         for p in leftovers():
             _remove(p)
+
+
+def _remove_in_flight() -> None:
+    """The temporaries of writes in flight, removed: a signal ends the process before their finally."""
+    for leftovers in list(_in_flight):
+        for p in leftovers():
+            _remove(p)
+
+
+signals.at_exit(_remove_in_flight)
 
 
 def _remove(path: pathlib.Path) -> None:

@@ -122,7 +122,7 @@ def run_phase(
     def so_far(done: int) -> dict:  # the run's timing after step ``done``, this process's rate
         elapsed = time.perf_counter() - start
         return {"wall_s": before.get("wall_s", 0.0) + elapsed, "first_chunk_s": compile_s,
-                "agent_steps_per_s": agents * (done - first * cfg.eval_every) / max(elapsed, 1e-9)}
+                "agent_steps_per_s": agents * (done - first * cfg.eval_every) / max(elapsed, 1e-9), "resumed": resumed}
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
     with signals.chunk_loop() as stop:
         if first:
@@ -161,7 +161,7 @@ def run_phase(
     traces = jax.device_get(traces)
     # the whole run's: a resume adds its own time to the earlier runs' (a finished run's stays as it was)
     timing = metrics_lib.Timing(**(last if first < n_chunks else
-                                   {"wall_s": 0.0, "first_chunk_s": 0.0, "agent_steps_per_s": 0.0, **before}), resumed=resumed)
+                                   {"wall_s": 0.0, "first_chunk_s": 0.0, "agent_steps_per_s": 0.0, **before}))
     return state, [[_as_metrics(h, v, cfg.eval_every, timing) for v in range(len(g.agents))]
                    for g, h in zip(groups, history)], traces
 

@@ -160,8 +160,8 @@ def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, colu
     with rundir.replaced(path) as tmp:
         images[0].save(tmp, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
     if animation.writers.is_available("ffmpeg"):
-        animation.FuncAnimation(fig, update, frames=frames).save(path.with_suffix(".mp4"),
-                                                                  writer=animation.FFMpegWriter(fps=fps), dpi=DPI)
+        with rundir.replaced(path.with_suffix(".mp4")) as tmp:
+            animation.FuncAnimation(fig, update, frames=frames).save(tmp, writer=animation.FFMpegWriter(fps=fps), dpi=DPI)
     plt.close(fig)
     return {"frames": frames, "panels": len(episodes), "size": images[0].size}
 

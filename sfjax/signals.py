@@ -41,7 +41,18 @@ class Loop:
         self.chunk_s = time.monotonic() - self.chunk_started
 
 
-_watcher: dict = {"on": False, "loop": None, "received": []}  # "on" while handled() is active
+_watcher: dict = {"on": False, "loop": None, "received": [], "resumable": True}  # "on" while handled() is active
+_at_exit: list = []  # callables run before a signal ends the process at once (os._exit skips finally blocks)
+
+
+def at_exit(callback) -> None:
+    """Run ``callback()`` if a signal ends the process at once: say, to remove half-written files."""
+    _at_exit.append(callback)
+
+
+def resumable(yes: bool) -> None:
+    """Whether the command running can be continued with --resume (show and figures cannot)."""
+    _watcher["resumable"] = yes
 
 
 def name(signum: int) -> str:
@@ -63,7 +74,9 @@ def _receive(signum: int) -> None:
              "send it again (Ctrl-C) to stop at once, keeping the last saved checkpoint")
         return
     saved = loop.saved if loop is not None else "outputs are written whole or not at all"
-    _say(f"stopped by {name(signum)}; {saved}; continue with --resume")
+    for callback in _at_exit:
+        callback()
+    _say(f"stopped by {name(signum)}; {saved}" + ("; continue with --resume" if _watcher["resumable"] else ""))
     os._exit(EXIT_CODE)
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import pathlib
+import sys
 
 import numpy as np
 
@@ -86,6 +87,26 @@ def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_d
         write_transfer(run_dir / spec.run / f"transfer-{family.name}", result, spec.library, family, command)
 
 
+def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str]:
+    """The cells whose library or metrics do not read back, each named in a warning; a RunDirError
+    if the library phase's checkpoint, from which they would be written again, is gone."""
+    damaged = []
+    for run in runs:
+        try:
+            stored.load_library(run_dir / run / "library", env)
+            metrics.read_metrics(run_dir / run / "metrics.json")
+        except (stored.LibraryError, rundir.RunDirError) as err:
+            damaged.append(run)
+            print(f"sfjax: warning: {err}", file=sys.stderr, flush=True)
+    if damaged and not rundir.has_checkpoint(run_dir / rundir.STATE / "library"):
+        raise rundir.RunDirError(f"cells {', '.join(damaged)} of {run_dir} are damaged and the sweep's library "
+                                 "checkpoint (state/library) is gone: restore them from a copy, or --force")
+    if damaged:
+        print(f"sfjax: writing cells {', '.join(damaged)} again from the sweep's library checkpoint",
+              file=sys.stderr, flush=True)
+    return damaged
+
+
 def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], seeds: int, run_dir: pathlib.Path,
               env: Env, family: tasks_lib.TaskSet | None = None, transfer_steps: int = 0, progress=True,
               command: list[str] | None = None, any_code: bool = False) -> list[dict]:
@@ -96,6 +117,8 @@ def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], see
     log_path = run_dir / PHASES
     done = rundir.read_json(log_path)["done"] if log_path.exists() else []
     run_dir.mkdir(parents=True, exist_ok=True)
+    if "library" in done and family is not None and "transfer" not in done and _damaged_cells(runs, run_dir, env):
+        done.remove("library")  # the cells' libraries are written again from the phase's final checkpoint
     if "library" not in done:
         train_cells(configs, seeds, run_dir, env, progress, command, any_code)
         done.append("library")

@@ -189,3 +189,19 @@ def test_resuming_a_finished_run_keeps_its_timing(library_reference, tmp_path, l
     assert before["wall_s"] > 0 and before["first_chunk_s"] > 0
     assert run.main(library_cmd[3:] + ["--out", str(out), "--resume"]) == 0
     assert timing() == before
+
+
+def test_a_resume_that_falls_back_from_a_damaged_checkpoint_says_so_in_a_few_lines(library_reference, tmp_path,
+                                                                                  library_cmd, child_env):
+    """The fallback's warning and the run's summary, not thousands of lines of orbax's coroutines."""
+    out = tmp_path / "runs"
+    shutil.copytree(library_reference, out, ignore=shutil.ignore_patterns(".lock"))
+    state = out / "library-d32" / "state"
+    last = max(int(p.name) for p in state.iterdir() if p.name.isdigit())
+    data = max((state / str(last) / "state").rglob("d/*"), key=lambda p: p.stat().st_size)
+    data.write_bytes(data.read_bytes()[: data.stat().st_size // 2])  # truncated, as a full disk leaves it
+    done = subprocess.run(library_cmd + ["--out", str(out), "--resume"], env=child_env, capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"checkpoint {state}/{last} is" in done.stderr and "Exception ignored" not in done.stderr
+    assert len(done.stderr.splitlines()) < 10, done.stderr[-2000:]

@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import shutil
 import runpy
 
 import jax
@@ -84,6 +85,24 @@ def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_not
     stamp = (out / last / "metrics.json").stat().st_mtime_ns
     again = sweep.run_sweep(CFG, ["representation"], GRID, 2, out, STUB, FAMILY, 2_000, progress=False)
     assert again == rows and (out / last / "metrics.json").stat().st_mtime_ns == stamp  # finished phases skipped
+
+
+def test_a_damaged_cell_with_the_transfer_pending_is_written_again_from_the_checkpoint(swept, tmp_path, capsys):
+    """One changed digit in a cell's metrics.json while the transfer phase is pending: --resume writes
+    that cell again from the library phase's final checkpoint (it needed --force of the whole sweep)."""
+    out, rows = swept
+    copy = tmp_path / "sweep"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns(".lock"))
+    rundir.write_json(copy / sweep.PHASES, {"done": ["library"]})
+    cell = copy / sweep.cell_name(sweep.cells(GRID)[0]) / "metrics.json"
+    intact = cell.read_bytes()
+    text = cell.read_text()
+    at = text.index('"eval_return"') + 20
+    at = next(i for i in range(at, len(text)) if text[i] in "123456789")
+    cell.write_text(text[:at] + str(int(text[at]) - 1) + text[at + 1:])
+    again = sweep.run_sweep(CFG, ["representation"], GRID, 2, copy, STUB, FAMILY, 2_000, progress=False)
+    assert again == rows and cell.read_bytes() == intact
+    assert "writing cells" in capsys.readouterr().err
 
 
 def test_two_swept_fields_get_a_heat_map_per_agent_and_phase(tmp_path):

@@ -65,6 +65,9 @@ def lock(folder: pathlib.Path) -> None:
     folder = pathlib.Path(folder).absolute()
     if folder in _held:
         return
+    if folder.is_symlink() and not folder.exists():
+        raise RunDirError(f"output folder {folder} is a symbolic link to {os.readlink(folder)}, which does not "
+                          "exist; create that folder or pick another --out")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
@@ -100,6 +103,12 @@ def _holder(lock_path: pathlib.Path) -> str | None:
         return os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
     finally:
         os.close(fd)
+
+
+def writer(folder: pathlib.Path) -> str | None:
+    """The pid of the other process writing ``folder`` now, or None."""
+    folder = pathlib.Path(folder).absolute()
+    return None if folder in _held else _holder(folder / LOCK)
 
 
 def _check_nested(folder: pathlib.Path) -> None:

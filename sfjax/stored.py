@@ -131,9 +131,19 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     run_dir = pathlib.Path(run_dir)
     if run_dir.is_file():
         raise LibraryError(f"{run_dir} is a file; pass a library's run folder, say runs/library-d32")
+    if (run_dir / "_CHECKPOINT_METADATA").exists():
+        raise LibraryError(f"{run_dir} is a stored checkpoint itself; pass the run folder that holds it, {run_dir.parent}")
+    for marker, what in (("protocol.json", "a protocol's"), ("sweep-phases.json", "a sweep's")):
+        if (run_dir / marker).exists():
+            inner = sorted(p.name for p in run_dir.iterdir() if (p / "library").is_dir())
+            raise LibraryError(f"{run_dir} is {what} folder; pass one of its libraries"
+                               + (f", say {run_dir / inner[0]}" if inner else " (none is finished yet)"))
     if (run_dir / "params").is_dir() and not (run_dir / "library").exists():
         raise LibraryError(f"{run_dir} is a transfer's run folder, not a library's: pass it as --transfer "
                            "(show), or pass the library it transferred from")
+    writer = rundir.writer(run_dir)
+    if not (run_dir / "library").exists() and writer:
+        raise LibraryError(f"the library in {run_dir} is being trained now, by process {writer}; wait for it to end")
     if not (run_dir / "library").exists() and (run_dir / "state").is_dir():
         raise LibraryError(f"the library in {run_dir} is unfinished (its training stopped before the end): "
                            f"continue it with `python -m sfjax.run library --resume --out {run_dir.parent}` "

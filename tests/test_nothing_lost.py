@@ -205,3 +205,22 @@ def test_a_resume_that_falls_back_from_a_damaged_checkpoint_says_so_in_a_few_lin
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"checkpoint {state}/{last} is" in done.stderr and "Exception ignored" not in done.stderr
     assert len(done.stderr.splitlines()) < 10, done.stderr[-2000:]
+
+
+def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
+    from sfjax import stored
+    from sfjax.envs import reacher
+
+    cases = [(PAPER / "library-d8" / "library", "is a stored checkpoint itself; pass the run folder that holds it"),
+             (PAPER, f"is a protocol's folder; pass one of its libraries, say {PAPER / 'library-d8'}")]
+    training = tmp_path / "library-d32"
+    (training / "state").mkdir(parents=True)
+    holder(training)
+    cases.append((training, "is being trained now, by process"))
+    for folder, message in cases:
+        with pytest.raises(stored.LibraryError, match=message):
+            stored.run_library(folder, reacher.ENV)
+    link = tmp_path / "out"
+    link.symlink_to(tmp_path / "gone")
+    with pytest.raises(rundir.RunDirError, match="symbolic link to .*gone, which does not exist"):
+        rundir.lock(link)

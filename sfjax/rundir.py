@@ -156,13 +156,6 @@ def unlock(folder: pathlib.Path) -> None:
         os.close(fd)
 
 
-def read_marker(folder: pathlib.Path) -> dict | None:
-    try:
-        return read_json(folder / MARKER)
-    except DamagedFile:
-        return None
-
-
 def _flat(tree, path: str = "") -> dict:
     if isinstance(tree, dict):
         items = [(f"{path}.{key}" if path else str(key), sub) for key, sub in tree.items()]
@@ -207,7 +200,7 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         raise RunDirError(f"nothing to resume: {folder} does not exist; drop --resume to start it")
     lock(folder)
     found = contents(folder)
-    marker = read_marker(folder)
+    marker = read_json(folder / MARKER) if resume and (folder / MARKER).exists() else None  # DamagedFile: one line
     removed = []
     if force:
         removed = [p for p in found if owned is None or p.name == MARKER

@@ -224,3 +224,13 @@ def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
     link.symlink_to(tmp_path / "gone")
     with pytest.raises(rundir.RunDirError, match="symbolic link to .*gone, which does not exist"):
         rundir.lock(link)
+
+
+@pytest.mark.parametrize("name", ["protocol.json", rundir.MARKER])
+def test_a_protocol_resumed_over_invalid_json_stops_in_one_line(tmp_path, name, capsys):
+    rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=False)
+    rundir.unlock(tmp_path)
+    (tmp_path / name).write_text('{"preset": "tiny", "pha')
+    assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path), "--resume", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{name} is damaged: not valid JSON" in err[0]

@@ -42,6 +42,17 @@ def claims_of(report_md: str) -> list[str]:
 
 
 @pytest.mark.slow
+def test_a_resumed_protocols_timings_count_the_killed_runs_training(protocol_runs):
+    """The transfers phase, killed after its first chunk and resumed: its metrics and protocol.json
+    add the killed run's training time to the resumed run's (they counted the resumed part alone)."""
+    _, killed = protocol_runs
+    m = rundir.read_json(killed / "transfer-goal-d32-finetune" / "metrics.json")["representation"]
+    earlier = m["resumed"]["earlier_s"]
+    assert earlier > 0 and m["wall_s"] > earlier
+    assert rundir.read_json(killed / protocol.LOG)["phases"]["transfers"]["wall_s"] >= m["wall_s"]
+
+
+@pytest.mark.slow
 def test_every_phase_writes_its_run_folder(protocol_runs):
     ref, _ = protocol_runs
     for folder in ("library-d32", "library-d8", "transfer-goal-d32-finetune", "transfer-speed-d32-finetune",

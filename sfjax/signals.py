@@ -41,7 +41,7 @@ class Loop:
         self.chunk_s = time.monotonic() - self.chunk_started
 
 
-_watcher: dict = {"on": False, "loop": None, "received": [], "resumable": True}  # "on" while handled() is active
+_watcher: dict = {"on": False, "loop": None, "received": [], "resumable": False}  # "on" while handled() is active
 _at_exit: list = []  # callables run before a signal ends the process at once (os._exit skips finally blocks)
 
 

@@ -234,3 +234,29 @@ def test_a_protocol_resumed_over_invalid_json_stops_in_one_line(tmp_path, name, 
     assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path), "--resume", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{name} is damaged: not valid JSON" in err[0]
+
+
+def test_a_signal_ending_the_process_leaves_no_half_written_file(tmp_path):
+    """What a signal runs before os._exit (which skips finally blocks) removes the writes in flight."""
+    from sfjax import signals
+
+    with pytest.raises(SystemExit):
+        with rundir.replaced(tmp_path / "show.gif") as tmp:
+            tmp.write_text("half a GIF")
+            for callback in signals._at_exit:
+                callback()
+            raise SystemExit(130)  # where os._exit would end it
+    assert not list(tmp_path.iterdir())
+
+
+def test_ctrl_c_while_jax_loads_is_one_line(tmp_path, child_env):
+    import signal
+    import time
+
+    child = subprocess.Popen([sys.executable, "-m", "sfjax.run", "library", "--preset", "tiny", "--out", str(tmp_path),
+                              "--no-progress"], env=child_env, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)  # the interpreter is up; JAX, flax and orbax take seconds more
+    child.send_signal(signal.SIGINT)
+    err = child.communicate(timeout=300)[1]
+    assert child.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "--resume" not in err  # nothing was started to resume

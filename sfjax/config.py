@@ -19,7 +19,10 @@ Which transitions train what (off-policy):
 
 Reward-based agents use phi(s, a) = [r_1, ..., r_D](s, a) and learn w_j through the same L_r as
 representation-based ones; with exact features it converges to the one-hot vector e_j within
-the first few thousand updates, and the code keeps a single path.
+the first few thousand updates, and the code keeps a single path. The two kinds see different
+data, in the baseline's favour: the reward agent's phi holds every library reward of every
+transition and its Psi reads the raw state, while a learnt-feature agent observes one reward a
+step (its episode's task) and its Psi reads phi.
 """
 
 from __future__ import annotations

@@ -130,12 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--finetune", action="store_true",
                     help="also fine-tune: each agent again with one new skill per task, learnt beside w' "
                          "and started as a library skill, so it starts from the GPI policy (jump-start)")
-    tr.add_argument("--w-fit", choices=["adam", "lstsq"], default="adam",
-                    help="how w' is fitted: adam on L_r (the paper's), or lstsq: ridge regression of r on phi "
-                         "over the agent's transitions, from running sums (default: adam)")
+    tr.add_argument("--w-fit", choices=["adam", "lstsq"],
+                    help="how w' is fitted (the paper does not say): lstsq, ridge regression of r on phi over the "
+                         "agent's transitions from running sums (the default: our choice, by the w' study in "
+                         "results/w-study/), or adam on L_r (the default with --w-lr)")
     tr.add_argument("--w-lr", type=_positive("--w-lr"),
-                    help="Adam's learning rate of w' (default: the library's, the paper's 5e-4); the fine-tuned "
-                         "skills and the learner from scratch keep theirs")
+                    help="Adam's learning rate of w' (implies --w-fit adam; default: the library's 5e-4, the "
+                         "paper's one rate); the fine-tuned skills and the learner from scratch keep theirs")
     tr.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a config field of every transferring agent, say --set batch_size=64 (repeatable; "
                          "not the networks, which the library fixes)")

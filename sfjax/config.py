@@ -150,6 +150,17 @@ class Config:
             raise ValueError(f"steps ({self.steps}) must be a multiple of eval_every ({self.eval_every})")
 
 
+# How a transfer fits w' (its GPI and fine-tuned agents' Config.w_fit; a library fits w by Adam on
+# L_r). The paper says only that transfer must "fit the linear regression phi^T w' ~ r'" and
+# gives one Adam rate (5e-4, the library's); how it fits w' is not specified. Ours: ridge least
+# squares, the fit whose transfer behaves as the paper reports (goal transfer plateaus near 2K
+# steps, d = 8 transfers to speed tasks as d = 32 does, reward features still fail), chosen by
+# the w' study of every agent on the canonical libraries (results/w-study/). Adam at 5e-4 from
+# w' = 0 moves each weight ~5e-4 a step, too slowly for the d = 8 speed weights (near 7) in 10K
+# steps. ``transfer --w-fit adam [--w-lr RATE]`` gives the other fits.
+TRANSFER_W_FIT = "lstsq"
+
+
 @dataclasses.dataclass(frozen=True)
 class Preset:
     """A scale of the protocol, the one table the command line, the API and the protocol read."""

@@ -43,13 +43,14 @@ class WriteError(RunDirError):
     """A write the file system refused (full, read-only, a size limit), in one line."""
 
 
-def run_name(d: int, tasks: str | None = None, finetune: bool = False, w_fit: str = "adam", w_lr: float | None = None,
+def run_name(d: int, tasks: str | None = None, finetune: bool = False, w_fit: str | None = None, w_lr: float | None = None,
              overrides: dict | None = None) -> str:
     """The run folder's name of a library of dimension d (no ``tasks``) or of its transfer to the
-    task set named ``tasks``: the one name every command, the API and the protocol write."""
+    task set named ``tasks``: the one name every command, the API and the protocol write; ``w_fit``:
+    a w' fit other than the default, which the name then carries."""
     if tasks is None:
         return f"library-d{d}"
-    name = f"transfer-{tasks}-d{d}" + ("-finetune" if finetune else "") + ("-lstsq" if w_fit == "lstsq" else "")
+    name = f"transfer-{tasks}-d{d}" + ("-finetune" if finetune else "") + (f"-{w_fit}" if w_fit else "")
     name += f"-wlr{w_lr:g}" if w_lr is not None else ""
     return name + "".join(f"-{field}{value}" for field, value in sorted((overrides or {}).items()))
 

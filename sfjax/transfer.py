@@ -1,8 +1,9 @@
 """Transfer by GPI: new task vectors w' on frozen phi and Psi, against a learner from scratch.
 
 Every agent of a library transfers, all seeds and tasks in one compiled program.
-The agent gets only the task index and the reward: w' is fitted by L_r on its own transitions
-(Adam, the library's learning rate), and it acts by argmax_a max_j Psi_j(s, a)^T w'.
+The agent gets only the task index and the reward: w' is fitted to the rewards of its own
+transitions (``config.TRANSFER_W_FIT``: least squares, or Adam on L_r), and it acts by
+argmax_a max_j Psi_j(s, a)^T w'.
 ``train_transfers`` trains any number of transfers in one program and measures them
 (``sfjax.measure``); ``write_transfer`` writes a run folder.
 """
@@ -41,7 +42,7 @@ class Transferred:
         return stored.TransferAgents(names(self.params), names(self.configs), tasks.name, tasks.tasks, tasks.names, library)
 
 
-def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = "adam",
+def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str = config.TRANSFER_W_FIT,
                     w_lr: float | None = None, eval_every: int = 1_000) -> config.Config:
     """The paper's transfer protocol: 1K random steps fill the buffer, then learning. w_fit and
     w_lr (how w' is fitted) apply where w' is all that learns or w' and the new skills; a learner
@@ -115,7 +116,8 @@ def scratch_config(library: Library) -> config.Config:
     return scratch["representation"] if learnt else dataclasses.replace(scratch["representation"], forced=config.Config.forced)
 
 
-def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool, w_fit: str = "adam",
+def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool,
+                    w_fit: str = config.TRANSFER_W_FIT,
                     w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
                     overrides: dict | None = None, run: str = ""):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
@@ -168,7 +170,7 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
                  progress: bool | str = True, finetune: bool = False, command: list[str] | None = None,
-                 w_fit: str = "adam", w_lr: float | None = None, overrides: dict | None = None,
+                 w_fit: str = config.TRANSFER_W_FIT, w_lr: float | None = None, overrides: dict | None = None,
                  any_code: bool = False) -> Transferred:
     """Train, measure the reward-prediction errors, write the run folder; returns what trained."""
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)

@@ -139,9 +139,10 @@ def test_a_report_refuses_a_changed_number_in_the_files_it_reads(tmp_path, name)
 
 
 @pytest.mark.parametrize("text, message", [("{\"a\": 1", "not valid JSON"), ("{\"a\": 1}", "has no digest"),
-                                           ("[1, 2]", "has no digest")])
+                                           ("[1, 2]", "has no digest"), (None, "cannot read .*No such file")])
 def test_a_json_file_read_back_is_refused_in_one_line(tmp_path, text, message):
-    (tmp_path / "metrics.json").write_text(text)
+    if text is not None:
+        (tmp_path / "metrics.json").write_text(text)
     with pytest.raises(rundir.DamagedFile, match=message):
         metrics.read_metrics(tmp_path / "metrics.json")
 

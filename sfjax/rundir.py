@@ -152,9 +152,10 @@ def writing(folder: pathlib.Path) -> None:
 
 
 def unlock(folder: pathlib.Path) -> None:
-    fd = _held.pop(pathlib.Path(folder).absolute(), None)
-    if fd is not None:
-        os.close(fd)
+    """Release folder's lock and those of the folders below it that this process holds."""
+    folder = pathlib.Path(folder).absolute()
+    for held in [f for f in _held if f == folder or folder in f.parents]:
+        os.close(_held.pop(held))
 
 
 def _flat(tree, path: str = "") -> dict:
@@ -207,6 +208,8 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
         removed = [p for p in found if owned is None or p.name == MARKER
                    or any(fnmatch.fnmatch(p.name, pattern) for pattern in owned)]
         for p in removed:
+            if p.is_dir():
+                unlock(p)  # a phase's folder this process wrote before (the Python API, run again)
             _remove(p)
     elif resume:
         if marker is None:

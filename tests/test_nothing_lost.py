@@ -261,3 +261,19 @@ def test_ctrl_c_while_jax_loads_is_one_line(tmp_path, child_env):
     err = child.communicate(timeout=300)[1]
     assert child.returncode == 130 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "--resume" not in err  # nothing was started to resume
+
+
+def test_one_process_may_force_its_own_nested_folders_again(tmp_path):
+    """The Python API run twice with force=True: the first run's phase folders, locked by this
+    process and removed by the second claim, are written again without a 'removed' refusal."""
+    out = tmp_path / "sweep"
+    rundir.claim(out, "sweep", {}, force=False, resume=False)
+    rundir.writing(out / "cell")
+    rundir.write_json(out / "cell" / "metrics.json", {"x": 1})
+    rundir.unlock(out)
+    assert not [f for f in rundir._held if out.absolute() in f.parents or f == out.absolute()]
+    rundir.claim(out, "sweep", {}, force=True, resume=False)
+    rundir.writing(out / "cell")
+    rundir.write_json(out / "cell" / "metrics.json", {"x": 2})
+    assert rundir.read_json(out / "cell" / "metrics.json") == {"x": 2}
+    rundir.unlock(out)

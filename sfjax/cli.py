@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import re
 
 from sfjax import config, inputs, progress
 from sfjax.envs import reacher
@@ -64,6 +65,22 @@ def _pair(kind: str):
         return values[0], values[1]
 
     return parse
+
+
+PAIRS = ("--goal", "--speed")  # flags whose value may start with a minus sign
+NUMBERS = re.compile(r"^-[\d.]+(,-?[\d.]+)*$")
+
+
+def with_pairs_joined(argv: list[str]) -> list[str]:
+    """``--goal -0.1,0.05`` as ``--goal=-0.1,0.05``: argparse reads a value that starts with a minus
+    sign and is not one plain number as a flag of its own, though half the workspace has one."""
+    out = []
+    for arg in argv:
+        if out and out[-1] in PAIRS and NUMBERS.match(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
 
 
 def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:

@@ -50,7 +50,9 @@ def _main(argv: list[str]) -> int:
     commands_by_name = {"library": commands.library_command, "transfer": commands.transfer_command,
                         "protocol": commands.protocol_command, "sweep": commands.sweep_command,
                         "show": view_commands.show_command, "figures": view_commands.figures_command}
-    args = build_parser().parse_args(argv)
+    from sfjax.cli import with_pairs_joined
+
+    args = build_parser().parse_args(with_pairs_joined(argv))
     args.argv = argv
     signals.resumable(args.command in ("library", "transfer", "protocol", "sweep"))
     use_compilation_cache()

@@ -228,6 +228,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
         (["transfer", "--family", "speed", "--out", "{tmp}/empty"], "no skill library"),
         (["transfer", "--family", "speed", "--library", "{tmp}/nowhere"], "no run folder at"),
         (["transfer", "--goal", "0.5,0.0", "--out", "{tmp}"], "out of reach"),
+        (["transfer", "--goal", "-0.5,-0.1", "--out", "{tmp}"], "out of reach"),  # a minus sign is a value, not a flag
         (["transfer", "--out", "{tmp}"], "needs --family"),
         (["library", "--agents", "representation,dqn", "--out", "{tmp}"], "unknown agent dqn"),
         (["library", "--steps", "150", "--out", "{tmp}"], "multiple of the episode length"),

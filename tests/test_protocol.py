@@ -71,7 +71,7 @@ def test_every_phase_writes_its_run_folder(protocol_runs):
 def test_report_rows_come_from_the_metrics(protocol_runs):
     ref, _ = protocol_runs
     text = (ref / "REPORT.md").read_text()
-    summary = json.loads((ref / "summary.json").read_text())
+    summary = rundir.read_json(ref / "summary.json")
     for phase in ("libraries", "transfers", "figures"):
         assert re.search(rf"\| {phase} \| `python -m sfjax.run .*\| \d+ s \| \d+ s \| cpu \| [^|]+ \|", text), phase
     rows = claims_of(text)[2:]

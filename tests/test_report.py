@@ -46,3 +46,18 @@ def test_the_canonical_reports_claims_are_recomputed_from_its_committed_files():
     assert "speed_d32_reward" in keys
     assert report.claims_table(rows) in (CANONICAL / "REPORT.md").read_text()
     assert rundir.read_json(CANONICAL / "summary.json") == {key: ours for key, _, _, ours in rows}
+
+
+def test_the_committed_w_study_table_is_recomputed_from_its_cells(tmp_path):
+    """results/w-study/W_STUDY.md and w_study.json come back from the cells' per-seed metrics alone."""
+    import runpy
+    import shutil
+
+    study = pathlib.Path(__file__).parents[1] / "results" / "w-study"
+    copy = tmp_path / "w-study"
+    shutil.copytree(study, copy, ignore=shutil.ignore_patterns("*.png", "eval.csv"))
+    (copy / "W_STUDY.md").unlink()
+    script = runpy.run_path(str(pathlib.Path(__file__).parents[1] / "experiments" / "w_study.py"))
+    assert script["main"](["--out", str(copy), "--table-only", "--no-progress"]) == 0
+    assert (copy / "W_STUDY.md").read_text() == (study / "W_STUDY.md").read_text()
+    assert rundir.read_json(copy / "w_study.json")["rows"] == rundir.read_json(study / "w_study.json")["rows"]

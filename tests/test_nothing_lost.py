@@ -213,7 +213,7 @@ def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
     from sfjax.envs import reacher
 
     cases = [(PAPER / "library-d8" / "library", "is a stored checkpoint itself; pass the run folder that holds it"),
-             (PAPER, f"is a protocol's folder; pass one of its libraries, say {PAPER / 'library-d8'}")]
+             (PAPER, f"is a protocol's folder; pass one of its libraries, say {PAPER / 'library-d32'}")]
     training = tmp_path / "library-d32"
     (training / "state").mkdir(parents=True)
     holder(training)

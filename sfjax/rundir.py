@@ -25,6 +25,7 @@ from sfjax import signals
 
 MARKER = "run.json"  # the command and settings that wrote a run folder
 STATE = "state"  # a run's training state, checkpointed after every chunk
+NESTING = 3  # how deep run folders lie inside one another: sweep/cell/transfer-family
 LOCK = ".lock"  # the advisory lock of the folder's writer, holding its pid
 _held: dict[pathlib.Path, int] = {}  # folder -> the open descriptor of its lock, for the process's life
 _in_flight: list = []  # each write in flight's leftovers(): its temporary paths
@@ -119,7 +120,9 @@ def _check_nested(folder: pathlib.Path) -> None:
         if holder:
             raise RunDirError(f"run folder {folder} lies inside {above}, which process {holder} is writing (a "
                               "protocol, a sweep or a run of its own); wait for it to end, or pick another --out")
-    for below in folder.rglob(LOCK):
+    # run folders nest three deep at most (a sweep's cell's transfer): a bounded look, even under a
+    # --out that holds much else
+    for below in (p for depth in range(1, NESTING + 1) for p in folder.glob("*/" * depth + LOCK)):
         inner = below.parent.absolute()
         holder = None if inner == folder or inner in _held else _holder(below)
         if holder:

@@ -83,6 +83,15 @@ def with_pairs_joined(argv: list[str]) -> list[str]:
     return out
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("sfjax")
+    except metadata.PackageNotFoundError:  # run from a source tree that was not installed
+        return "(not installed)"
+
+
 def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
     """--force, --resume, --resume-any-code and the progress flags of a command that writes a run."""
     parser.add_argument("--force", action="store_true", help=force)
@@ -95,6 +104,7 @@ def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sfjax.run", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"sfjax {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p, what, rule):

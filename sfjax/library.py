@@ -36,13 +36,15 @@ def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_se
 
 def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,
                   command: list[str] | None = None, first_seed: int = 0) -> None:
-    """The library folder: orbax checkpoint, metrics.json, eval.csv and library.png; params and
-    by_agent by ``config.AgentId``, configs by agent name."""
+    """The library folder: orbax checkpoint, metrics.json, eval.csv, final_returns.csv (the NMSE
+    columns nan: a library measures none) and library.png; params and by_agent by
+    ``config.AgentId``, configs by agent name."""
     rundir.writing(run_dir)
     stored.save(run_dir / "library", stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
                                                     LIBRARY.tasks, first_seed=first_seed))
     metrics.write_metrics(run_dir / "metrics.json", by_agent, {"provenance": metrics.provenance(command, configs)})
     metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
+    metrics.write_final_table(run_dir / "final_returns.csv", by_agent, LIBRARY.names)
     d = next(iter(configs.values())).d
     plots.plot_curves(by_agent, f"Skill library (d = {d})", run_dir / "library.png")
 

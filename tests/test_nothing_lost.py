@@ -277,3 +277,21 @@ def test_one_process_may_force_its_own_nested_folders_again(tmp_path):
     rundir.write_json(out / "cell" / "metrics.json", {"x": 2})
     assert rundir.read_json(out / "cell" / "metrics.json") == {"x": 2}
     rundir.unlock(out)
+
+
+def test_a_library_writes_its_final_returns_and_the_cli_tells_its_version(library_reference, capsys):
+    """Issue 62's outputs: final_returns.csv beside a library's metrics, as a transfer's, and --version."""
+    from importlib import metadata
+
+    rows = (library_reference / "library-d32" / "final_returns.csv").read_text().splitlines()
+    m = metrics.read_metrics(library_reference / "library-d32" / "metrics.json")
+    (agent, got), = m.items()
+    mine = [r.split(",") for r in rows[1:] if r.startswith(f"{agent.name},")]
+    assert [r[1] for r in mine] == [f"library{i}" for i in range(5)] + ["all"]
+    assert float(mine[-1][2]) == pytest.approx(got.final_return.mean(), abs=1e-3)
+    with pytest.raises(SystemExit) as stop:
+        run.main(["--version"])
+    assert stop.value.code == 0 and capsys.readouterr().out.strip() == f"sfjax {metadata.version('sfjax')}"
+    script = rundir.pathlib.Path(sys.executable).parent / "sfjax"  # the console script the install put there
+    done = subprocess.run([str(script), "--version"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and done.stdout.strip() == f"sfjax {metadata.version('sfjax')}"

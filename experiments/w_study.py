@@ -27,6 +27,7 @@ import numpy as np
 from sfjax import metrics, progress, report, rundir, stored
 from sfjax import tasks as tasks_lib
 from sfjax.envs import reacher
+from sfjax.measure import constant_action_returns
 from sfjax.transfer import Spec, train_transfers, write_transfer
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
@@ -106,16 +107,15 @@ def main(argv=None) -> int:
             continue
         start = time.perf_counter()
         train_library(library, out, args, shown)
+        prov = metrics.provenance(sys.argv, {})
+        ran = {"wall_s": time.perf_counter() - start, "device": prov["device"], "commit": prov["commit"]}
         for labels in mine.values():
-            labels.update(wall_s=time.perf_counter() - start, **{k: metrics.provenance(sys.argv, {})[k]
-                                                                 for k in ("device", "commit")})
+            labels.update(ran)
         cells.update(mine)
         rundir.write_json(out / CELLS, cells)
     if not cells:
         print(f"error: no cells under {out}: pass --library", file=sys.stderr)
         return 2
-    from sfjax.measure import constant_action_returns
-
     reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed").tasks, seeds=10)
     rows = table(out)
     metrics.write_json(out / "w_study.json", {"rows": rows, "constant_action": reference})

@@ -122,8 +122,8 @@ def transfer_command(args) -> None:
         raise UsageError("--w-lr sets Adam's learning rate of w'; --w-fit lstsq fits w' without it: pass one of them")
     w_fit = args.w_fit or ("adam" if args.w_lr is not None else config.TRANSFER_W_FIT)
     inputs.transfer_overrides(library.configs.values(), overrides)
-    settings = {"library": str(library_dir.absolute()), "library_digest": library.digest, "tasks": task_set.name, "steps": steps, "finetune": args.finetune,
-                "w_fit": w_fit, "w_lr": args.w_lr, "overrides": overrides}
+    settings = {"library": str(library_dir.absolute()), "library_digest": library.digest, "tasks": task_set.name,
+                "steps": steps, "finetune": args.finetune, "w_fit": w_fit, "w_lr": args.w_lr, "overrides": overrides}
     named_fit = None if w_fit == config.TRANSFER_W_FIT else w_fit  # folders name a fit other than the default
     run_dir = _run_dir(args, rundir.run_name(library.d, task_set.name, args.finetune, named_fit, args.w_lr, overrides),
                        settings, finished="params")

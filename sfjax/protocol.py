@@ -13,7 +13,6 @@ The run folders are those the single commands write, so each phase's output read
 
 from __future__ import annotations
 
-import json
 import pathlib
 import time
 from typing import NamedTuple
@@ -136,7 +135,7 @@ def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
     them) its run folder's provenance."""
     if "device" in entry or name not in PHASE_FOLDERS:
         return {k: entry.get(k, "not recorded") for k in ("device", "commit")}
-    prov = json.loads((out / PHASE_FOLDERS[name] / "metrics.json").read_text())["provenance"]
+    prov = rundir.read_json(out / PHASE_FOLDERS[name] / "metrics.json")["provenance"]
     return {k: prov[k] for k in ("device", "commit")}
 
 

@@ -46,12 +46,11 @@ def main(argv=None) -> int:
 
 def _main(argv: list[str]) -> int:
     from sfjax import commands, inputs, rundir, signals, view_commands
+    from sfjax.cli import with_pairs_joined
 
     commands_by_name = {"library": commands.library_command, "transfer": commands.transfer_command,
                         "protocol": commands.protocol_command, "sweep": commands.sweep_command,
                         "show": view_commands.show_command, "figures": view_commands.figures_command}
-    from sfjax.cli import with_pairs_joined
-
     args = build_parser().parse_args(with_pairs_joined(argv))
     args.argv = argv
     signals.resumable(args.command in ("library", "transfer", "protocol", "sweep"))

@@ -116,7 +116,7 @@ def writer(folder: pathlib.Path) -> str | None:
 def _check_nested(folder: pathlib.Path) -> None:
     """RunDirError if another process writes a folder that holds ``folder`` or lies inside it."""
     for above in folder.parents:
-        holder = None if above in _held else _holder(above / LOCK)
+        holder = writer(above)
         if holder:
             raise RunDirError(f"run folder {folder} lies inside {above}, which process {holder} is writing (a "
                               "protocol, a sweep or a run of its own); wait for it to end, or pick another --out")
@@ -124,7 +124,7 @@ def _check_nested(folder: pathlib.Path) -> None:
     # --out that holds much else
     for below in (p for depth in range(1, NESTING + 1) for p in folder.glob("*/" * depth + LOCK)):
         inner = below.parent.absolute()
-        holder = None if inner == folder or inner in _held else _holder(below)
+        holder = writer(inner)
         if holder:
             raise RunDirError(f"run folder {folder} holds {inner}, which process {holder} is writing; wait for it "
                               "to end, or pick another --out")

@@ -102,7 +102,7 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
     results = []
     for spec, cfgs in zip(specs, configs):
         mine = trained.of_run(spec.run)
-        results.append(Transferred({a: p for a, p in mine.params.items() if a in cfgs and a.role != "scratch"}, cfgs,
+        results.append(Transferred({a: p for a, p in mine.params.items() if a.role != "scratch"}, cfgs,
                                    {a: by_agent[a] for a in mine.metrics}, mine.traces))
     return results
 
@@ -121,8 +121,8 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
                     w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
                     overrides: dict | None = None, run: str = ""):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
-    fine-tuned), the program's run ``run``, and the transfer config of each agent. ``overrides``: Config fields set on every agent's transfer config (say
-    batch_size), checked by Config."""
+    fine-tuned), the program's run ``run``, and the transfer config of each agent. ``overrides``:
+    Config fields set on every agent's transfer config (say batch_size), checked by Config."""
     overrides = overrides or {}
     ids = lambda role, tree: {AgentId(agent, role, run): value for agent, value in tree.items()}
     n_tasks = tasks_lib.num_tasks(family)

@@ -227,7 +227,7 @@ def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device and commit (libraries trained on one machine, resumed
     elsewhere) report those of their run folder's provenance, not the resuming run's."""
     (tmp_path / "library-d32").mkdir()
-    (tmp_path / "library-d32" / "metrics.json").write_text(json.dumps({"provenance": {"device": "H100", "commit": "abc"}}))
+    rundir.write_json(tmp_path / "library-d32" / "metrics.json", {"provenance": {"device": "H100", "commit": "abc"}})
     assert protocol._where(tmp_path, "libraries", {"wall_s": 1.0}) == {"device": "H100", "commit": "abc"}
     assert protocol._where(tmp_path, "libraries", {"device": "cpu", "commit": "def"}) == {"device": "cpu", "commit": "def"}
     assert protocol._where(tmp_path, "figures", {}) == {"device": "not recorded", "commit": "not recorded"}

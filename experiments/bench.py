@@ -25,12 +25,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from sfjax import buffer as buffer_lib
-from sfjax import groups as groups_lib
-from sfjax import config, metrics, runner, tasks
-from sfjax.agent import make_agent
+from sfjax import config, tasks
 from sfjax.envs import reacher
-from sfjax.train import identity_mask, make_train
+from sfjax.learning import buffer as buffer_lib
+from sfjax.learning.agent import identity_mask, make_agent
+from sfjax.loop import driver
+from sfjax.loop import groups as groups_lib
+from sfjax.loop.phase import make_train
+from sfjax.storage import metrics
 
 ENV = reacher.ENV
 LIB = tasks.family("library")
@@ -93,8 +95,8 @@ def chunk_timing(groups: Sequence[groups_lib.Group], seeds: int) -> tuple[float,
     """(chunk s, lower s, compile s, bytes of each leaf of the initial states) of the groups'
     program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
     included) and the XLA compile timed apart."""
-    inits, chunk = runner.compiled(groups)
-    state = tuple(init(runner.seed_keys(seeds, len(g.agents))) for init, g in zip(inits, groups))
+    inits, chunk = driver.compiled(groups)
+    state = tuple(init(driver.seed_keys(seeds, len(g.agents))) for init, g in zip(inits, groups))
     weights = tuple(g.weights for g in groups)
     t0 = time.perf_counter()
     lowered = chunk.lower(state, weights)

@@ -9,7 +9,7 @@ import pathlib
 import re
 import sys
 
-from sfjax import rundir
+from sfjax.storage import rundir
 
 INTERVAL = re.compile(r"^(-?[\d.]+) ± ([\d.]+)")
 

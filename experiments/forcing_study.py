@@ -18,13 +18,16 @@ import pathlib
 import sys
 import time
 
-from sfjax import config, metrics, progress, report, rundir, runner, stored
-from sfjax import groups as groups_lib
+from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
 from sfjax.envs import reacher
-from sfjax.library import library_groups, write_library
-from sfjax.transfer import Spec, train_transfers, write_transfer
+from sfjax.loop import driver, progress
+from sfjax.loop import groups as groups_lib
+from sfjax.phases.library import library_groups, write_library
+from sfjax.phases.transfer import Spec, train_transfers, write_transfer
+from sfjax.storage import metrics, rundir, stored
+from sfjax.views import report
 
 STUDY = {f"{agent}-d{d}-{'forced' if forced else 'unforced'}": (agent, d, forced)
          for agent, d in (("representation", 32), ("representation", 8), ("attached", 32)) for forced in (True, False)}
@@ -36,7 +39,7 @@ def library_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
     for run, (agent, d, forced) in STUDY.items():
         configs[run], mine = library_groups(config.Config(d=d, forced=forced, **preset.library), [agent], reacher.ENV, run)
         groups += mine
-    trained = runner.train_groups(groups_lib.merge_groups(groups), preset.seeds, desc="libraries", progress=shown,
+    trained = driver.train_groups(groups_lib.merge_groups(groups), preset.seeds, desc="libraries", progress=shown,
                                   state_dir=out / "state" / "libraries")
     for run in STUDY:
         mine = trained.of_run(run)

@@ -3,7 +3,7 @@
     python experiments/migrate_results.py FOLDER [FOLDER ...]
 
 Every JSON file under each FOLDER that has no digest of its contents gets one (what
-``sfjax.rundir.read_json`` checks), and a sweep's sweep-phases.json, once a plain list of the
+``sfjax.storage.rundir.read_json`` checks), and a sweep's sweep-phases.json, once a plain list of the
 finished phases, becomes {"done": [...]}. Orbax's files inside checkpoints are not touched. A file that already carries a digest is left alone; a
 file that is not JSON is reported and left alone. Nothing else changes: the numbers stay as written.
 """
@@ -14,7 +14,7 @@ import json
 import pathlib
 import sys
 
-from sfjax import rundir
+from sfjax.storage import rundir
 
 
 def migrate(path: pathlib.Path) -> bool:

@@ -18,8 +18,10 @@ import sys
 import numpy as np
 from scipy import stats
 
-from sfjax import metrics, plots, report, rundir, sweep
 from sfjax.config import AgentId
+from sfjax.phases import sweep
+from sfjax.storage import metrics, rundir
+from sfjax.views import plots, report
 
 GPI, SCRATCH = AgentId("representation", "gpi"), AgentId("representation", "scratch")
 REWARD = AgentId("reward", "gpi")

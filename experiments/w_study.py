@@ -9,7 +9,7 @@ cells.json; W_STUDY.md and w_study.json hold the table computed from those folde
 same command again, or ``--table-only``, to rebuild it without training): per cell and agent, the
 final return, the knee (80% of the way from the random agent's return to the final one), the 95%
 reading, and the on-policy NMSE of phi^T w', each over seeds. The speed rows get a reference: the
-best constant action's return per task (``sfjax.measure.constant_action_returns``).
+best constant action's return per task (``sfjax.phases.measure.constant_action_returns``).
 
 Usage: python experiments/w_study.py --library runs/protocol/library-d8 [--library DIR ...]
        [--out runs/w-study] [--steps 10000] [--eval-every 200] [--eval-episodes 4] [--table-only]
@@ -24,11 +24,13 @@ import time
 
 import numpy as np
 
-from sfjax import metrics, progress, report, rundir, stored
 from sfjax import tasks as tasks_lib
 from sfjax.envs import reacher
-from sfjax.measure import constant_action_returns
-from sfjax.transfer import Spec, train_transfers, write_transfer
+from sfjax.loop import progress
+from sfjax.phases.measure import constant_action_returns
+from sfjax.phases.transfer import Spec, train_transfers, write_transfer
+from sfjax.storage import metrics, rundir, stored
+from sfjax.views import report
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
 FAMILIES = ("goal", "speed")

@@ -1,8 +1,8 @@
 """Command line: ``python -m sfjax.run library|transfer|protocol|sweep|show|figures ...``; ``--help`` on each lists its flags.
 
 Every input is checked before anything compiles; a bad one ends the run with one line that
-names it and exit code 2. The parser is ``sfjax.cli``; the commands ``sfjax.commands`` (those that
-train) and ``sfjax.view_commands`` (show, figures).
+names it and exit code 2. The parser is ``sfjax.cli.parser``; the commands ``sfjax.cli.commands`` (those that
+train) and ``sfjax.cli.view_commands`` (show, figures).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ COMPILE_CACHE = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.ho
 
 
 def build_parser():
-    from sfjax.cli import build_parser
+    from sfjax.cli.parser import build_parser
 
     return build_parser()
 
@@ -35,18 +35,20 @@ def use_compilation_cache() -> None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from sfjax import signals  # standard library only: its handlers are in place before JAX loads (seconds)
+    from sfjax.storage import signals  # standard library only: its handlers are in place before JAX loads (seconds)
 
     with signals.handled():
-        from sfjax import metrics
+        from sfjax.storage import metrics
 
         metrics.running_code()  # before any work: a long run records the code it started with, not later edits
         return _main(argv)
 
 
 def _main(argv: list[str]) -> int:
-    from sfjax import commands, inputs, rundir, signals, view_commands
-    from sfjax.cli import with_pairs_joined
+    from sfjax.api import inputs
+    from sfjax.cli import commands, view_commands
+    from sfjax.cli.parser import with_pairs_joined
+    from sfjax.storage import rundir, signals
 
     commands_by_name = {"library": commands.library_command, "transfer": commands.transfer_command,
                         "protocol": commands.protocol_command, "sweep": commands.sweep_command,
@@ -59,9 +61,9 @@ def _main(argv: list[str]) -> int:
         logging.getLogger(logger).setLevel(logging.CRITICAL)
     if not getattr(sys.unraisablehook, "sfjax", False):  # once a process, though main may run many times
         sys.unraisablehook = _unraisable(sys.unraisablehook)
-    from sfjax.checkpoints import CheckpointError
-    from sfjax.stored import LibraryError
-    from sfjax.runner import Interrupted, NumericalError
+    from sfjax.loop.driver import Interrupted, NumericalError
+    from sfjax.storage.checkpoints import CheckpointError
+    from sfjax.storage.stored import LibraryError
 
     try:
         commands_by_name[args.command](args)

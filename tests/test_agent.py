@@ -8,11 +8,12 @@ import numpy as np
 import optax
 import pytest
 
-from sfjax import config, losses, networks, tasks
-from sfjax.agent import make_agent
-from sfjax.buffer import Transition
+from sfjax import config, tasks
 from sfjax.config import Config, LossWeights
 from sfjax.envs import reacher
+from sfjax.learning import losses, networks
+from sfjax.learning.agent import make_agent
+from sfjax.learning.buffer import Transition
 
 LIB = tasks.family("library")
 D, K = 5, reacher.NUM_ACTIONS

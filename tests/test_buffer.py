@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import buffer
+from sfjax.learning import buffer
 
 
 def transition(i):

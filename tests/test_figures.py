@@ -6,10 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import figures, rollout, run, stored, tasks
-from sfjax.agent import make_agent
+from sfjax import run, tasks
 from sfjax.config import Config
 from sfjax.envs import reacher
+from sfjax.learning.agent import make_agent
+from sfjax.loop import rollout
+from sfjax.storage import stored
+from sfjax.views import figures
 
 CFG = Config(d=8, hidden=16, aux_hidden=8)
 LIB = tasks.family("library")

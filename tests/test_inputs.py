@@ -1,4 +1,4 @@
-"""Every user value through one schema (sfjax.inputs): property-based tests of the task parser and
+"""Every user value through one schema (sfjax.api.inputs): property-based tests of the task parser and
 the flag checks, and the command line's answer to the inputs that once got through."""
 
 import json
@@ -11,7 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sfjax import commands, inputs, run, task_inputs, tasks
+from sfjax import run, tasks
+from sfjax.api import inputs, task_inputs
+from sfjax.cli import commands
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -164,8 +166,8 @@ def test_custom_runs_are_named_after_their_tasks(tmp_path):
 
 def test_set_reaches_the_config_and_changes_the_parameter_shapes():
     from sfjax import config, tasks
-    from sfjax.agent import make_agent
     from sfjax.envs import reacher
+    from sfjax.learning.agent import make_agent
 
     overrides = inputs.config_overrides(["hidden=128", "batch_size=64", "learning_rate=1e-3"])
     assert overrides == {"hidden": 128, "batch_size": 64, "learning_rate": 1e-3}
@@ -205,12 +207,13 @@ def test_transfer_overrides_refuse_what_a_transfer_may_not_set(fields, message):
 
 
 def test_first_seed_gives_the_seeds_of_a_larger_run():
-    from sfjax import runner
+    from sfjax.loop import driver
 
-    larger = jax.random.key_data(runner.seed_keys(5, 2))
-    assert np.array_equal(jax.random.key_data(runner.seed_keys(2, 2, first=3)), larger[:, 3:])
+    larger = jax.random.key_data(driver.seed_keys(5, 2))
+    assert np.array_equal(jax.random.key_data(driver.seed_keys(2, 2, first=3)), larger[:, 3:])
     # every other use of a seed too (the measurements, show, the figures), each from its own base key
-    from sfjax import figures, seeding
+    from sfjax.loop import seeding
+    from sfjax.views import figures
 
     purposes = [seeding.TRAIN, seeding.HELD_OUT, seeding.ON_POLICY, seeding.SKILLS, seeding.SHOW, seeding.FIGURES]
     assert len(set(purposes)) == len(purposes)

@@ -7,11 +7,14 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import config, runner, stored, tasks
-from sfjax import groups as groups_lib
+from sfjax import config, tasks
 from sfjax.config import AgentId
 from sfjax.envs import reacher
-from sfjax.train import identity_mask, make_train
+from sfjax.learning.agent import identity_mask
+from sfjax.loop import driver
+from sfjax.loop import groups as groups_lib
+from sfjax.loop.phase import make_train
+from sfjax.storage import stored
 
 LIB = tasks.family("library")
 MASK = identity_mask(5)
@@ -23,7 +26,7 @@ MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=
 
 @pytest.fixture(scope="module")
 def trained():
-    return runner.train_groups(groups_lib.groups_by_config({AgentId("representation"): CFG}, MAKE_PHASE), 2,
+    return driver.train_groups(groups_lib.groups_by_config({AgentId("representation"): CFG}, MAKE_PHASE), 2,
                                progress=False).of_run()
 
 
@@ -88,9 +91,9 @@ def test_missing_or_partial_library_is_named(tmp_path):
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
     groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
-    keys = runner.seed_keys(2, 1)
-    _, ((batched,),), _ = runner.run_phase(groups, [keys], progress=False)
-    _, ((alone,),), _ = runner.run_phase(groups, [keys[:, 1:2]], progress=False)
+    keys = driver.seed_keys(2, 1)
+    _, ((batched,),), _ = driver.run_phase(groups, [keys], progress=False)
+    _, ((alone,),), _ = driver.run_phase(groups, [keys[:, 1:2]], progress=False)
     np.testing.assert_allclose(alone.episode_return[0], batched.episode_return[1], rtol=1e-5)
     np.testing.assert_allclose(alone.losses[0], batched.losses[1], rtol=1e-4, atol=1e-6)
     assert not np.allclose(batched.episode_return[0], batched.episode_return[1])
@@ -101,4 +104,4 @@ def test_no_prng_key_is_reused():
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))
-        runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
+        driver.run_phase(groups, [driver.seed_keys(2, 1)], progress=False)

@@ -3,11 +3,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import linalg, tasks
-from sfjax.agent import make_agent
-from sfjax.buffer import Transition
+from sfjax import tasks
 from sfjax.config import Config
 from sfjax.envs import reacher
+from sfjax.learning import linalg
+from sfjax.learning.agent import make_agent
+from sfjax.learning.buffer import Transition
 
 
 @pytest.mark.parametrize("d", [1, 5, 32])
@@ -23,7 +24,7 @@ def test_spd_solve_matches_a_float64_solve(d):
 
 def test_lstsq_fit_calls_no_lapack_on_the_cpu():
     """The vmapped lstsq fit lowers to no LAPACK custom call on the CPU (whose batched kernels can
-    hang a program that runs as many of them at once as there are cores: sfjax/linalg.py)."""
+    hang a program that runs as many of them at once as there are cores: sfjax/learning/linalg.py)."""
     cfg = Config(d=6, hidden=16, aux_hidden=8, train="w", w_fit="lstsq")
     agent = make_agent(cfg, reacher.ENV, tasks.family("library"), 2)
     params = jax.vmap(agent.init_params)(jax.random.split(jax.random.key(0), 3))

@@ -3,8 +3,8 @@
 
 import numpy as np
 
-from sfjax import metrics, rundir
 from sfjax.config import AgentId
+from sfjax.storage import metrics, rundir
 
 
 def some_metrics(seed: int, measured: bool) -> metrics.AgentMetrics:

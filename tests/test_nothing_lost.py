@@ -10,7 +10,9 @@ import textwrap
 
 import pytest
 
-from sfjax import metrics, report, rundir, run
+from sfjax import run
+from sfjax.storage import metrics, rundir
+from sfjax.views import report
 
 PAPER = rundir.pathlib.Path(__file__).parents[1] / "results" / "protocol-paper"
 
@@ -23,7 +25,7 @@ def holder(child_env):
     def hold(folder):
         code = textwrap.dedent(f"""
             import sys
-            from sfjax import rundir
+            from sfjax.storage import rundir
             rundir.lock({str(folder)!r})
             print("held", flush=True)
             sys.stdin.read()
@@ -104,7 +106,7 @@ def test_resume_without_a_checkpoint_beside_a_finished_library_refuses(library_r
 def test_a_resumed_transfer_refuses_a_library_trained_again(tmp_path, monkeypatch, capsys):
     """The transfer's run.json binds it to its library's digest: after the library changed, --resume
     would keep the old library's w' and measure the new library's skills."""
-    from sfjax import transfer
+    from sfjax.phases import transfer
 
     monkeypatch.setattr(transfer, "run_transfer", lambda *a, **k: pytest.fail("trained"))
     library = tmp_path / "library-d8"
@@ -162,7 +164,7 @@ def test_a_flipped_bit_in_a_checkpoints_meta_falls_back_to_the_one_before(tmp_pa
     """Damaged meta reads as another run's settings: it is told apart by the digest saved beside it."""
     import numpy as np
 
-    from sfjax import checkpoints
+    from sfjax.storage import checkpoints
 
     ckpt = checkpoints.RunCheckpoints(tmp_path / "s", {"seeds": 12})
     for chunk in (1, 2):
@@ -209,8 +211,8 @@ def test_a_resume_that_falls_back_from_a_damaged_checkpoint_says_so_in_a_few_lin
 
 
 def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
-    from sfjax import stored
     from sfjax.envs import reacher
+    from sfjax.storage import stored
 
     cases = [(PAPER / "library-d8" / "library", "is a stored checkpoint itself; pass the run folder that holds it"),
              (PAPER, f"is a protocol's folder; pass one of its libraries, say {PAPER / 'library-d32'}")]
@@ -239,7 +241,7 @@ def test_a_protocol_resumed_over_invalid_json_stops_in_one_line(tmp_path, name, 
 
 def test_a_signal_ending_the_process_leaves_no_half_written_file(tmp_path):
     """What a signal runs before os._exit (which skips finally blocks) removes the writes in flight."""
-    from sfjax import signals
+    from sfjax.storage import signals
 
     with pytest.raises(SystemExit):
         with rundir.replaced(tmp_path / "show.gif") as tmp:

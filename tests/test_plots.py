@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from sfjax import metrics, plots
 from sfjax.config import AgentId
+from sfjax.storage import metrics
+from sfjax.views import plots
 
 
 def curves(agents, seeds=2, evals=3):

@@ -11,12 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import checkpoints, metrics, run
-
-from sfjax import stored
-from sfjax.runner import NumericalError, check_finite
-from sfjax.train import ChunkMetrics
+from sfjax import run
 from sfjax.envs import reacher
+from sfjax.loop.driver import check_finite, NumericalError
+from sfjax.loop.phase import ChunkMetrics
+from sfjax.storage import checkpoints, metrics, stored
 
 
 def library_result(out):
@@ -236,9 +235,9 @@ def test_an_incompatible_resume_names_the_nested_field(tmp_path):
 def small_library(tmp_path_factory):
     """A library of one agent and one seed at its initial parameters, saved to disk."""
     from sfjax import config
-    from sfjax.agent import make_agent
     from sfjax.envs import reacher
-    from sfjax.library import LIBRARY
+    from sfjax.learning.agent import make_agent
+    from sfjax.phases.library import LIBRARY
 
     cfg = config.agent_configs(config.Config(hidden=16, aux_hidden=8), ["representation"])
     params = make_agent(cfg["representation"], reacher.ENV, LIBRARY.tasks, len(LIBRARY.names)).init_params(

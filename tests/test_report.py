@@ -4,7 +4,8 @@ import pathlib
 
 import numpy as np
 
-from sfjax import figures, metrics, report, rundir
+from sfjax.storage import metrics, rundir
+from sfjax.views import figures, report
 
 
 def curve_metrics(curve: list[float], random: float) -> metrics.AgentMetrics:

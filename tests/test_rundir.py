@@ -8,8 +8,9 @@ import textwrap
 
 import pytest
 
-from sfjax import metrics, rundir, run
+from sfjax import run
 from sfjax.config import AgentId
+from sfjax.storage import metrics, rundir
 
 
 def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
@@ -22,7 +23,7 @@ def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
     for path in keep:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text("precious")
-    from sfjax.protocol import OUTPUTS
+    from sfjax.phases.protocol import OUTPUTS
 
     removed = rundir.claim(out, "protocol", {"preset": "tiny"}, force=True, resume=False, owned=OUTPUTS)
     assert sorted(p.name for p in removed) == ["REPORT.md", "library-d32", "transfer-goal-d32-finetune"]
@@ -31,7 +32,7 @@ def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
 
 
 def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, monkeypatch):
-    from sfjax import protocol
+    from sfjax.phases import protocol
 
     monkeypatch.setattr(protocol, "run_protocol", lambda *a, **k: None)
     (tmp_path / "library-d8").mkdir()
@@ -70,10 +71,10 @@ def test_library_resume_with_another_config_names_the_field_before_compiling(tmp
     """The finished run stays whole (its state/ gone, as in the defect's report), and nothing trains."""
     import numpy as np
 
-    from sfjax import library
+    from sfjax.phases import library
 
     trained = []
-    from sfjax.runner import Trained
+    from sfjax.loop.driver import Trained
 
     zeros = np.zeros((1, 1, 5))
     fake = Trained({}, {AgentId("representation"): metrics.AgentMetrics(zeros, zeros, zeros, zeros, zeros, np.ones(1),
@@ -95,7 +96,7 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
     holder is dead its lock is free (the kernel drops it), and the folder can be taken."""
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
-        from sfjax import rundir
+        from sfjax.storage import rundir
         rundir.claim(__import__("pathlib").Path({str(tmp_path)!r}), "library", {{}}, False, False)
         print("held", flush=True)
         time.sleep(600)""")], stdout=subprocess.PIPE, text=True)
@@ -150,19 +151,20 @@ def test_write_failures_are_named_from_os_errors_and_tensorstore_texts():
 
 
 def test_provenance_names_the_cpus_and_a_resume_on_others_warns(monkeypatch, capsys):
-    from sfjax import runner
+    from sfjax.loop import driver
 
     host = metrics.host()
     assert host["cpus"] >= 1 and host["cpu_model"]
     written = {"code": {"source": "abc", "commit": "c1"}, "host": host}
-    assert runner._resumed(1500, written) == {"step": 1500, "written_by": {"source": "abc", "commit": "c1", **host}}
+    assert driver._resumed(1500, written) == {"step": 1500, "written_by": {"source": "abc", "commit": "c1", **host}}
     assert capsys.readouterr().err == ""
-    runner._resumed(1500, {**written, "host": {**host, "cpus": host["cpus"] + 1}})
+    driver._resumed(1500, {**written, "host": {**host, "cpus": host["cpus"] + 1}})
     assert "will not equal an uninterrupted one bit for bit" in capsys.readouterr().err
 
 
 def test_the_api_takes_force_and_resume_as_the_command_line_does(tmp_path, monkeypatch):
-    from sfjax import api, library
+    from sfjax import api
+    from sfjax.phases import library
 
     monkeypatch.setattr(library, "run_library", lambda *a, **k: None)
     monkeypatch.setattr(api, "load_library", lambda path, env: path)

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sfjax import run, show, stored, tasks
-from sfjax.agent import make_agent
+from sfjax import run, tasks
 from sfjax.envs import reacher
-from sfjax.train import gpi_mask
+from sfjax.learning.agent import gpi_mask, make_agent
+from sfjax.storage import stored
+from sfjax.views import show
 
 LIBRARY_DIR = pathlib.Path(__file__).parent.parent / "results" / "protocol-paper" / "library-d8"  # the paper run's d = 8 library
 
@@ -82,7 +83,7 @@ def test_show_writes_beside_the_runs_own_gif(monkeypatch, tmp_path):
     folder writes into)."""
     import shutil
 
-    from sfjax import show as show_module
+    from sfjax.views import show as show_module
 
     shutil.copytree(LIBRARY_DIR / "library", tmp_path / "run" / "library")
     drawn = []

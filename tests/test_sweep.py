@@ -9,10 +9,13 @@ import jax
 import numpy as np
 import pytest
 
-from sfjax import api, inputs, metrics, run, rundir, stored, sweep, tasks
+from sfjax import api, run, tasks
+from sfjax.api import inputs
 from sfjax.config import AgentId
-from sfjax.library import run_library
-from test_train import CFG, STUB
+from sfjax.phases import sweep
+from sfjax.phases.library import run_library
+from sfjax.storage import metrics, rundir, stored
+from stubs import CFG, STUB
 
 RESULTS = pathlib.Path(__file__).parent.parent / "results"
 GRID = {"learning_rate": [5e-4, 1e-3]}  # two groups of one program, a cell each
@@ -156,7 +159,7 @@ def test_the_committed_sensitivity_table_is_recomputed_from_its_cells_and_the_re
 def test_resume_any_code_reaches_the_sweeps_checkpoints(tmp_path, monkeypatch):
     """`sweep --resume --resume-any-code` hands the flag to the checkpoints of its training program
     (without it, a sweep stopped under other code could never resume)."""
-    from sfjax import runner
+    from sfjax.loop import driver
 
     class Stop(Exception):
         pass
@@ -167,7 +170,7 @@ def test_resume_any_code_reaches_the_sweeps_checkpoints(tmp_path, monkeypatch):
         seen.append(any_code)
         raise Stop
 
-    monkeypatch.setattr(runner, "train_groups", stop_at_training)
+    monkeypatch.setattr(driver, "train_groups", stop_at_training)
     for flags in ([], ["--resume", "--resume-any-code"]):
         with pytest.raises(Stop):
             run.main(["sweep", "--preset", "tiny", "--set", "lambda_aux=0,0.1", "--out", str(tmp_path), "--no-video",

@@ -6,7 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import task_inputs, tasks
+from sfjax import tasks
+from sfjax.api import task_inputs
 from sfjax.envs import reacher
 
 ENV = reacher.ENV
@@ -102,10 +103,8 @@ def test_bad_input_names_the_problem(make, message):
 def test_task_json_round_trip_keeps_every_shape(name):
     """A family stored in a checkpoint's JSON comes back with its shapes, also the speed family,
     whose goal terms are empty ((8, 0, 2) would come back (8, 0) from the bare list)."""
-    from sfjax import stored
-
     fam = tasks.family(name)
-    back = stored.task_from_json(json.loads(json.dumps(stored.task_to_json(fam))))
+    back = tasks.from_json(json.loads(json.dumps(tasks.to_json(fam))))
     for a, b in zip(jax.tree.leaves(fam), jax.tree.leaves(back)):
         assert np.shape(a) == np.shape(b)
         np.testing.assert_array_equal(a, b)

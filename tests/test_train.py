@@ -6,38 +6,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import struct
 
-from sfjax import config, networks, progress, runner, tasks
-from sfjax import groups as groups_lib
+from sfjax import config, tasks
 from sfjax.config import AgentId, Config
-from sfjax.envs.base import Env
-from sfjax.train import identity_mask, make_train
+from sfjax.learning import networks
+from sfjax.learning.agent import identity_mask
+from sfjax.loop import driver, progress
+from sfjax.loop import groups as groups_lib
+from sfjax.loop.phase import make_train
 
-NUM_ACTIONS, OBS_DIM, T = 5, 6, 10
-LIB = tasks.stack([tasks.goal_task(0.1, 0.05), tasks.speed_task(1, -1)])
-CFG = Config(d=4, hidden=8, aux_hidden=8, steps=50, eval_every=50, target_period=10, learning_starts=20,
-             buffer_size=50, batch_size=8, eval_episodes=2)
-
-
-@struct.dataclass
-class StubState:
-    obs: jax.Array
-
-
-def stub_step(state, action):
-    """Action a moves coordinate a by 0.01: the "fingertip" is obs[:2], the "joint velocities" obs[4:]."""
-    return StubState(state.obs + 0.01 * jax.nn.one_hot(action, OBS_DIM))
-
-
-STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minval=-0.1, maxval=0.1)),
-           step=stub_step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=T,
-           fingertip=lambda obs: obs[..., :2], joint_velocity=lambda obs: obs[..., 4:6])
+from stubs import CFG, LIB, NUM_ACTIONS, OBS_DIM, STUB, T
 
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
     groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    (state,), ((out,),), _ = runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=False)
+    (state,), ((out,),), _ = driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
     assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
@@ -68,10 +51,10 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     its group gives run alone: the same episodes, the same losses."""
     groups = three_agents_in_two_groups()
     assert [[a.name for a in g.agents] for g in groups] == [["representation", "no-aux"], ["reward"]]
-    keys = [runner.seed_keys(2, len(g.agents)) for g in groups]
-    _, together, _ = runner.run_phase(groups, keys, progress=False)
+    keys = [driver.seed_keys(2, len(g.agents)) for g in groups]
+    _, together, _ = driver.run_phase(groups, keys, progress=False)
     for g, k, both in zip(groups, keys, together):
-        _, (alone,), _ = runner.run_phase([g], [k], progress=False)
+        _, (alone,), _ = driver.run_phase([g], [k], progress=False)
         for b, a in zip(both, alone, strict=True):
             np.testing.assert_array_equal(b.episode_return, a.episode_return)
             np.testing.assert_array_equal(b.eval_return, a.eval_return)
@@ -88,9 +71,9 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
              for f, run in ((LIB, ""), (other, "other"))]
     (merged,) = groups_lib.merge_groups(apart)
     assert merged.agents == [AgentId("representation"), AgentId("representation", run="other")]
-    _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(2, 2)], progress=False)
+    _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
-        _, ((alone,),), _ = runner.run_phase([g], [runner.seed_keys(2, 1)], progress=False)
+        _, ((alone,),), _ = driver.run_phase([g], [driver.seed_keys(2, 1)], progress=False)
         np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
         np.testing.assert_array_equal(both[v].eval_return, alone.eval_return)
         np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
@@ -102,7 +85,7 @@ def test_a_program_is_jitted_once_per_key_in_a_process():
     in-memory cache then serves it); another config, skill mask or reward-feature library does not."""
     build = lambda cfg=CFG, mask=identity_mask(2), lib=LIB: groups_lib.groups_by_config(
         {AgentId("representation"): cfg}, lambda c: make_train(c, STUB, lib, lib, mask))
-    chunk = lambda groups: runner.compiled(groups)[1]
+    chunk = lambda groups: driver.compiled(groups)[1]
     assert chunk(build()) is chunk(build())
     assert chunk(build()) is not chunk(build(dataclasses.replace(CFG, batch_size=16)))
     assert chunk(build()) is not chunk(build(mask=jnp.ones((2, 2), bool)))
@@ -122,9 +105,9 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
                          for lib, run in ((LIB, ""), (other, "other"))]
     assert len(groups_lib.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
     (merged,) = groups_lib.merge_groups(apart(CFG))
-    _, (both,), _ = runner.run_phase([merged], [runner.seed_keys(1, 2)], progress=False)
+    _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
-        _, ((alone,),), _ = runner.run_phase([g], [runner.seed_keys(1, 1)], progress=False)
+        _, ((alone,),), _ = driver.run_phase([g], [driver.seed_keys(1, 1)], progress=False)
         np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
         np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
 
@@ -137,7 +120,7 @@ def test_a_shared_progress_bar_advances_by_each_phase():
     groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
         for _ in range(2):
-            runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+            driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
         assert bar.n == 2 * CFG.steps
 
 
@@ -157,8 +140,8 @@ def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
             return super().update(n)
 
     groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(runner.Interrupted, match="SIGTERM at step 50"):
-        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+    with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(driver.Interrupted, match="SIGTERM at step 50"):
+        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
 
 
@@ -167,7 +150,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     rate; no carriage returns."""
     cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
     groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
+    driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
     lines = [line for line in err.splitlines() if "compiling" not in line]  # a compile over 30 s adds some
@@ -175,7 +158,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     assert [line.split()[1] for line in lines] == ["0/100", "50/100", "100/100"]
     assert all("agent_steps_s=" in line and "eval=" in line for line in lines[1:])
     with pytest.raises(ValueError, match="progress must be one of bar, lines, off"):
-        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress="verbose")
+        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress="verbose")
 
 
 def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, capsys):
@@ -189,17 +172,17 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
     groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
-        runner.run_phase(groups, [runner.seed_keys(1, 1)], progress=bar)
+        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
-    compiled = runner.compiled
+    compiled = driver.compiled
 
     def slowly_compiled(groups):
         inits, chunk = compiled(groups)
         return inits, lambda *args: time.sleep(0.3) or chunk(*args)
 
-    monkeypatch.setattr(runner, "compiled", slowly_compiled)
+    monkeypatch.setattr(driver, "compiled", slowly_compiled)
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
-    runner.run_phase(groups, [runner.seed_keys(1, 1)], desc="lib", progress="lines")
+    driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err
 
 
@@ -227,7 +210,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
     groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
-    (state,), ((out,),), (trace,) = runner.run_phase(groups, [runner.seed_keys(2, 1)], progress=False)
+    (state,), ((out,),), (trace,) = driver.run_phase(groups, [driver.seed_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
     np.testing.assert_allclose(reward.sum(-1), out.eval_return[0, -1], rtol=1e-5)
@@ -240,7 +223,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
     own = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
-    _, _, (trace,) = runner.run_phase(own, [runner.seed_keys(1, 1)], progress=False)
+    _, _, (trace,) = driver.run_phase(own, [driver.seed_keys(1, 1)], progress=False)
     assert np.all(np.asarray(trace.skill) == -1)
 
 
@@ -248,7 +231,8 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
 def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drivers(tmp_path):
     """run_library and run_transfer take the env as a value: on the stub (6-dimensional states, 5
     actions, 10-step episodes) a library trains, is stored, loads back in that env and transfers."""
-    from sfjax import library, stored, transfer
+    from sfjax.phases import library, transfer
+    from sfjax.storage import stored
 
     cfg = dataclasses.replace(CFG, steps=100, eval_every=50)
     library.run_library(cfg, ["representation"], 1, tmp_path / "lib", STUB, progress=False)

@@ -7,11 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sfjax import commands, config, metrics, networks, run, show, stored, tasks, transfer
-from sfjax.agent import make_agent
-from sfjax.buffer import Transition
+from sfjax import config, run, tasks
+from sfjax.cli import commands
 from sfjax.config import AgentId, Config, LossWeights
 from sfjax.envs import reacher
+from sfjax.learning import networks
+from sfjax.learning.agent import make_agent
+from sfjax.learning.buffer import Transition
+from sfjax.phases import transfer
+from sfjax.storage import metrics, stored
+from sfjax.views import show
 
 LIB = tasks.family("library")
 ENV = reacher.ENV
@@ -150,7 +155,7 @@ def test_finetuning_trains_the_new_skills_and_w_alone():
 def test_lockstep_episodes_are_rollouts_key_for_key():
     """Two batches stepped together (a policy that plays action (task + 1), a random one): every
     episode is rollout's from its key, and its transitions chain."""
-    from sfjax import rollout
+    from sfjax.loop import rollout
 
     keys = jax.random.split(jax.random.key(0), (3, 2)), jax.random.split(jax.random.key(1), 4)
     constant = lambda obs, k: jnp.broadcast_to(jnp.arange(1, 4)[:, None], k.shape)
@@ -267,10 +272,11 @@ def test_task_file(tmp_path):
 
 
 def test_measure_matches_each_agent_rolled_out_alone():
-    """sfjax.measure's one program (GPI agents of two configs and their library skills, stepped in
+    """sfjax.phases.measure's one program (GPI agents of two configs and their library skills, stepped in
     lockstep): one agent's NMSEs, and one skill's return on one new task, recomputed from
     episodes rolled out alone from the same keys; the best skill's return is the max over skills."""
-    from sfjax import measure, rollout
+    from sfjax.loop import rollout
+    from sfjax.phases import measure
 
     configs = {"representation": Config(d=6, hidden=16, aux_hidden=8), "reward": Config(features="reward", hidden=16)}
     params = {}
@@ -329,7 +335,8 @@ def test_goal_and_speed_transfers_of_a_library_share_their_groups():
     """Goal tasks hold a goal term and speed tasks none: brought to one shape, the two transfers'
     agents of one config run as one group, the learners from scratch (learnt features, each on
     its own family) too."""
-    from sfjax import config, protocol
+    from sfjax import config
+    from sfjax.phases import protocol
 
     preset = config.PRESETS["tiny"]
 

@@ -10,7 +10,7 @@ exactly, so it lands where native MuJoCo's default solver lands (``tests/test_ph
 few hundred floating-point operations an action. ``mjx_step`` steps any model with ``mjx.step``
 and the model's solver options (one Newton iteration, four line searches in ``reacher.xml``): the
 general path, the reference the tests and probes compare against. Euler would be cheaper still
-but moves the fingertip by centimetres per action (``../shared/NOTES.md``), so we keep RK4.
+but moves the fingertip by centimetres per action, so we keep RK4.
 """
 
 from __future__ import annotations

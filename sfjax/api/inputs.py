@@ -1,0 +1,167 @@
+"""Every user value checked before anything compiles; the command line and the API call these
+(the tasks a user gives, in flags or JSON files: ``sfjax.api.task_inputs``).
+
+Ranges (the CLI's --help repeats them): --d in [1, 1024], --seeds in [1, 10000], --steps a
+multiple of the episode length up to 10M, agent names known and unique, --set fields that exist
+and may be set. An ``InputError`` is one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from sfjax import config
+
+RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
+# Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
+NOT_SETTABLE = {"d": "--d", "steps": "--steps", "train": "the phase", **dict.fromkeys(config.AGENTS["reward"], "--agents")}
+# a transfer keeps its library's networks, and sets w's fit with its own flags
+TRANSFER_NOT_SETTABLE = {**NOT_SETTABLE, "d": "the library", "hidden": "the library", "aux_hidden": "the library",
+                         "w_fit": "--w-fit", "w_learning_rate": "--w-lr"}
+
+
+class InputError(ValueError):
+    """A user value out of its documented range or of the wrong type; the message is one line."""
+
+
+def count(name: str, value) -> int:
+    """An integer flag within RANGES[name]."""
+    lo, hi = RANGES[name]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"--{name} must be an integer, got {value!r}")
+    if not lo <= value <= hi:
+        raise InputError(f"--{name} must lie in [{lo}, {hi}], got {value}")
+    return value
+
+
+def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple[int, int]:
+    """``steps`` (whole episodes, within RANGES) and the largest evaluation period up to
+    ``eval_every`` that divides it."""
+    count("steps", steps)
+    if steps % episode_length:
+        raise InputError(f"--steps must be a multiple of the episode length {episode_length}, got {steps}")
+    while steps % eval_every:
+        eval_every -= episode_length
+    return steps, eval_every
+
+
+def library_config(preset: str, d: int, steps: int | None, fields: dict, episode_length: int) -> config.Config:
+    """A library's Config: the preset's fields (``config.PRESETS``), then ``fields``, then d and
+    ``steps`` (the preset's unless given) with the evaluation period that divides them."""
+    if preset not in config.PRESETS:
+        raise InputError(f"unknown preset {preset!r}; choose from {', '.join(config.PRESETS)}")
+    fields = {**config.PRESETS[preset].library, **fields}
+    default_steps = fields.pop("steps", config.Config.steps)
+    steps, eval_every = steps_and_cadence(steps or default_steps, fields.pop("eval_every", config.Config.eval_every),
+                                          episode_length)
+    try:
+        return config.Config(**{**fields, "d": count("d", d), "steps": steps, "eval_every": eval_every})
+    except ValueError as err:
+        raise InputError(str(err))
+
+
+TRANSFER_RANDOM_STEPS = 1_000  # a transfer's buffer fills with this many random steps first
+
+
+def transfer_steps(steps: int) -> int:
+    """A transfer's steps: a multiple of TRANSFER_RANDOM_STEPS above it (its evaluation period)."""
+    count("steps", steps)
+    if steps <= TRANSFER_RANDOM_STEPS or steps % TRANSFER_RANDOM_STEPS:
+        raise InputError(f"transfer steps must be a multiple of {TRANSFER_RANDOM_STEPS} above {TRANSFER_RANDOM_STEPS} "
+                         f"({TRANSFER_RANDOM_STEPS} random steps come first), got {steps}")
+    return steps
+
+
+def settable(name: str, not_settable: dict = NOT_SETTABLE, where: str = "--set ") -> str:
+    """``name`` if it is a Config field that may be set (``where`` prefixes the error)."""
+    fields = {f.name for f in dataclasses.fields(config.Config)}
+    if name in not_settable:
+        raise InputError(f"{where}{name}: set it with {not_settable[name]}")
+    if name not in fields:
+        raise InputError(f"{where}{name}: no such config field; fields: {', '.join(sorted(fields - set(not_settable)))}")
+    return name
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() not in ("true", "false"):
+        raise ValueError(text)
+    return text.lower() == "true"
+
+
+def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dict:
+    """``--set NAME=VALUE`` pairs as {field: value}, each a Config field typed as the field is;
+    Config's own validation then checks the values together."""
+    fields = {f.name: f.type for f in dataclasses.fields(config.Config)}
+    parse = {"int": int, "float": float, "str": str, "bool": _boolean}
+    out = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError(f"--set needs NAME=VALUE, got {pair!r}")
+        kind = fields[settable(name, not_settable)].removesuffix(" | None")
+        try:
+            value = parse[kind](text.strip())
+        except ValueError:
+            raise InputError(f"--set {name}={text}: {'true or false' if kind == 'bool' else kind} expected")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError(f"--set {name}={text}: must be finite")
+        out[name] = value
+    return out
+
+
+MAX_CELLS = 1000
+# a sweep may set d and the loss weights too: each cell is a config of its own
+SWEEP_NOT_SETTABLE = {"steps": "--steps", "train": "the phase", "features": "--agents", "w_fit": "a transfer's --w-fit",
+                      "eval_every": "the preset (the cells' evaluations step together)"}
+
+
+def sweep_grid(pairs: list[str]) -> dict[str, list]:
+    """``--set NAME=V1,V2,...`` pairs as the grid {field: [values]}, each value typed as its field
+    (a number or a boolean), no field twice, at most MAX_CELLS cells (Config checks the values)."""
+    if not pairs:
+        raise InputError("sweep needs at least one --set FIELD=V1,V2,... to sweep")
+    grid = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        name = name.strip()
+        if not sep or not text.strip():
+            raise InputError(f"--set needs NAME=V1,V2,..., got {pair!r}")
+        if name in grid:
+            raise InputError(f"--set {name} is given twice; list its values in one --set")
+        values = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name] for v in text.split(",")]
+        if any(isinstance(v, str) for v in values):
+            raise InputError(f"--set {name}: a sweep takes numbers or booleans, got {text}")
+        if len(set(values)) != len(values):
+            raise InputError(f"--set {name}: a value is listed twice in {text}")
+        grid[name] = values
+    n = math.prod(len(v) for v in grid.values())
+    if n > MAX_CELLS:
+        raise InputError(f"the grid has {n} cells, more than {MAX_CELLS}: sweep fewer values")
+    return grid
+
+
+def transfer_overrides(library_configs, fields: dict, where: str = "--set ") -> dict:
+    """``fields``, Config fields set on every transferring agent, checked: each one a transfer may
+    set, their values ones that Config takes for every library config."""
+    for name in fields:
+        settable(name, TRANSFER_NOT_SETTABLE, where)
+    try:
+        for cfg in library_configs:
+            dataclasses.replace(cfg, **fields)
+    except ValueError as err:
+        raise InputError(str(err))
+    return fields
+
+
+def agent_names(text: str) -> list[str]:
+    """Comma-separated agent names, or "all"; each known, none twice."""
+    names = list(config.AGENTS) if text == "all" else [a.strip() for a in text.split(",")]
+    unknown = [a for a in names if a not in config.AGENTS]
+    if unknown or not names:
+        raise InputError(f"unknown agent {', '.join(unknown) or '(none)'}; choose from {', '.join(config.AGENTS)} or all")
+    twice = sorted({a for a in names if names.count(a) > 1})
+    if twice:
+        raise InputError(f"agent {', '.join(twice)} is named more than once in --agents")
+    return names

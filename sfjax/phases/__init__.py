@@ -1,0 +1,4 @@
+"""The paper's phases, each run through the loop and written to its run folder: the skill
+library (``library``), transfer by GPI and what it measures (``transfer``, ``measure``), a grid of
+configs (``sweep``) and the whole protocol (``protocol``). Imports the loop, storage, learning and
+the views that draw a phase's outputs."""

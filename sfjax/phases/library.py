@@ -1,0 +1,67 @@
+"""The library phase: train the skill library of every agent and seed, store it, plot it."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import pathlib
+
+from sfjax import config
+from sfjax import tasks as tasks_lib
+from sfjax.envs.base import Env
+from sfjax.learning.agent import identity_mask
+from sfjax.loop import driver
+from sfjax.loop import groups as groups_lib
+from sfjax.loop.phase import make_train
+from sfjax.storage import metrics, rundir, stored
+from sfjax.views import plots
+
+LIBRARY = tasks_lib.named_family("library")
+
+
+def library_phase(env: Env):
+    """config -> the library phase of that config in ``env`` (``train.make_train``): each library
+    task by its own skill."""
+    return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
+                             skill_mask=identity_mask(len(LIBRARY.names)))
+
+
+def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[groups_lib.Group]]:
+    """({agent: config}, the groups that train them in ``env``, as the program's run ``run``)."""
+    configs = config.agent_configs(cfg, agents)
+    ids = {config.AgentId(agent, "library", run): c for agent, c in configs.items()}
+    return configs, groups_lib.groups_by_config(ids, library_phase(env))
+
+
+def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:
+    """What a library run folder's run.json records (sfjax.storage.rundir): a resume must repeat it."""
+    return {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds, "first_seed": first_seed}
+
+
+def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,
+                  command: list[str] | None = None, first_seed: int = 0) -> None:
+    """The library folder: orbax checkpoint, metrics.json, eval.csv, final_returns.csv (the NMSE
+    columns nan: a library measures none) and library.png; params and by_agent by
+    ``config.AgentId``, configs by agent name."""
+    rundir.writing(run_dir)
+    stored.save(run_dir / "library", stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
+                                                    LIBRARY.tasks, first_seed=first_seed))
+    metrics.write_metrics(run_dir / "metrics.json", by_agent, {"provenance": metrics.provenance(command, configs)})
+    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
+    metrics.write_final_table(run_dir / "final_returns.csv", by_agent, LIBRARY.names)
+    d = next(iter(configs.values())).d
+    plots.plot_curves(by_agent, f"Skill library (d = {d})", run_dir / "library.png")
+
+
+def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path, env: Env,
+                progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0,
+                any_code: bool = False) -> driver.Trained:
+    """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
+    from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
+    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code.
+    Returns what the program trained (params, metrics and traces by agent)."""
+    configs, groups = library_groups(cfg, agents, env)
+    trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state",
+                                  first_seed=first_seed, any_code=any_code).of_run()
+    write_library(run_dir, configs, seeds, trained.params, trained.metrics, command, first_seed)
+    return trained

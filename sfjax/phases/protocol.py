@@ -1,0 +1,184 @@
+"""The paper's whole protocol as one run: ``python -m sfjax.run protocol --preset paper|quick``.
+
+Phases, each one compiled program, resumable after a kill (a finished phase is skipped, a phase
+in flight resumes from its last chunk):
+1. libraries: the d = 32 library of every agent and the d = 8 library with and without
+   auxiliary tasks, in one program (one batched env step for all of them);
+2. transfers: goal and speed transfer with fine-tuning from both libraries, in one program;
+3. figures: Figures 5 and 6 from each library (the paper draws d = 8);
+then REPORT.md: the claims against the paper, every phase's command equivalent and timings.
+One progress display covers the whole protocol (phase, steps, ETA): a bar, or a line per chunk.
+The run folders are those the single commands write, so each phase's output reads the same.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from typing import NamedTuple
+
+from tqdm.auto import tqdm
+
+from sfjax import config
+from sfjax import tasks as tasks_lib
+from sfjax.config import Preset
+from sfjax.envs.base import Env
+from sfjax.loop import driver
+from sfjax.loop import groups as groups_lib
+from sfjax.loop import progress as progress_lib
+from sfjax.phases.library import library_groups, write_library
+from sfjax.phases.transfer import Spec, train_transfers, write_transfer
+from sfjax.storage import checkpoints, metrics, rundir, stored
+from sfjax.views import report
+
+
+LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
+FAMILIES = ("goal", "speed")
+LOG = "protocol.json"  # the finished phases, with their timings
+# what a protocol writes in its --out (glob patterns): all that --force there removes
+OUTPUTS = ["library-d32", "library-d8", "transfer-*-finetune", "state", LOG, "REPORT.md", "summary.json", "figure4_*.png"]
+
+
+def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[groups_lib.Group]]:
+    """The libraries phase's groups in ``env``, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
+    groups, configs = [], {}
+    for d, agents in LIBRARIES.items():
+        configs[d], mine = library_groups(config.Config(d=d, **library), agents, env, run=f"d{d}")
+        groups += mine
+    return configs, groups
+
+
+class Ran(NamedTuple):
+    """What a phase tells the protocol's log: its command equivalents, the wall time of its
+    program's first chunk (its compile, or its load from the cache, and one chunk; 0 for the figures),
+    and the training time of earlier runs that this one resumed."""
+
+    commands: list[str]
+    first_chunk_s: float = 0.0
+    earlier_s: float = 0.0
+
+
+def _ran(commands: list[str], by_agent: dict) -> Ran:
+    timing = next(iter(by_agent.values())).timing  # every agent of a program shares it
+    return Ran(commands, float(timing.first_chunk_s), float((timing.resumed or {}).get("earlier_s", 0.0)))
+
+
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+    configs, groups = libraries_program(preset.library, env)
+    trained = driver.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
+                                  state_dir=out / "state" / "libraries", any_code=any_code)
+    commands = []
+    for d, agents in LIBRARIES.items():
+        args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
+        mine = trained.of_run(f"d{d}")
+        ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
+        write_library(out / rundir.run_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics), args)
+        commands.append(_command(args))
+    return _ran(commands, mine.metrics)
+
+
+def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
+    """The transfers phase: goal and speed transfer with fine-tuning from each library, each the
+    program's run "<family>-d<d>" (the two families of a library share their groups)."""
+    return [(Spec(f"{family}-d{d}", library, tasks_lib.named_family(family).tasks,
+                  dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family))
+            for d, library in libraries.items() for family in FAMILIES]
+
+
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+    libraries = {d: stored.load_library(out / rundir.run_name(d) / "library", env) for d in LIBRARIES}
+    specs = transfer_specs(preset, libraries)
+    results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers",
+                              any_code=any_code)
+    commands = []
+    for (spec, task_set), result in zip(specs, results):
+        args = transfer_args(preset, out, task_set.name, spec.library.d)
+        write_transfer(out / rundir.run_name(spec.library.d, task_set.name, finetune=True), result, spec.library, task_set, args)
+        commands.append(_command(args))
+    return _ran(commands, results[0].metrics)
+
+
+def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
+    """The single command a transfer of the phase equals, its library named as ``out`` names it."""
+    return ["transfer", "--family", family, "--library", str(out / rundir.run_name(d)), "--finetune", *_preset_args(preset)]
+
+
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+    from sfjax.views.figures import make_figures
+
+    for d in LIBRARIES:
+        library = stored.load_library(out / rundir.run_name(d) / "library", env)
+        make_figures(library, out / rundir.run_name(d) / "figures")
+    return Ran([_command(["figures", "--library", str(out / rundir.run_name(d))]) for d in LIBRARIES])
+
+
+# the figures read the libraries alone: before the transfers, so a kill in the longest phase
+# leaves them done
+PHASES = {"libraries": libraries_phase, "figures": figures_phase, "transfers": transfers_phase}
+
+
+def phase_steps(preset: Preset) -> dict[str, int]:
+    """Each phase's training steps (its share of the progress bar)."""
+    return {"libraries": config.Config(**preset.library).steps, "figures": 0, "transfers": preset.transfer_steps}
+
+
+def _preset_args(preset: Preset) -> list[str]:
+    return ["--preset", next(n for n, p in config.PRESETS.items() if p == preset)]
+
+
+def _command(args: list[str]) -> str:
+    return metrics.command_line(args)
+
+
+PHASE_FOLDERS = {"libraries": rundir.run_name(32), "transfers": rundir.run_name(32, "goal", finetune=True)}  # one a phase
+
+
+def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
+    """The device and commit a phase ran on: its log entry's, or (a log written before entries kept
+    them) its run folder's provenance."""
+    if "device" in entry or name not in PHASE_FOLDERS:
+        return {k: entry.get(k, "not recorded") for k in ("device", "commit")}
+    prov = rundir.read_json(out / PHASE_FOLDERS[name] / "metrics.json")["provenance"]
+    return {k: prov[k] for k in ("device", "commit")}
+
+
+def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool | str = True, command: list[str] | None = None,
+                 until: str | None = None, any_code: bool = False) -> str:
+    """Run every phase not yet finished under ``out`` in ``env`` (up to the phase ``until``, if given: the
+    rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text."""
+    if until is not None and until not in PHASES:
+        raise ValueError(f"no protocol phase {until!r}; the phases are {', '.join(PHASES)}")
+    names = list(PHASES)
+    names = names[:names.index(until) + 1] if until else names
+    preset = config.PRESETS[preset_name]
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / LOG
+    log = rundir.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
+    if log["preset"] != preset_name:
+        raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
+    steps = phase_steps(preset)
+    shown = progress_lib.mode(progress)
+    bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
+                               initial=sum(steps[name] for name in log["phases"] if name in names))
+    for i, (name, run) in enumerate(PHASES.items()):
+        if name in log["phases"] or name not in names:
+            continue
+        bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
+        if shown == "off":
+            print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
+        start = time.perf_counter()
+        ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
+        wall_s, where = time.perf_counter() - start + ran.earlier_s, metrics.provenance(None, {})
+        log["phases"][name] = {"commands": ran.commands, "wall_s": wall_s, "compile_s": ran.first_chunk_s,
+                               "device": where["device"], "commit": where["commit"]}
+        rundir.write_json(log_path, log)
+    bar.close()
+    prov = metrics.provenance(command, {})
+    smoke = ("**The tiny preset checks that every phase runs: its numbers mean nothing about the paper's claims** "
+             "(2 seeds, 1K library steps, narrow networks). The paper preset tests them.\n\n") if preset_name == "tiny" else ""
+    header = (f"# Protocol report (preset {preset_name}, {preset.seeds} seeds)\n\n{smoke}"
+              f"Written by `{prov['command']}` at commit `{prov['commit']}` on {prov['device']} "
+              f"(matmul precision {prov['matmul_precision']}); "
+              f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
+              f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
+    return report.write_report(out, {name: {**p, **_where(out, name, p)} for name, p in log["phases"].items()}, header)

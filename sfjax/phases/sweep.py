@@ -1,0 +1,186 @@
+"""Sweeps: every cell of a grid of Config values, every agent and seed, in one compiled program.
+
+A grid is {field: [values]}; its cells are the Cartesian product, each one a run of the program
+(``config.AgentId.run``): cells that differ by loss weights alone are variants of one group, the
+others groups of their own, and all of them step in lockstep (``sfjax.loop.program``). A cell's
+configs are each agent's with the cell's values set over it. With ``family``, every cell's
+library then transfers to that family's tasks, all cells in one more program. The run folder
+holds a folder per cell (as ``library`` and ``transfer`` write them), sweep.csv and a plot per
+swept field (a heat map of each agent where two are swept).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import pathlib
+import sys
+
+import numpy as np
+
+from sfjax import config
+from sfjax import tasks as tasks_lib
+from sfjax.api import inputs
+from sfjax.config import AgentId
+from sfjax.envs.base import Env
+from sfjax.loop import driver
+from sfjax.loop import groups as groups_lib
+from sfjax.phases.library import library_phase, write_library
+from sfjax.phases.transfer import Spec, train_transfers, write_transfer
+from sfjax.storage import metrics, rundir, stored
+from sfjax.views import plots
+
+PHASES = "sweep-phases.json"  # the finished phases of a sweep's run folder
+
+
+def cells(grid: dict[str, list]) -> list[dict]:
+    """The grid's cells, the first field varying slowest."""
+    return [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
+
+
+def cell_name(cell: dict) -> str:
+    """A cell's run and folder name, as run folders name their fields: "lambda_aux0.1-d8"."""
+    return "-".join(f"{field}{value:g}" if isinstance(value, float) else f"{field}{value}" for field, value in cell.items())
+
+
+def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) -> dict[AgentId, config.Config]:
+    """Every (cell, agent)'s library config: the agent's (``config.agent_configs``), the cell's values
+    over it. Config checks each one, so a bad value fails here, before anything compiles."""
+    by_agent = config.agent_configs(base, agents)
+    return {AgentId(agent, "library", cell_name(cell)): dataclasses.replace(cfg, **cell)
+            for cell in cells(grid) for agent, cfg in by_agent.items()}
+
+
+def plan(preset: str, agents: list[str], grid: dict[str, list], steps: int | None, seeds: int | None,
+         family: str | None, episode_length: int) -> tuple[config.Config, int, tasks_lib.TaskSet | None, dict]:
+    """The command line's and the API's sweep before anything compiles: its base config, seeds and
+    transfer family, and the settings its run folder records; every cell's config checked (an
+    InputError naming the cell's problem)."""
+    base = inputs.library_config(preset, 32, steps, {}, episode_length)
+    seeds = inputs.count("seeds", config.PRESETS[preset].seeds if seeds is None else seeds)
+    tasks = None if family is None else tasks_lib.named_family(family)  # a ValueError naming the families
+    try:
+        cell_configs(base, agents, grid)
+    except ValueError as err:
+        raise inputs.InputError(f"a cell of the grid: {err}")
+    settings = {"config": dataclasses.asdict(base), "agents": agents, "grid": grid, "seeds": seeds, "family": family}
+    return base, seeds, tasks, settings
+
+
+def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,
+                command: list[str] | None = None, any_code: bool = False) -> None:
+    """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
+    groups = groups_lib.groups_by_config(configs, library_phase(env))
+    trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=run_dir / "state" / "library",
+                                  any_code=any_code)
+    for run in dict.fromkeys(a.run for a in configs):
+        mine = trained.of_run(run)
+        write_library(run_dir / run, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
+                      mine.params, mine.metrics, command)
+
+
+def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path, env: Env,
+                   progress=True, command: list[str] | None = None, any_code: bool = False) -> None:
+    """Every cell's library transferred to ``family`` in one program, GPI and the learner from scratch,
+    each written to run_dir/<cell>/transfer-<family>."""
+    libraries = {run: stored.load_library(run_dir / run / "library", env) for run in runs}
+    specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
+    results = train_transfers(specs, progress, run_dir / "state" / "transfer", desc=f"sweep {family.name} transfer",
+                              any_code=any_code)
+    for spec, result in zip(specs, results):
+        write_transfer(run_dir / spec.run / f"transfer-{family.name}", result, spec.library, family, command)
+
+
+def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str]:
+    """The cells whose library or metrics do not read back, each named in a warning; a RunDirError
+    if the library phase's checkpoint, from which they would be written again, is gone."""
+    damaged = []
+    for run in runs:
+        try:
+            stored.load_library(run_dir / run / "library", env)
+            metrics.read_metrics(run_dir / run / "metrics.json")
+        except (stored.LibraryError, rundir.RunDirError) as err:
+            damaged.append(run)
+            print(f"sfjax: warning: {err}", file=sys.stderr, flush=True)
+    if damaged and not rundir.has_checkpoint(run_dir / rundir.STATE / "library"):
+        raise rundir.RunDirError(f"cells {', '.join(damaged)} of {run_dir} are damaged and the sweep's library "
+                                 "checkpoint (state/library) is gone: restore them from a copy, or --force")
+    if damaged:
+        print(f"sfjax: writing cells {', '.join(damaged)} again from the sweep's library checkpoint",
+              file=sys.stderr, flush=True)
+    return damaged
+
+
+def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], seeds: int, run_dir: pathlib.Path,
+              env: Env, family: tasks_lib.TaskSet | None = None, transfer_steps: int = 0, progress=True,
+              command: list[str] | None = None, any_code: bool = False) -> list[dict]:
+    """Train (and transfer) every cell, resuming what a killed run left (its checkpoints written by
+    other code only with ``any_code``); write sweep.csv and the plots. Returns sweep.csv's rows."""
+    configs = cell_configs(base, agents, grid)
+    runs = list(dict.fromkeys(a.run for a in configs))
+    log_path = run_dir / PHASES
+    done = rundir.read_json(log_path)["done"] if log_path.exists() else []
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if "library" in done and family is not None and "transfer" not in done and _damaged_cells(runs, run_dir, env):
+        done.remove("library")  # the cells' libraries are written again from the phase's final checkpoint
+    if "library" not in done:
+        train_cells(configs, seeds, run_dir, env, progress, command, any_code)
+        done.append("library")
+        rundir.write_json(log_path, {"done": done})
+    if family is not None and "transfer" not in done:
+        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code)
+        done.append("transfer")
+        rundir.write_json(log_path, {"done": done})
+    rows = table(run_dir, grid, agents, family)
+    write_table(run_dir / "sweep.csv", rows)
+    plot(rows, grid, agents, run_dir)
+    return rows
+
+
+def _per_seed_final(m: metrics.AgentMetrics) -> np.ndarray:
+    return m.final_return.mean(-1)  # (seeds,): the last evaluation, averaged over tasks
+
+
+def table(run_dir: pathlib.Path, grid: dict[str, list], agents: list[str], family: tasks_lib.TaskSet | None) -> list[dict]:
+    """One row per (cell, agent): the cell's values, the final library return and, with a transfer,
+    the final GPI return on its tasks, each mean and 95% CI over seeds, and the per-seed values."""
+    rows = []
+    for cell in cells(grid):
+        lib = metrics.read_metrics(run_dir / cell_name(cell) / "metrics.json")
+        moved = family and metrics.read_metrics(run_dir / cell_name(cell) / f"transfer-{family.name}" / "metrics.json",
+                                                "gpi")
+        for agent in agents:
+            row = {**cell, "agent": agent}
+            parts = [("library", lib[AgentId(agent)])] + ([(family.name, moved[AgentId(agent, "gpi")])] if moved else [])
+            for what, m in parts:
+                per_seed = _per_seed_final(m)
+                mean, half = metrics.mean_ci(per_seed)
+                row.update({f"{what}_return": float(mean), f"{what}_ci95": float(half),
+                            f"{what}_per_seed": [float(x) for x in per_seed]})
+            rows.append(row)
+    return rows
+
+
+def write_table(path: pathlib.Path, rows: list[dict]) -> None:
+    columns = [k for k in rows[0] if not k.endswith("_per_seed")]
+    lines = [",".join(columns)] + [",".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in columns)
+                                   for r in rows]
+    rundir.write_text(path, "\n".join(lines) + "\n")
+
+
+def plot(rows: list[dict], grid: dict[str, list], agents: list[str], run_dir: pathlib.Path) -> None:
+    """sweep_<field>.png per swept field: the final return (library, and the transfer beside it)
+    against the field's value, each agent a line with its 95% CI band over seeds, other fields'
+    cells averaged per seed; sweep_heatmap.png where exactly two fields are swept."""
+    phases = [k.removesuffix("_per_seed") for k in rows[0] if k.endswith("_per_seed")]
+    for field, values in grid.items():
+        curves = {(agent, what): [np.mean([r[f"{what}_per_seed"] for r in rows if r["agent"] == agent
+                                           and r[field] == v], axis=0) for v in values]
+                  for agent in agents for what in phases}
+        plots.plot_sweep(field, values, curves, phases, run_dir / f"sweep_{field}.png")
+    if len(grid) == 2:
+        (f1, v1), (f2, v2) = grid.items()
+        means = {(agent, what): np.array([[np.mean(next(r[f"{what}_per_seed"] for r in rows if r["agent"] == agent
+                                                        and r[f1] == a and r[f2] == b)) for b in v2] for a in v1])
+                 for agent in agents for what in phases}
+        plots.plot_heatmaps((f1, v1), (f2, v2), means, run_dir / "sweep_heatmap.png")

@@ -1,0 +1,187 @@
+"""The paper's claims against a protocol's metrics: rows of (claim, paper, measured), Figure 4.
+
+``claims(root)`` reads the run folders under ``root`` (``library-d32/``, ``library-d8/``,
+``transfer-{goal,speed}-d{32,8}[-finetune]/``, each ``metrics*.json`` written by ``python -m
+sfjax.run``, and ``library-d{8,32}/figures/figures.json``); a phase that is absent gives no rows.
+``write_report`` writes REPORT.md and summary.json from them, with each phase's command, wall
+time and compile time, the commit and the device.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from sfjax import config
+from sfjax.config import AgentId
+from sfjax.storage import metrics, rundir
+from sfjax.views import plots
+from sfjax.views.figures import most_often
+
+SCRATCH = AgentId("representation", "scratch")  # the learner from scratch
+AGENTS = tuple(config.AGENTS)
+PAPER_LIBRARY = {"representation": "~95, like reward", "reward": "~95", "attached": "clearly lower (fails)"}
+PAPER_GOAL = {"representation": "~90, like reward", "reward": "~90"}
+PAPER_SPEED = {"representation": "high (transfers)", "reward": "fails"}
+PAPER_NMSE = {"reward": "large (cannot fit)", "representation": "small"}
+PAPER_DISTANCE = {"representation": "0.3, actions 2 and 6", "no-aux": "0.15, actions 2 and 6"}
+TITLES = {"library": "Skill library", "goal": "Goal transfer", "speed": "Speed transfer"}
+
+
+def load_phase(folder: pathlib.Path, kind: str = "library") -> dict[AgentId, metrics.AgentMetrics]:
+    """Every agent's metrics from the metrics*.json of a run folder of ``kind`` (``run_folders``;
+    the first file naming an agent wins), or {} where the folder is absent."""
+    plain_role = "library" if kind == "library" else "gpi"  # of a plain name in a file without roles
+    merged = {}
+    for path in sorted(folder.glob("metrics*.json")):
+        for agent, m in metrics.read_metrics(path, plain_role).items():
+            merged.setdefault(agent, m)
+    return merged
+
+
+def final(m: metrics.AgentMetrics) -> tuple[float, float]:
+    """Final greedy return, averaged over tasks: mean and 95% CI half-width over seeds."""
+    mean, half = metrics.mean_ci(m.final_return.mean(-1))
+    return float(mean), float(half)
+
+
+def plateau_step(m: metrics.AgentMetrics, tolerance: float = 1.0) -> int:
+    """First evaluation step whose seed-mean return is within ``tolerance`` of the run's best."""
+    curve = m.eval_return.mean(axis=(0, 2))
+    return int(m.eval_steps[np.argmax(curve >= curve.max() - tolerance)])
+
+
+def plateau_step_fraction(m: metrics.AgentMetrics, fraction: float) -> int:
+    """First evaluation step whose seed-mean return has made ``fraction`` of the way from the
+    random agent's return to the run's final one (0.8: the curve's knee)."""
+    curve = m.eval_return.mean(axis=(0, 2))
+    floor = m.random_return.mean()
+    return int(m.eval_steps[np.argmax(curve - floor >= fraction * (curve[-1] - floor))])
+
+
+def plateau_step_95(m: metrics.AgentMetrics) -> int:
+    return plateau_step_fraction(m, 0.95)
+
+
+def plateaus(m: metrics.AgentMetrics) -> str:
+    """Three readings of where a curve levels off: its knee, 95% of the gain, and the best return's."""
+    return (f"{plateau_step_fraction(m, 0.8)} (80% of the gain: the knee); {plateau_step_95(m)} (95%); "
+            f"{plateau_step(m)} (within 1 of best)")
+
+
+def fmt(pair, digits: int = 1) -> str:
+    return f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
+
+
+def transfer_folder(root: pathlib.Path, family: str, d: int) -> pathlib.Path:
+    """The fine-tuned run where there is one (it holds the plain GPI agents too)."""
+    plain = root / f"transfer-{family}-d{d}"
+    return plain.with_name(plain.name + "-finetune") if plain.with_name(plain.name + "-finetune").exists() else plain
+
+
+def run_folders(root: pathlib.Path):
+    """(d, kind, folder) of every phase of the protocol, kind "library", "goal" or "speed"."""
+    for d in (32, 8):
+        yield d, "library", root / f"library-d{d}"
+        for family in ("goal", "speed"):
+            yield d, family, transfer_folder(root, family, d)
+
+
+def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
+    """(key, claim, paper, measured) rows from the phases present under root."""
+    rows = []
+    found = {folder.name: load_phase(folder, kind) for _, kind, folder in run_folders(root)}
+
+    def claim(key, text, paper, ours):
+        rows.append((key, text, paper, ours))
+
+    steps_of = lambda run: f"{next(iter(run.values())).eval_steps[-1] // 1000}K" if run else ""
+    for d in (32, 8):
+        lib = found.get(f"library-d{d}", {})
+        for agent in (AgentId(a) for a in AGENTS if AgentId(a) in lib):
+            claim(f"library_d{d}_{agent.name}", f"library return at {steps_of(lib)}, {agent.name} (d = {d})",
+                  PAPER_LIBRARY.get(agent.name, "not shown"), fmt(final(lib[agent])))
+        representation = lib.get(AgentId("representation"))
+        if representation is not None:
+            claim(f"random_library_d{d}", f"random agent, library goals (d = {d})", "not given",
+                  f"{representation.random_return.mean():.1f}")
+            claim(f"library_plateau_d{d}", f"library plateau step, representation (d = {d})", "~20K",
+                  plateaus(representation))
+        for family in ("goal", "speed"):
+            run = found[transfer_folder(root, family, d).name]
+            if not run:
+                continue
+            paper = {"goal": PAPER_GOAL, "speed": PAPER_SPEED}[family]
+            listed = [AgentId(a, "gpi") for a in AGENTS] + [SCRATCH] + [AgentId(a, "finetuned") for a in AGENTS]
+            for agent in (a for a in listed if a in run):
+                claim(f"{family}_d{d}_{agent.name}", f"{family} transfer return at {steps_of(run)}, {agent.name} (d = {d})",
+                      paper.get(agent.name, "not shown"), fmt(final(run[agent])))
+            for agent in (AgentId(a, "gpi") for a in AGENTS):
+                if agent in run and run[agent].measured.best_skill_return is not None:
+                    claim(f"{family}_d{d}_{agent.name}_best_skill", f"{family} tasks, best single library skill per task "
+                          f"(oracle choice), {agent.name} (d = {d})", "not given",
+                          fmt(metrics.mean_ci(run[agent].measured.best_skill_return.mean(-1))))
+            claim(f"random_{family}_d{d}", f"random agent, {family} tasks (d = {d})",
+                  "above the library's random agent" if family == "goal" else "not given",
+                  f"{run[SCRATCH].random_return.mean():.1f}")
+            for agent in (AgentId("representation", "gpi"), AgentId("reward", "gpi")):
+                if family == "goal" and agent in run:
+                    claim(f"goal_plateau_d{d}_{agent.name}", f"goal transfer plateau step, {agent.name} (d = {d})", "~2K",
+                          plateaus(run[agent]))
+            for agent, m in run.items():
+                for key, policy in (("reward_prediction_nmse_on_policy", "on-policy"), ("reward_prediction_nmse", "random-policy")):
+                    nmse = getattr(m.measured, key)
+                    if family == "speed" and nmse is not None and agent.role != "finetuned":
+                        claim(f"nmse_{policy}_speed_d{d}_{agent.name}", f"{policy} reward-prediction NMSE of phi^T w', "
+                              f"speed tasks, {agent.name} (d = {d})", PAPER_NMSE.get(agent.name, "not given"),
+                              fmt(metrics.mean_ci(nmse.mean(-1)), 3))
+    for d, legacy in ((8, [root / "figures" / "figures.json"]), (32, [])):  # older runs drew d = 8 alone, in root
+        fig_path = next((p for p in [root / f"library-d{d}" / "figures" / "figures.json", *legacy] if p.exists()), None)
+        if fig_path is None:
+            continue
+        figs = rundir.read_json(fig_path)
+        for agent, paper in PAPER_DISTANCE.items():
+            for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
+                claim(f"distance_d{d}_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
+                      f"(d = {d}, {r['seeds']} seeds)", paper if d == 8 else "not given",
+                      f"{r['largest_mean']:.3f} ± {r['largest_ci95']:.3f}, most often "
+                      f"{most_often(r['most_distant_pairs'], r['seeds'])}")
+    return rows
+
+
+def plot_figure4(root: pathlib.Path) -> None:
+    """Figure 4's panels, one PNG per phase present: root/figure4_<run folder>.png."""
+    for d, kind, folder in run_folders(root):
+        by_agent = load_phase(folder, kind)
+        if by_agent:
+            plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", root / f"figure4_{folder.name}.png")
+
+
+def claims_table(rows) -> str:
+    lines = ["| claim | paper | measured (mean ± 95% CI over seeds) |", "| --- | --- | --- |"]
+    return "\n".join(lines + [f"| {text} | {paper} | {ours} |" for _, text, paper, ours in rows])
+
+
+def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
+    """Figure 4's panels and summary.json ({claim key: measured}) under root; returns the claims."""
+    rows = claims(root)
+    plot_figure4(root)
+    rundir.write_json(root / "summary.json", {key: ours for key, _, _, ours in rows})
+    return rows
+
+
+def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
+    """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
+    rows = write_summary(root)
+    timing = ["| phase | command equivalent | wall time | compile and first chunk | device | commit |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for name, p in phase_log.items():
+        commands = "<br>".join(f"`{c}`" for c in p["commands"])
+        timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s | {p.get('device', '')} | "
+                      f"{p.get('commit', '')} |")
+    timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or its "
+                  "load from JAX's compilation cache, and one chunk of steps).")
+    text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
+    rundir.write_text(root / "REPORT.md", text)
+    return text

@@ -29,11 +29,12 @@ JOBS = {
               "--progress", "off", "--no-video"],
 }
 API = """
-import json, sys
+import inspect, json, sys
 from sfjax import api, tasks
 library = api.train_library(["representation"], seeds=2, steps=3_000, out=sys.argv[1], progress=False)
 new_tasks = tasks.stack([tasks.goal_task(0.1, 0.08), tasks.speed_task(1.0, 1.0)])
-result = api.transfer(library, new_tasks, steps=2_000, progress=False)
+in_memory = {"out": None} if "out" in inspect.signature(api.transfer).parameters else {}  # as the API before it kept it
+result = api.transfer(library, new_tasks, steps=2_000, baselines=False, progress=False, **in_memory)
 json.dump({"returns": {a: r.tolist() for a, r in result.returns().items()},
            "eval_return": {str(a): m.eval_return.tolist() for a, m in result.metrics.items()}}, open(sys.argv[2], "w"))
 """

@@ -23,12 +23,15 @@ def test_readme_python_example_runs_as_written(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     namespace = run_example("example")
     returns = namespace["result"].returns()
-    assert set(returns) == {"representation"} and returns["representation"].shape == (2,)
+    assert set(returns) == {"representation"} and returns["representation"].shape == (2,)  # baselines=False
     assert np.all(np.isfinite(returns["representation"]))
     assert "representation" in capsys.readouterr().out
     gif = Image.open(tmp_path / "runs" / "api" / "transfer.gif")
     assert gif.n_frames == 100
     assert (tmp_path / "runs" / "api" / "library-d32" / "library").is_dir()
+    transfer = tmp_path / namespace["result"].path  # written as the command line writes a transfer's run folder
+    assert transfer.parent == tmp_path / "runs" / "api" and transfer.name.startswith("transfer-custom-")
+    assert (transfer / "params").is_dir() and (transfer / "metrics.json").is_file() and (transfer / "show.gif").is_file()
 
 
 @pytest.mark.slow

@@ -417,7 +417,7 @@ def test_a_second_ctrl_c_stops_at_once_and_resume_under_other_code_needs_its_fla
     first_source = metrics.source_digest()
 
     other = tmp_path / "other"
-    shutil.copytree(pathlib.Path(checkpoints.__file__).parent, other / "sfjax", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(pathlib.Path(checkpoints.__file__).parents[1], other / "sfjax", ignore=shutil.ignore_patterns("__pycache__"))
     with open(other / "sfjax" / "config.py", "a") as f:
         f.write("\n# another version of the code\n")
     env = {**child_env, "PYTHONPATH": str(other)}

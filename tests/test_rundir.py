@@ -69,25 +69,26 @@ def test_resume_of_a_folder_that_does_not_exist_creates_nothing(tmp_path, capsys
 
 def test_library_resume_with_another_config_names_the_field_before_compiling(tmp_path, capsys, monkeypatch):
     """The finished run stays whole (its state/ gone, as in the defect's report), and nothing trains."""
+    import types
+
     import numpy as np
 
-    from sfjax.phases import library
+    from sfjax.api import _library
 
     trained = []
-    from sfjax.loop.driver import Trained
-
     zeros = np.zeros((1, 1, 5))
-    fake = Trained({}, {AgentId("representation"): metrics.AgentMetrics(zeros, zeros, zeros, zeros, zeros, np.ones(1),
-                                                                        metrics.Timing(1.0, 1.0, 1.0))}, {})
-    monkeypatch.setattr(library, "run_library", lambda *a, **k: trained.append(k) or fake)
+    by_agent = {AgentId("representation"): metrics.AgentMetrics(zeros, zeros, zeros, zeros, zeros, np.ones(1),
+                                                                metrics.Timing(1.0, 1.0, 1.0))}
+    monkeypatch.setattr(_library, "run_library", lambda *a, **k: trained.append(k))
+    monkeypatch.setattr(_library, "load_library", lambda path, env: types.SimpleNamespace(
+        metrics=by_agent, seeds=1, path=path / "library"))
     flags = ["library", "--agents", "representation", "--out", str(tmp_path), "--no-video"]
     assert run.main(flags + ["--set", "hidden=64"]) == 0
-    rundir.unlock(tmp_path / "library-d32")  # as the finished process would have
     (tmp_path / "library-d32" / "metrics.json").write_text("finished")
     assert run.main(flags + ["--set", "hidden=128", "--resume"]) == 2
     err = capsys.readouterr().err
     assert "started with other settings (config.hidden: was 64, now 128)" in err and "--force" in err
-    assert err.strip().endswith("(--set hidden=64)")
+    assert "started by `python -m sfjax.run library --agents representation" in err and "--set hidden=64`" in err
     assert (tmp_path / "library-d32" / "metrics.json").read_text() == "finished" and len(trained) == 1
 
 
@@ -164,14 +165,14 @@ def test_provenance_names_the_cpus_and_a_resume_on_others_warns(monkeypatch, cap
 
 def test_the_api_takes_force_and_resume_as_the_command_line_does(tmp_path, monkeypatch):
     from sfjax import api
-    from sfjax.phases import library
+    from sfjax.api import _library
 
-    monkeypatch.setattr(library, "run_library", lambda *a, **k: None)
-    monkeypatch.setattr(api, "load_library", lambda path, env: path)
-    assert api.train_library(["representation"], seeds=1, steps=200, out=tmp_path) == tmp_path / "library-d32"
+    monkeypatch.setattr(_library, "run_library", lambda *a, **k: None)
+    monkeypatch.setattr(_library, "load_library", lambda path, env: path)
+    assert api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, video=False) == tmp_path / "library-d32"
     with pytest.raises(ValueError, match="exists; pass --resume to continue it or --force"):
-        api.train_library(["representation"], seeds=1, steps=200, out=tmp_path)
+        api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, video=False)
     with pytest.raises(ValueError, match="other settings \\(seeds: was 1, now 2\\)"):
-        api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, resume=True)
-    api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, resume=True)
-    api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, force=True)
+        api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, resume=True, video=False)
+    api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, resume=True, video=False)
+    api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, force=True, video=False)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-CHECK = ("from sfjax import device, run; import sys; "
+CHECK = ("from sfjax import run; from sfjax.loop import device; import sys; "
          "print('devices', len(device.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
 
 

@@ -241,7 +241,7 @@ def test_a_library_and_a_transfer_run_on_the_stub_env_through_the_commands_drive
     phi = lib.params["representation"]["phi"]["params"]["MLP_0"]
     assert phi["Dense_0"]["kernel"].shape == (1, OBS_DIM, CFG.hidden) and phi["Dense_2"]["bias"].shape == (1, NUM_ACTIONS * CFG.d)
     family = tasks.TaskSet("stub", tasks.stack([tasks.speed_task(1.0, 0.0), tasks.goal_task(0.05, 0.0)]), ["s0", "s1"])
-    result = transfer.run_transfer(lib, family, 2_000, tmp_path / "transfer", progress=False, finetune=True)
+    result = transfer.run_transfer(lib, family, tmp_path / "transfer", dict(steps=2_000, finetune=True), progress=False)
     by_agent = result.metrics
     assert {a.name for a in by_agent} == {"representation", "representation fine-tuned", config.SCRATCH}
     for m in by_agent.values():

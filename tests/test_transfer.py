@@ -376,19 +376,21 @@ def test_the_learner_from_scratch_is_forced_whatever_the_librarys_first_agent():
 def test_the_default_w_fit_is_the_studys_and_w_lr_alone_means_adam(tmp_path, monkeypatch):
     """The command line fits w' by config.TRANSFER_W_FIT unless told otherwise; --w-lr alone is
     Adam's rate; a folder's name carries a fit other than the default."""
-    import types
-
     calls = []
 
-    def fake(library, task_set, steps, run_dir, **options):
+    class Trained(Exception):  # where the transfer would train: the arguments it got are all this test needs
+        pass
+
+    def fake(library, task_set, run_dir, options, **kwargs):
         calls.append((run_dir.name, options["w_fit"], options["w_lr"]))
-        return types.SimpleNamespace(traces={}, metrics={})
+        raise Trained
 
     monkeypatch.setattr(transfer, "run_transfer", fake)
     base = ["transfer", "--family", "goal", "--library", str(PAPER_LIBRARY), "--out", str(tmp_path), "--no-video",
             "--no-progress"]
     for extra in ([], ["--w-lr", "5e-3"], ["--w-fit", "adam"]):
-        assert run.main(base + extra) == 0
+        with pytest.raises(Trained):
+            run.main(base + extra)
     default = config.TRANSFER_W_FIT
     assert calls[0] == ("transfer-goal-d8", default, None)
     assert calls[1] == ("transfer-goal-d8" + ("" if default == "adam" else "-adam") + "-wlr0.005", "adam", 5e-3)

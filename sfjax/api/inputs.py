@@ -25,6 +25,17 @@ class InputError(ValueError):
     """A user value out of its documented range or of the wrong type; the message is one line."""
 
 
+class UsageError(InputError):
+    """Arguments that cannot run as given (options that conflict, a run folder in the way)."""
+
+
+def preset(name: str) -> config.Preset:
+    """The preset of that name (``config.PRESETS``)."""
+    if name not in config.PRESETS:
+        raise InputError(f"unknown preset {name!r}; choose from {', '.join(config.PRESETS)}")
+    return config.PRESETS[name]
+
+
 def count(name: str, value) -> int:
     """An integer flag within RANGES[name]."""
     lo, hi = RANGES[name]
@@ -49,9 +60,7 @@ def steps_and_cadence(steps: int, eval_every: int, episode_length: int) -> tuple
 def library_config(preset: str, d: int, steps: int | None, fields: dict, episode_length: int) -> config.Config:
     """A library's Config: the preset's fields (``config.PRESETS``), then ``fields``, then d and
     ``steps`` (the preset's unless given) with the evaluation period that divides them."""
-    if preset not in config.PRESETS:
-        raise InputError(f"unknown preset {preset!r}; choose from {', '.join(config.PRESETS)}")
-    fields = {**config.PRESETS[preset].library, **fields}
+    fields = {**globals()["preset"](preset).library, **fields}
     default_steps = fields.pop("steps", config.Config.steps)
     steps, eval_every = steps_and_cadence(steps or default_steps, fields.pop("eval_every", config.Config.eval_every),
                                           episode_length)
@@ -81,6 +90,14 @@ def settable(name: str, not_settable: dict = NOT_SETTABLE, where: str = "--set "
     if name not in fields:
         raise InputError(f"{where}{name}: no such config field; fields: {', '.join(sorted(fields - set(not_settable)))}")
     return name
+
+
+def check_fields(fields: dict, not_settable: dict = NOT_SETTABLE) -> dict:
+    """Config fields passed by name (the API's keywords, the command line's --set): each one that
+    may be set; Config then checks their values."""
+    for name in fields:
+        settable(name, not_settable)
+    return fields
 
 
 def _boolean(text: str) -> bool:
@@ -119,7 +136,7 @@ SWEEP_NOT_SETTABLE = {"steps": "--steps", "train": "the phase", "features": "--a
 
 def sweep_grid(pairs: list[str]) -> dict[str, list]:
     """``--set NAME=V1,V2,...`` pairs as the grid {field: [values]}, each value typed as its field
-    (a number or a boolean), no field twice, at most MAX_CELLS cells (Config checks the values)."""
+    (``check_grid`` then checks it)."""
     if not pairs:
         raise InputError("sweep needs at least one --set FIELD=V1,V2,... to sweep")
     grid = {}
@@ -130,16 +147,27 @@ def sweep_grid(pairs: list[str]) -> dict[str, list]:
             raise InputError(f"--set needs NAME=V1,V2,..., got {pair!r}")
         if name in grid:
             raise InputError(f"--set {name} is given twice; list its values in one --set")
-        values = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name] for v in text.split(",")]
-        if any(isinstance(v, str) for v in values):
-            raise InputError(f"--set {name}: a sweep takes numbers or booleans, got {text}")
+        grid[name] = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name] for v in text.split(",")]
+    return check_grid(grid)
+
+
+def check_grid(grid: dict[str, list]) -> dict[str, list]:
+    """A sweep's grid {field: [values]}: fields a sweep may set, each with numbers or booleans, none
+    listed twice, at most MAX_CELLS cells (Config checks the values)."""
+    if not grid:
+        raise InputError("sweep needs at least one field to sweep")
+    for name, values in grid.items():
+        settable(name, SWEEP_NOT_SETTABLE)
+        if not isinstance(values, (list, tuple)) or not values:
+            raise InputError(f"--set {name}: a sweep takes a list of values, got {values!r}")
+        if any(not isinstance(v, (int, float)) for v in values):
+            raise InputError(f"--set {name}: a sweep takes numbers or booleans, got {', '.join(map(str, values))}")
         if len(set(values)) != len(values):
-            raise InputError(f"--set {name}: a value is listed twice in {text}")
-        grid[name] = values
+            raise InputError(f"--set {name}: a value is listed twice in {', '.join(map(str, values))}")
     n = math.prod(len(v) for v in grid.values())
     if n > MAX_CELLS:
         raise InputError(f"the grid has {n} cells, more than {MAX_CELLS}: sweep fewer values")
-    return grid
+    return {name: list(values) for name, values in grid.items()}
 
 
 def transfer_overrides(library_configs, fields: dict, where: str = "--set ") -> dict:
@@ -155,9 +183,11 @@ def transfer_overrides(library_configs, fields: dict, where: str = "--set ") -> 
     return fields
 
 
-def agent_names(text: str) -> list[str]:
-    """Comma-separated agent names, or "all"; each known, none twice."""
-    names = list(config.AGENTS) if text == "all" else [a.strip() for a in text.split(",")]
+def agent_names(agents: str | list[str]) -> list[str]:
+    """Agent names, a list or comma-separated, or "all"; each known, none twice."""
+    if isinstance(agents, str):
+        agents = list(config.AGENTS) if agents == "all" else agents.split(",")
+    names = [a.strip() for a in agents]
     unknown = [a for a in names if a not in config.AGENTS]
     if unknown or not names:
         raise InputError(f"unknown agent {', '.join(unknown) or '(none)'}; choose from {', '.join(config.AGENTS)} or all")

@@ -20,7 +20,6 @@ import numpy as np
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
-from sfjax.api import inputs
 from sfjax.config import AgentId
 from sfjax.envs.base import Env
 from sfjax.loop import driver
@@ -49,22 +48,6 @@ def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) 
     by_agent = config.agent_configs(base, agents)
     return {AgentId(agent, "library", cell_name(cell)): dataclasses.replace(cfg, **cell)
             for cell in cells(grid) for agent, cfg in by_agent.items()}
-
-
-def plan(preset: str, agents: list[str], grid: dict[str, list], steps: int | None, seeds: int | None,
-         family: str | None, episode_length: int) -> tuple[config.Config, int, tasks_lib.TaskSet | None, dict]:
-    """The command line's and the API's sweep before anything compiles: its base config, seeds and
-    transfer family, and the settings its run folder records; every cell's config checked (an
-    InputError naming the cell's problem)."""
-    base = inputs.library_config(preset, 32, steps, {}, episode_length)
-    seeds = inputs.count("seeds", config.PRESETS[preset].seeds if seeds is None else seeds)
-    tasks = None if family is None else tasks_lib.named_family(family)  # a ValueError naming the families
-    try:
-        cell_configs(base, agents, grid)
-    except ValueError as err:
-        raise inputs.InputError(f"a cell of the grid: {err}")
-    settings = {"config": dataclasses.asdict(base), "agents": agents, "grid": grid, "seeds": seeds, "family": family}
-    return base, seeds, tasks, settings
 
 
 def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,

@@ -172,14 +172,13 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
                       run_dir / f"transfer_{tasks.name}.png")
 
 
-def run_transfer(library: Library, tasks: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
-                 progress: bool | str = True, finetune: bool = False, command: list[str] | None = None,
-                 w_fit: str = config.TRANSFER_W_FIT, w_lr: float | None = None, overrides: dict | None = None,
+def run_transfer(library: Library, tasks: tasks_lib.TaskSet, run_dir: pathlib.Path, options: dict,
+                 progress: bool | str = True, command: list[str] | None = None, measured: bool = True,
                  any_code: bool = False) -> Transferred:
-    """Train, measure the reward-prediction errors, write the run folder; returns what trained."""
-    options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=overrides)
+    """Train (``options``: transfer_groups' keywords), measure unless not ``measured``, write the
+    run folder; returns what trained."""
     result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
-                              desc=f"{tasks.name} transfer", any_code=any_code)
+                              desc=f"{tasks.name} transfer", measured=measured, any_code=any_code)
     write_transfer(run_dir, result, library, tasks, command)
     return result
 

@@ -115,7 +115,7 @@ def commit() -> str:
     return out.stdout.strip() if out.returncode == 0 else "unknown"
 
 
-def source_digest(package: pathlib.Path = pathlib.Path(__file__).parent) -> str:
+def source_digest(package: pathlib.Path = pathlib.Path(__file__).parents[1]) -> str:
     """A digest of the package's Python sources (paths and contents): names the code that ran
     where the commit cannot, as on a copied tree whose git metadata lags."""
     digest = hashlib.sha256()

@@ -188,13 +188,15 @@ def contents(folder: pathlib.Path) -> list[pathlib.Path]:
 
 
 def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resume: bool,
-          owned: list[str] | None = None, finished: str | None = None) -> list[pathlib.Path]:
+          owned: list[str] | None = None, finished: str | None = None, started_by: str | None = None) -> list[pathlib.Path]:
     """Take ``folder`` for ``command`` run with ``settings`` (JSON-able); returns what --force removed.
 
     ``owned``: glob patterns of the names the command writes inside a folder it may share with
     other files (the protocol's --out); None: the folder is the command's own, and --force empties it.
     ``finished``: the output whose presence means the run is done (a library's library/): --resume
     refuses such a folder without a checkpoint in STATE, which would train it again from zero.
+    ``started_by``: the command line (or "python API") recorded beside the settings, which a
+    refused resume quotes.
     """
     folder = pathlib.Path(folder)
     if force and resume:
@@ -224,15 +226,20 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
                               "pick another --out, or --force to start again there")
         old, new = marker.get("settings", {}), json.loads(json.dumps(settings))
         if changed(old, new):
+            by = f" (it was started by `{marker['started_by']}`)" if marker.get("started_by") else ""
             raise RunDirError(f"{folder} was started with other settings ({'; '.join(differences(old, new))}); resume "
-                              "it with the flags it was started with, or start again with --force", changed(old, new))
+                              f"it with the arguments it was started with{by}, or start again with --force",
+                              changed(old, new))
         if finished and (folder / finished).exists() and not has_checkpoint(folder / STATE):
             raise RunDirError(f"nothing to resume: {folder} holds a finished {command} run ({finished}/) and no "
                               f"checkpoint in {STATE}/ to continue from, so it stands as it is; --force trains it again")
     elif found:
         raise RunDirError(f"run folder {folder} exists; pass --resume to continue it or --force to start again")
     check_writable(folder)
-    write_json(folder / MARKER, {"command": command, "settings": settings})
+    if resume and marker.get("started_by"):
+        started_by = marker["started_by"]  # the command that started the run, not the one that resumes it
+    write_json(folder / MARKER, {"command": command, "settings": settings,
+                                 **({"started_by": started_by} if started_by else {})})
     return removed
 
 

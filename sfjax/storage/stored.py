@@ -27,7 +27,7 @@ from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
-from sfjax.storage import rundir
+from sfjax.storage import metrics, rundir
 from sfjax.storage.checkpoints import brief, digests, mismatch
 
 FORMAT = 4  # 3: before Config.forced (unforced); 2: per-agent configs without loss weights (the agent's own,
@@ -58,6 +58,7 @@ class Library:
     first_seed: int = 0  # the library's seeds are first_seed, ..., first_seed + seeds - 1
     env: Env | None = None  # the env the skills act in: the loader's (not stored); None only to save
     digest: str | None = None  # its meta's digest, which covers every array's: what a transfer is bound to
+    metrics: dict | None = None  # {AgentId: AgentMetrics} its run recorded (metrics.json), where loaded from its run folder
 
     @property
     def agents(self) -> list[str]:
@@ -141,7 +142,9 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     if not run_dir.is_dir():
         raise LibraryError(f"no run folder at {run_dir}; run `python -m sfjax.run library` first, or pass the "
                            "run folder it wrote (say runs/library-d32)")
-    return load_library(run_dir / "library", env)
+    library = load_library(run_dir / "library", env)
+    found = run_dir / "metrics.json"
+    return dataclasses.replace(library, metrics=metrics.read_metrics(found)) if found.is_file() else library
 
 
 def configs_from_meta(meta: dict) -> dict[str, Config]:

@@ -1,0 +1,47 @@
+"""The one sequence every command that writes a run goes through: check, name, claim, run, release."""
+
+from __future__ import annotations
+
+import contextlib
+import pathlib
+import sys
+
+from sfjax.api.inputs import UsageError
+from sfjax.storage import metrics, rundir
+
+DEFAULT_OUT = pathlib.Path("runs")
+
+
+@contextlib.contextmanager
+def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, resume: bool, resume_any_code: bool,
+            started_by: list[str] | None, owned: list[str] | None = None, finished: str | None = None):
+    """``folder`` claimed for ``command`` (``rundir.claim``: its lock, --force and --resume checked
+    against its run.json) for the body, released after; ``started_by``: the command line's arguments
+    (None: the Python API), recorded."""
+    if resume_any_code and not resume:
+        raise UsageError("--resume-any-code (resume_any_code) goes with --resume (resume)")
+    try:
+        removed = rundir.claim(folder, command, settings, force, resume, owned, finished,
+                               "python API" if started_by is None else metrics.command_line(started_by))
+    except rundir.RunDirError as err:
+        if any(field == "library_digest" for field, _, _ in err.fields):
+            raise UsageError(f"the library at {settings['library']} is not the one {folder} transferred from "
+                             "(it was trained again or replaced since): its w' were fitted on the old library's "
+                             "skills; --force starts the transfer again on this library") from None
+        raise
+    if removed:
+        what = ", ".join(p.name for p in removed) if owned is not None else "its previous run"
+        print(f"sfjax: --force removed from {folder}: {what}", file=sys.stderr, flush=True)
+    try:
+        yield folder
+    finally:
+        rundir.unlock(folder)
+
+
+def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
+    """The newest library run folder under ``out``."""
+    out = pathlib.Path(out)
+    found = sorted(out.glob("library-*"), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
+    if not found:
+        raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
+    return found[-1]

@@ -1,0 +1,48 @@
+"""The library phase from Python and the command line alike: ``train_library`` and ``load_library``."""
+
+from __future__ import annotations
+
+import pathlib
+
+from sfjax.api import inputs
+from sfjax.api._folders import DEFAULT_OUT, claimed
+from sfjax.api._views import final_video
+from sfjax.envs import reacher
+from sfjax.envs.base import Env
+from sfjax.phases.library import LIBRARY, library_settings, run_library
+from sfjax.storage import rundir, stored
+from sfjax.storage.stored import Library
+
+
+def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
+    """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder, its
+    skills acting in ``env`` (the Reacher unless told), with the metrics its run recorded."""
+    path = pathlib.Path(path)
+    return stored.load_library(path, env) if (path / "meta").is_dir() else stored.run_library(path, env)
+
+
+def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | None = None, steps: int | None = None,
+                  first_seed: int = 0, preset: str = "quick", out: str | pathlib.Path = DEFAULT_OUT, force: bool = False,
+                  resume: bool = False, resume_any_code: bool = False, video: bool = True,
+                  progress: bool | str = True, env: Env = reacher.ENV, command: list[str] | None = None,
+                  **fields) -> Library:
+    """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
+    ``out/library-d<d>`` and return it loaded. ``seeds`` and ``steps`` default to the ``preset``'s
+    (``sfjax.config.PRESETS``); the seeds are first_seed, first_seed + 1, ... (those a larger run
+    from 0 gives them); ``fields``: any other Config field, say hidden=128. An existing run folder
+    needs ``resume`` (continue a killed run with the same arguments; checkpoints written by other
+    code only with ``resume_any_code``) or ``force`` (start again). ``video``: show.gif of the
+    final greedy policy in the run folder. ``command``: the command line recorded in metrics.json."""
+    names = inputs.agent_names(agents)
+    inputs.check_fields(fields)
+    cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
+    seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
+    first_seed = inputs.count("first-seed", first_seed)
+    run_dir = pathlib.Path(out) / rundir.run_name(d)
+    with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
+                 command, finished="library"):
+        trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
+                              any_code=resume_any_code)
+        if video:
+            final_video(trained.traces, run_dir, LIBRARY, env, lambda: load_library(run_dir, env))
+    return load_library(run_dir, env)

@@ -48,14 +48,14 @@ def rows(study: pathlib.Path) -> list[dict]:
     (swept,) = study.glob("sweep-*-then-*")
     settings = rundir.read_json(swept / "run.json")["settings"]
     grid, family = settings["grid"], settings["family"]
-    reward = report.load_phase(study / f"transfer-{family}-d32", "speed")
+    reward = report.load_phase(study / f"transfer-{family}-d32")
     out = [row("reward", {field: "" for field in grid}, report.load_phase(study / "library-d32")[AgentId("reward")],
                reward, REWARD)]
     baseline = per_seed(reward[REWARD])
     for cell in sweep.cells(grid):
         name = sweep.cell_name(cell)
         found = row("representation", cell, report.load_phase(swept / name)[AgentId("representation")],
-                    report.load_phase(swept / name / f"transfer-{family}", "speed"), GPI)
+                    report.load_phase(swept / name / f"transfer-{family}"), GPI)
         gpi = np.asarray(found["speed_gpi_per_seed"])
         found["minus_reward"] = f"{gpi.mean() - baseline.mean():+.1f}"
         found["welch_p"] = f"{stats.ttest_ind(gpi, baseline, equal_var=False).pvalue:.1g}"

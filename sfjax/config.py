@@ -61,16 +61,6 @@ class AgentId(NamedTuple):
     def __str__(self) -> str:
         return f"{self.run}: {self.name}" if self.run else self.name
 
-    @classmethod
-    def from_name(cls, name: str, plain_role: str = "library") -> AgentId:
-        """The agent a display name names, for metrics files written before they stored the agent
-        and role (the only place a name is read back); a plain name has ``plain_role``."""
-        if name == SCRATCH:
-            return cls("representation", "scratch")
-        if name.endswith(FINETUNED):
-            return cls(name.removesuffix(FINETUNED), "finetuned")
-        return cls(name, plain_role)
-
 
 @struct.dataclass
 class LossWeights:

@@ -59,27 +59,6 @@ def test_save_then_restore_gives_identical_arrays(trained, tmp_path):
     np.testing.assert_array_equal(restored.tasks.goal, LIB.goal)
 
 
-def test_a_format_1_library_gets_each_agents_config_from_its_one_config_and_loads_unforced():
-    """Format 1 stored one config (the fields of its day, no loss weights, no ``forced``) for all
-    its agents: each agent's own comes from its name, and it loads as it was trained, unforced."""
-    one = {"features": "learnt", "d": 8, "hidden": 64, "aux_hidden": 32, "gamma": 0.9, "learning_rate": 5e-4,
-           "epsilon": 0.1, "target_period": 1000, "learning_starts": 2000, "steps": 100_000, "batch_size": 32,
-           "buffer_size": 100_000, "eval_every": 5000, "eval_episodes": 4, "train": "all"}
-    configs = stored.configs_from_meta({"format": 1, "agents": ["no-aux", "representation"], "config": one})
-    assert list(configs) == ["no-aux", "representation"] and {c.d for c in configs.values()} == {8}
-    assert {a: c.lambda_aux for a, c in configs.items()} == {"no-aux": 0.0, "representation": 0.005}
-    assert not any(c.forced for c in configs.values())
-
-
-def test_a_format_2_library_gets_each_agents_loss_weights_from_its_name():
-    """Format 2 stored per-agent configs without the loss weights, which the agent's name gave."""
-    old = {a: {k: v for k, v in dataclasses.asdict(c).items() if k not in config.LOSS_WEIGHTS}
-           for a, c in config.agent_configs(CFG, list(config.AGENTS)).items()}
-    configs = stored.configs_from_meta({"format": 2, "agents": list(old), "configs": old})
-    assert configs == config.agent_configs(dataclasses.replace(CFG, forced=False), list(config.AGENTS))
-    assert configs["attached"].detach == 0.0 and configs["reward"].lambda_aux == 0.0
-
-
 def test_missing_or_partial_library_is_named(tmp_path):
     with pytest.raises(stored.LibraryError, match="no skill library"):
         stored.load_library(tmp_path / "nothing", reacher.ENV)

@@ -32,21 +32,3 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
         for field in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy", "skill_returns"):
             mine, theirs = getattr(m.measured, field), getattr(got.measured, field)
             assert (mine is None and theirs is None) or np.array_equal(mine, theirs)
-
-
-def test_a_file_written_before_the_roles_reads_with_each_agents_role(tmp_path):
-    """Entries of files that predate the stored agent and role are keyed by display name alone."""
-    by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("no-aux", "finetuned"): some_metrics(1, True),
-                AgentId("representation", "scratch"): some_metrics(2, False)}
-    metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
-    entries = rundir.read_json(tmp_path / "metrics.json")
-    for entry in entries.values():
-        for key in ("agent", "role"):
-            entry.pop(key, None)
-    rundir.write_json(tmp_path / "metrics.json", entries)
-    back = metrics.read_metrics(tmp_path / "metrics.json", plain_role="gpi")
-    assert list(back) == list(by_agent)
-    finetuned = AgentId("no-aux", "finetuned")
-    np.testing.assert_array_equal(back[finetuned].eval_return, by_agent[finetuned].eval_return)
-    assert back[AgentId("representation", "scratch")].measured.reward_prediction_nmse is None
-    assert AgentId("representation", "library") in metrics.read_metrics(tmp_path / "metrics.json")  # a library's role

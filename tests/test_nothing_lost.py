@@ -156,7 +156,8 @@ def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
     (tmp_path / "sweep-phases.json").write_text(json.dumps(["library"]))
     subprocess.run([sys.executable, "experiments/migrate_results.py", str(tmp_path)], check=True,
                    cwd=PAPER.parents[1], capture_output=True)
-    assert rundir.read_json(tmp_path / "a" / "metrics.json") == old
+    entry = {**old["representation"], "agent": "representation", "role": "library"}  # a library's plain name
+    assert rundir.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry}
     assert rundir.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
 
 

@@ -7,10 +7,17 @@ from sfjax.storage import metrics
 from sfjax.views import plots
 
 
+def agent_id(name: str) -> AgentId:
+    """The transfer agent a legend's name names."""
+    if name == "from scratch":
+        return AgentId("representation", "scratch")
+    return AgentId(name.removesuffix(" fine-tuned"), "finetuned" if name.endswith(" fine-tuned") else "gpi")
+
+
 def curves(agents, seeds=2, evals=3):
     """Random metrics of the agents named (display names, as the legend shows them)."""
     rng = np.random.default_rng(0)
-    return {AgentId.from_name(a, "gpi"): metrics.AgentMetrics(
+    return {agent_id(a): metrics.AgentMetrics(
         episode_return=rng.random((seeds, 40)), episode_task=np.zeros((seeds, 40), int), losses=np.zeros((seeds, 40, 3)),
         eval_return=rng.random((seeds, evals, 5)), random_return=rng.random((seeds, evals, 5)),
         eval_steps=np.arange(1, evals + 1) * 1000, timing=metrics.Timing(1.0, 1.0, 1.0)) for a in agents}

@@ -226,16 +226,6 @@ def test_provenance_names_the_code_the_process_started_with(monkeypatch):
     assert {key: metrics.provenance(["library"], {})[key] for key in started} == started
 
 
-def test_a_phase_logged_without_its_device_takes_its_run_folders(tmp_path):
-    """Phases logged before the log kept device and commit (libraries trained on one machine, resumed
-    elsewhere) report those of their run folder's provenance, not the resuming run's."""
-    (tmp_path / "library-d32").mkdir()
-    rundir.write_json(tmp_path / "library-d32" / "metrics.json", {"provenance": {"device": "H100", "commit": "abc"}})
-    assert protocol._where(tmp_path, "libraries", {"wall_s": 1.0}) == {"device": "H100", "commit": "abc"}
-    assert protocol._where(tmp_path, "libraries", {"device": "cpu", "commit": "def"}) == {"device": "cpu", "commit": "def"}
-    assert protocol._where(tmp_path, "figures", {}) == {"device": "not recorded", "commit": "not recorded"}
-
-
 def test_compare_runs_flags_intervals_that_do_not_overlap(tmp_path, capsys):
     """experiments/compare_runs.py: a pair overlaps when the means differ by at most the sum of the half-widths."""
     import runpy

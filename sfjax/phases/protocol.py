@@ -130,18 +130,6 @@ def _command(args: list[str]) -> str:
     return metrics.command_line(args)
 
 
-PHASE_FOLDERS = {"libraries": rundir.run_name(32), "transfers": rundir.run_name(32, "goal", finetune=True)}  # one a phase
-
-
-def _where(out: pathlib.Path, name: str, entry: dict) -> dict:
-    """The device and commit a phase ran on: its log entry's, or (a log written before entries kept
-    them) its run folder's provenance."""
-    if "device" in entry or name not in PHASE_FOLDERS:
-        return {k: entry.get(k, "not recorded") for k in ("device", "commit")}
-    prov = rundir.read_json(out / PHASE_FOLDERS[name] / "metrics.json")["provenance"]
-    return {k: prov[k] for k in ("device", "commit")}
-
-
 def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool | str = True, command: list[str] | None = None,
                  until: str | None = None, any_code: bool = False) -> str:
     """Run every phase not yet finished under ``out`` in ``env`` (up to the phase ``until``, if given: the
@@ -181,4 +169,4 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
               f"(matmul precision {prov['matmul_precision']}); "
               f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
               f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
-    return report.write_report(out, {name: {**p, **_where(out, name, p)} for name, p in log["phases"].items()}, header)
+    return report.write_report(out, log["phases"], header)

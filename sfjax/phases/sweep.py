@@ -130,8 +130,7 @@ def table(run_dir: pathlib.Path, grid: dict[str, list], agents: list[str], famil
     rows = []
     for cell in cells(grid):
         lib = metrics.read_metrics(run_dir / cell_name(cell) / "metrics.json")
-        moved = family and metrics.read_metrics(run_dir / cell_name(cell) / f"transfer-{family.name}" / "metrics.json",
-                                                "gpi")
+        moved = family and metrics.read_metrics(run_dir / cell_name(cell) / f"transfer-{family.name}" / "metrics.json")
         for agent in agents:
             row = {**cell, "agent": agent}
             parts = [("library", lib[AgentId(agent)])] + ([(family.name, moved[AgentId(agent, "gpi")])] if moved else [])

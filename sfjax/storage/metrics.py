@@ -79,10 +79,9 @@ def as_json(agent: AgentId, m: AgentMetrics) -> dict:
     return {**data, "agent": agent.agent, "role": agent.role}
 
 
-def from_json(name: str, data: dict, plain_role: str = "library") -> tuple[AgentId, AgentMetrics]:
-    """An entry of metrics.json back as (AgentId, AgentMetrics). Files written before entries
-    named their agent and role have only the display name, which ``AgentId.from_name`` reads."""
-    agent = AgentId(data["agent"], data["role"]) if "role" in data else AgentId.from_name(name, plain_role)
+def from_json(data: dict) -> tuple[AgentId, AgentMetrics]:
+    """An entry of metrics.json back as (AgentId, AgentMetrics)."""
+    agent = AgentId(data["agent"], data["role"])
     arrays = {k: np.asarray(v) if isinstance(v, list) else v for k, v in data.items()}
     pick = lambda cls: {k: arrays.get(k) for k in _fields(cls)}
     return agent, AgentMetrics(**{k: arrays[k] for k in _fields(AgentMetrics)[:-2]}, timing=Timing(**pick(Timing)),
@@ -95,11 +94,14 @@ def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], hea
     write_json(path, {**header, **{a.name: as_json(a, m) for a, m in by_agent.items()}})
 
 
-def read_metrics(path: pathlib.Path, plain_role: str = "library") -> dict[AgentId, AgentMetrics]:
-    """Every agent's entry of a metrics.json, by AgentId (the header left out); ``plain_role``: the
-    role of a plain agent name in a file that predates the stored roles ("gpi" in a transfer's)."""
-    data = rundir.read_json(path)
-    return dict(from_json(name, m, plain_role) for name, m in data.items() if isinstance(m, dict) and "eval_return" in m)
+def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
+    """Every agent's entry of a metrics.json, by AgentId (the header left out); DamagedFile naming the
+    migration script for a file whose entries name no agent and role (written by older sfjax)."""
+    entries = {name: m for name, m in rundir.read_json(path).items() if isinstance(m, dict) and "eval_return" in m}
+    if any("role" not in m for m in entries.values()):
+        raise rundir.DamagedFile(f"{path} was written by older sfjax (its entries name no agent and role): "
+                                 f"`python {rundir.MIGRATE} FOLDER` rewrites it in today's format")
+    return dict(from_json(m) for m in entries.values())
 
 
 def commit() -> str:

@@ -314,7 +314,7 @@ def write_text(path: pathlib.Path, text: str) -> None:
 
 
 DIGEST = "digest"  # the key of a JSON file's digest of the rest of its contents
-MIGRATE = "experiments/migrate_results.py"  # adds digests to files written before them
+MIGRATE = "experiments/migrate_results.py"  # rewrites files of older sfjax in today's formats
 
 
 class DamagedFile(RunDirError):
@@ -344,7 +344,7 @@ def read_json(path: pathlib.Path) -> dict:
         raise DamagedFile(f"{path} is damaged: not valid JSON ({err}); restore a copy, or run again with --force") from None
     if not isinstance(data, dict) or DIGEST not in data:
         raise DamagedFile(f"{path} has no digest of its contents (written by older sfjax, or damaged): "
-                          f"`python {MIGRATE} FOLDER` adds digests to a run folder written before them")
+                          f"`python {MIGRATE} FOLDER` rewrites a run folder of older sfjax in today's formats")
     if data[DIGEST] != json_digest(data):
         raise DamagedFile(f"{path} is damaged: its contents do not match the digest written with them; restore "
                           "a copy, or run again with --force")

@@ -5,11 +5,9 @@ skills it learnt on a library's skills), each as one orbax checkpoint (``save``,
 A checkpoint folder holds one orbax checkpoint with two items: ``params`` ({agent: params with a
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
 of every array and one of the meta itself, checked on load: a flipped bit is refused, never
-loaded as data). Older formats load as they were trained: formats 1 to 3 predate ``Config.forced``
-and load unforced; format 2 stored each agent's config without its loss weights, format 1 one
-config for every agent (the missing fields are those of the agent its name gives). Libraries
-saved before digests load unchecked. The env a library's skills act in is not stored: its
-loader names it.
+loaded as data). A checkpoint of an older format is refused with one line naming the script that
+migrates it (``rundir.MIGRATE``). The env a library's skills act in is not stored: its loader
+names it.
 """
 
 from __future__ import annotations
@@ -23,15 +21,13 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
 from sfjax.storage import metrics, rundir
 from sfjax.storage.checkpoints import brief, digests, mismatch
 
-FORMAT = 4  # 3: before Config.forced (unforced); 2: per-agent configs without loss weights (the agent's own,
-# by its name); 1: one config
+FORMAT = 4  # older ones: 3, before Config.forced; 2, configs without loss weights; 1, one config
 
 
 class LibraryError(ValueError):
@@ -147,16 +143,6 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     return dataclasses.replace(library, metrics=metrics.read_metrics(found)) if found.is_file() else library
 
 
-def configs_from_meta(meta: dict) -> dict[str, Config]:
-    """Each agent's config as a checkpoint's meta of any format stores it. Formats before 4 were
-    trained unforced (Psi = N: ``Config.forced``) and load so, their transfers too."""
-    unforced = {"forced": False} if meta["format"] < 4 else {}
-    if meta["format"] == 1:
-        return config.agent_configs(Config(**meta["config"], **unforced), meta["agents"])
-    named = lambda agent: config.AGENTS.get(agent, {}) if meta["format"] == 2 else {}  # 2 stored no loss weights
-    return {agent: Config(**{**named(agent), **c, **unforced}) for agent, c in meta["configs"].items()}
-
-
 def load_library(path: pathlib.Path, env: Env) -> Library:
     """The library at ``path``, its skills acting in ``env``; raises LibraryError naming what is wrong."""
     path = pathlib.Path(path).absolute()
@@ -165,18 +151,23 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
                            "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
     params, configs, meta = _load(path)
     return Library(params=params, configs=configs, seeds=meta["seeds"], family=meta["family"],
-                   tasks=tasks_lib.from_json(meta["tasks"]), path=path, first_seed=meta.get("first_seed", 0), env=env,
-                   digest=meta.get("digest"))
+                   tasks=tasks_lib.from_json(meta["tasks"]), path=path, first_seed=meta["first_seed"], env=env,
+                   digest=meta["digest"])
 
 
 def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[str]) -> TransferAgents:
     """A transfer's agents at ``path``, acting by ``library``'s skills; raises LibraryError."""
     path = pathlib.Path(path).absolute()
     params, configs, meta = _load(path)
-    if (meta["seeds"], meta.get("first_seed", 0)) != (library.seeds, library.first_seed):
-        raise LibraryError(f"the transfer at {path} holds seeds {meta.get('first_seed', 0)} to "
-                           f"{meta.get('first_seed', 0) + meta['seeds'] - 1}, its library at {library.path} others")
+    if (meta["seeds"], meta["first_seed"]) != (library.seeds, library.first_seed):
+        raise LibraryError(f"the transfer at {path} holds seeds {meta['first_seed']} to "
+                           f"{meta['first_seed'] + meta['seeds'] - 1}, its library at {library.path} others")
     return TransferAgents(params, configs, meta["family"], tasks_lib.from_json(meta["tasks"]), task_names, library, path)
+
+
+def current(meta: dict) -> bool:
+    """Whether a checkpoint's meta is of today's format, with its digests and first seed."""
+    return meta.get("format") == FORMAT and all(key in meta for key in ("digest", "arrays", "first_seed"))
 
 
 def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
@@ -188,17 +179,17 @@ def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
     except Exception as err:  # orbax raises many types for a partial or corrupt folder
         raise LibraryError(f"the skill library at {path} is partial or corrupt ({brief(err)}); train it again "
                            "(--force) or restore a copy") from None
+    if not current(meta):
+        raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, written by older sfjax: "
+                           f"`python {rundir.MIGRATE} FOLDER` rewrites it in today's format {FORMAT}")
     damaged = None
-    if "digest" in meta and meta["digest"] != _meta_digest(meta):
+    if meta["digest"] != _meta_digest(meta):
         damaged = "its meta (configs, tasks, seeds)"
-    elif "arrays" in meta:
-        damaged = mismatch(_flat_params(params), meta["arrays"])
-        damaged = damaged and f"its array params{damaged}"
+    elif mismatch(_flat_params(params), meta["arrays"]):
+        damaged = f"its array params{mismatch(_flat_params(params), meta['arrays'])}"
     if damaged:
         raise LibraryError(f"the skill library at {path} is damaged: {damaged} does not match the digest saved "
                            "with it; train it again (--force) or restore a copy")
-    if meta.get("format") not in (1, 2, 3, FORMAT):
-        raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, expected {FORMAT}")
     if sorted(params) != meta["agents"]:
         raise LibraryError(f"the skill library at {path} lists agents {meta['agents']} but holds {sorted(params)}")
-    return {a: params[a] for a in meta["agents"]}, configs_from_meta(meta), meta
+    return {a: params[a] for a in meta["agents"]}, {a: Config(**c) for a, c in meta["configs"].items()}, meta

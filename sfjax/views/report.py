@@ -1,7 +1,7 @@
 """The paper's claims against a protocol's metrics: rows of (claim, paper, measured), Figure 4.
 
 ``claims(root)`` reads the run folders under ``root`` (``library-d32/``, ``library-d8/``,
-``transfer-{goal,speed}-d{32,8}[-finetune]/``, each ``metrics*.json`` written by ``python -m
+``transfer-{goal,speed}-d{32,8}[-finetune]/``, each ``metrics.json`` written by ``python -m
 sfjax.run``, and ``library-d{8,32}/figures/figures.json``); a phase that is absent gives no rows.
 ``write_report`` writes REPORT.md and summary.json from them, with each phase's command, wall
 time and compile time, the commit and the device.
@@ -29,15 +29,10 @@ PAPER_DISTANCE = {"representation": "0.3, actions 2 and 6", "no-aux": "0.15, act
 TITLES = {"library": "Skill library", "goal": "Goal transfer", "speed": "Speed transfer"}
 
 
-def load_phase(folder: pathlib.Path, kind: str = "library") -> dict[AgentId, metrics.AgentMetrics]:
-    """Every agent's metrics from the metrics*.json of a run folder of ``kind`` (``run_folders``;
-    the first file naming an agent wins), or {} where the folder is absent."""
-    plain_role = "library" if kind == "library" else "gpi"  # of a plain name in a file without roles
-    merged = {}
-    for path in sorted(folder.glob("metrics*.json")):
-        for agent, m in metrics.read_metrics(path, plain_role).items():
-            merged.setdefault(agent, m)
-    return merged
+def load_phase(folder: pathlib.Path) -> dict[AgentId, metrics.AgentMetrics]:
+    """Every agent's metrics from a run folder's metrics.json, or {} where the folder has none."""
+    found = folder / "metrics.json"
+    return metrics.read_metrics(found) if found.is_file() else {}
 
 
 def final(m: metrics.AgentMetrics) -> tuple[float, float]:
@@ -91,7 +86,7 @@ def run_folders(root: pathlib.Path):
 def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     """(key, claim, paper, measured) rows from the phases present under root."""
     rows = []
-    found = {folder.name: load_phase(folder, kind) for _, kind, folder in run_folders(root)}
+    found = {folder.name: load_phase(folder) for _, kind, folder in run_folders(root)}
 
     def claim(key, text, paper, ours):
         rows.append((key, text, paper, ours))
@@ -136,9 +131,9 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
                         claim(f"nmse_{policy}_speed_d{d}_{agent.name}", f"{policy} reward-prediction NMSE of phi^T w', "
                               f"speed tasks, {agent.name} (d = {d})", PAPER_NMSE.get(agent.name, "not given"),
                               fmt(metrics.mean_ci(nmse.mean(-1)), 3))
-    for d, legacy in ((8, [root / "figures" / "figures.json"]), (32, [])):  # older runs drew d = 8 alone, in root
-        fig_path = next((p for p in [root / f"library-d{d}" / "figures" / "figures.json", *legacy] if p.exists()), None)
-        if fig_path is None:
+    for d in (8, 32):
+        fig_path = root / f"library-d{d}" / "figures" / "figures.json"
+        if not fig_path.exists():
             continue
         figs = rundir.read_json(fig_path)
         for agent, paper in PAPER_DISTANCE.items():
@@ -153,7 +148,7 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
 def plot_figure4(root: pathlib.Path) -> None:
     """Figure 4's panels, one PNG per phase present: root/figure4_<run folder>.png."""
     for d, kind, folder in run_folders(root):
-        by_agent = load_phase(folder, kind)
+        by_agent = load_phase(folder)
         if by_agent:
             plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", root / f"figure4_{folder.name}.png")
 

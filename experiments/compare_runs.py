@@ -9,14 +9,14 @@ import pathlib
 import re
 import sys
 
-from sfjax.storage import rundir
+from sfjax.storage import files
 
 INTERVAL = re.compile(r"^(-?[\d.]+) ± ([\d.]+)")
 
 
 def intervals(folder: pathlib.Path) -> dict[str, tuple[float, float]]:
     out = {}
-    for key, value in rundir.read_json(folder / "summary.json").items():
+    for key, value in files.read_json(folder / "summary.json").items():
         match = INTERVAL.match(value)
         if match:
             out[key] = (float(match[1]), float(match[2]))

@@ -26,7 +26,7 @@ from sfjax.loop import driver, progress
 from sfjax.loop import groups as groups_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, metrics, stored
 from sfjax.views import report
 
 STUDY = {f"{agent}-d{d}-{'forced' if forced else 'unforced'}": (agent, d, forced)
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     preset, out = config.PRESETS[args.preset], args.out
     log_path = out / "forcing-phases.json"
-    log = rundir.read_json(log_path) if log_path.exists() else {"preset": args.preset, "phases": {}}
+    log = files.read_json(log_path) if log_path.exists() else {"preset": args.preset, "phases": {}}
     if log["preset"] != args.preset:
         print(f"error: {out} holds a study of preset {log['preset']}", file=sys.stderr)
         return 2
@@ -110,11 +110,11 @@ def main(argv=None) -> int:
         phase(preset, out, shown)
         log["phases"][name] = {"wall_s": time.perf_counter() - start, **{k: metrics.provenance(sys.argv, {})[k]
                                                                            for k in ("device", "commit", "cpus")}}
-        rundir.write_json(log_path, log)
+        files.write_json(log_path, log)
     rows = table(out)
     metrics.write_json(out / "forcing.json", {"provenance": metrics.provenance(sys.argv, {}), "preset": args.preset,
                                               "phases": log["phases"], "rows": rows})
-    rundir.write_text(out / "FORCING.md", markdown(rows))
+    files.write_text(out / "FORCING.md", markdown(rows))
     print(markdown(rows))
     return 0
 

@@ -3,12 +3,13 @@
     python experiments/migrate_results.py FOLDER [FOLDER ...]
 
 Under each FOLDER:
-- every JSON file without a digest of its contents gets one (what ``rundir.read_json`` checks);
+- every JSON file without a digest of its contents gets one (what ``files.read_json`` checks);
   a sweep's sweep-phases.json, once a plain list of its finished phases, becomes {"done": [...]};
 - metrics.json entries keyed by display name alone get their agent and role ("AGENT fine-tuned"
   is that agent's "finetuned" role, "from scratch" the learner from scratch, a plain name a
   library's agent in a library folder and a GPI agent in a transfer's);
-- a protocol.json phase without its device and commit takes those of its run folder's provenance;
+- a protocol.json phase without its device and commit takes those of its run folder's provenance,
+  and one without the folders it wrote gets those the protocol always wrote there;
 - a library or transfer checkpoint of format 1 to 3 (before ``Config.forced``: trained unforced;
   2 stored no loss weights, 1 one config for all agents: the agent's name gives the rest), or of
   format 4 without its digests, is saved again in today's format, as it was trained.
@@ -27,9 +28,13 @@ import orbax.checkpoint as ocp
 from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
-from sfjax.storage import rundir, stored
+from sfjax.storage import files, stored
 
 PHASE_FOLDERS = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}  # a protocol phase's first folder
+# the folders each protocol phase always wrote, [d, kind, folder], for logs written before they recorded them
+WROTE = {"libraries": [[d, "library", f"library-d{d}"] for d in (32, 8)],
+         "figures": [[d, "figures", f"library-d{d}/figures"] for d in (32, 8)],
+         "transfers": [[d, family, f"transfer-{family}-d{d}-finetune"] for d in (32, 8) for family in ("goal", "speed")]}
 
 
 def agent_of(name: str, plain_role: str) -> dict:
@@ -57,7 +62,7 @@ def migrate_json(path: pathlib.Path) -> bool:
     data = json.loads(path.read_text())
     if isinstance(data, list):
         data = {"done": data}
-    digested = data.pop(rundir.DIGEST, None) is not None
+    digested = data.pop(files.DIGEST, None) is not None
     before = json.dumps(data, sort_keys=True)
     if path.name == "metrics.json":
         plain_role = "gpi" if (path.parent / "params").is_dir() or path.parent.name.startswith("transfer") else "library"
@@ -66,13 +71,15 @@ def migrate_json(path: pathlib.Path) -> bool:
                 entry.update(agent_of(name, plain_role))
     if path.name == "protocol.json":
         for name, phase in data.get("phases", {}).items():
+            if "folders" not in phase:
+                phase["folders"] = [entry for entry in WROTE.get(name, []) if (path.parent / entry[2]).is_dir()]
             if "device" not in phase:
                 source = path.parent / PHASE_FOLDERS.get(name, "") / "metrics.json"
                 prov = json.loads(source.read_text())["provenance"] if name in PHASE_FOLDERS and source.exists() else {}
                 phase.update({k: prov.get(k, "not recorded") for k in ("device", "commit")})
     if digested and json.dumps(data, sort_keys=True) == before:
         return False
-    rundir.write_json(path, data)
+    files.write_json(path, data)
     return True
 
 

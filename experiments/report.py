@@ -1,8 +1,8 @@
-"""Figure 4 and the claims table of a folder of run folders (say results/), from their metrics.
+"""Figure 4 and the claims table of a protocol's folder, from the run folders its protocol.json records.
 
-Usage: python experiments/report.py RESULTS_DIR
+Usage: python experiments/report.py PROTOCOL_DIR
 A thin wrapper of ``sfjax.views.report`` (what ``python -m sfjax.run protocol`` writes as REPORT.md):
-writes figure4_*.png and summary.json into RESULTS_DIR and prints the claims table as Markdown.
+writes figure4_*.png and summary.json into PROTOCOL_DIR and prints the claims table as Markdown.
 """
 
 import pathlib

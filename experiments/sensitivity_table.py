@@ -20,7 +20,7 @@ from scipy import stats
 
 from sfjax.config import AgentId
 from sfjax.phases import sweep
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, metrics
 from sfjax.views import plots, report
 
 GPI, SCRATCH = AgentId("representation", "gpi"), AgentId("representation", "scratch")
@@ -46,14 +46,14 @@ def row(agent: str, cell: dict, library: metrics.AgentMetrics, moved: dict, gpi:
 def rows(study: pathlib.Path) -> list[dict]:
     """The reward agent's row, then one row per cell of the sweep, in the grid's order."""
     (swept,) = study.glob("sweep-*-then-*")
-    settings = rundir.read_json(swept / "run.json")["settings"]
+    settings = files.read_json(swept / "run.json")["settings"]
     grid, family = settings["grid"], settings["family"]
     reward = report.load_phase(study / f"transfer-{family}-d32")
     out = [row("reward", {field: "" for field in grid}, report.load_phase(study / "library-d32")[AgentId("reward")],
                reward, REWARD)]
     baseline = per_seed(reward[REWARD])
     for cell in sweep.cells(grid):
-        name = sweep.cell_name(cell)
+        name = layout.cell_name(cell)
         found = row("representation", cell, report.load_phase(swept / name)[AgentId("representation")],
                     report.load_phase(swept / name / f"transfer-{family}"), GPI)
         gpi = np.asarray(found["speed_gpi_per_seed"])
@@ -92,10 +92,10 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
 
 def write(study: pathlib.Path) -> str:
     found = rows(study)
-    rundir.write_json(study / "sensitivity.json", found)
+    files.write_json(study / "sensitivity.json", found)
     plot(found, study / "sensitivity.png")
     text = markdown(found)
-    rundir.write_text(study / "SENSITIVITY.md", text)
+    files.write_text(study / "SENSITIVITY.md", text)
     return text
 
 

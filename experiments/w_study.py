@@ -29,7 +29,7 @@ from sfjax.envs import reacher
 from sfjax.loop import progress
 from sfjax.phases.measure import constant_action_returns
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, metrics, stored
 from sfjax.views import report
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
@@ -61,7 +61,7 @@ def train_library(library: stored.Library, out: pathlib.Path, args, shown) -> No
 def table(out: pathlib.Path) -> list[dict]:
     """One row per cell and agent, from the cells' run folders."""
     rows = []
-    for folder, labels in rundir.read_json(out / CELLS).items():
+    for folder, labels in files.read_json(out / CELLS).items():
         for agent, m in metrics.read_metrics(out / folder / "metrics.json").items():
             nmse = np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1)
             rows.append({**labels, "agent": agent.name, "final_return": [float(x) for x in report.final(m)],
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     except stored.LibraryError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    cells = rundir.read_json(out / CELLS) if (out / CELLS).exists() else {}
+    cells = files.read_json(out / CELLS) if (out / CELLS).exists() else {}
     for library in [] if args.table_only else libraries:
         mine = {cell_folder(family, library.d, name): {"d": library.d, "family": family, "fit": name,
                                                        "library": str(library.path.parent)}
@@ -114,14 +114,14 @@ def main(argv=None) -> int:
         for labels in mine.values():
             labels.update(ran)
         cells.update(mine)
-        rundir.write_json(out / CELLS, cells)
+        files.write_json(out / CELLS, cells)
     if not cells:
         print(f"error: no cells under {out}: pass --library", file=sys.stderr)
         return 2
     reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed").tasks, seeds=10)
     rows = table(out)
     metrics.write_json(out / "w_study.json", {"rows": rows, "constant_action": reference})
-    rundir.write_text(out / "W_STUDY.md", markdown(rows, reference))
+    files.write_text(out / "W_STUDY.md", markdown(rows, reference))
     print(markdown(rows, reference))
     return 0
 

@@ -48,7 +48,7 @@ def _main(argv: list[str]) -> int:
     from sfjax.api import inputs
     from sfjax.cli import commands, view_commands
     from sfjax.cli.parser import with_pairs_joined
-    from sfjax.storage import rundir, signals
+    from sfjax.storage import files, rundir, signals
 
     commands_by_name = {"library": commands.library_command, "transfer": commands.transfer_command,
                         "protocol": commands.protocol_command, "sweep": commands.sweep_command,
@@ -77,7 +77,7 @@ def _main(argv: list[str]) -> int:
         print(f"sfjax: error: {err}", file=sys.stderr)
         return 3
     except Exception as err:
-        why = rundir.write_failure(err)
+        why = files.write_failure(err)
         if why is None:
             raise
         print(f"sfjax: error: a write under {getattr(args, 'out', None) or 'the run folder'} failed: {why}; "

@@ -11,7 +11,7 @@ from sfjax.config import Config
 from sfjax.envs import reacher
 from sfjax.learning.agent import make_agent
 from sfjax.loop import rollout
-from sfjax.storage import stored
+from sfjax.storage import layout, stored
 from sfjax.views import figures
 
 CFG = Config(d=8, hidden=16, aux_hidden=8)
@@ -63,7 +63,8 @@ def test_distance_readings_on_features_with_a_known_answer():
 
 def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_library):
     out = untrained_library / "figures"
-    data = figures.make_figures(stored.load_library(untrained_library / "library", reacher.ENV), out, seed=1, distance_episodes=4)
+    data = figures.make_figures(stored.load_library(untrained_library / "library", reacher.ENV), layout.Run(untrained_library),
+                                seed=1, distance_episodes=4)
     for name in ("figure5.png", "figure6.png", "figures.json"):
         assert (out / name).stat().st_size > 1000
     assert data["representation"]["distance_states"] == 4 * reacher.EPISODE_LENGTH

@@ -4,7 +4,7 @@
 import numpy as np
 
 from sfjax.config import AgentId
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, metrics
 
 
 def some_metrics(seed: int, measured: bool) -> metrics.AgentMetrics:
@@ -19,7 +19,7 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
     by_agent = {AgentId("representation", "gpi"): some_metrics(0, True), AgentId("representation", "finetuned"):
                 some_metrics(1, True), AgentId("representation", "scratch"): some_metrics(2, False)}
     metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}, "tasks": ["a", "b", "c"]})
-    on_disk = rundir.read_json(tmp_path / "metrics.json")
+    on_disk = files.read_json(tmp_path / "metrics.json")
     assert list(on_disk) == ["provenance", "tasks", "representation", "representation fine-tuned", "from scratch"]
     assert "reward_prediction_nmse" not in on_disk["from scratch"]  # not measured: left out, not null
     back = metrics.read_metrics(tmp_path / "metrics.json")

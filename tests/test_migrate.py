@@ -15,7 +15,7 @@ from sfjax import config, tasks
 from sfjax.config import AgentId
 from sfjax.envs import reacher
 from sfjax.learning.agent import make_agent
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, metrics, stored
 
 MIGRATE = runpy.run_path(str(pathlib.Path(__file__).parents[1] / "experiments" / "migrate_results.py"))
 CFG = config.Config(d=4, hidden=8, aux_hidden=8, steps=500, eval_every=500)
@@ -34,12 +34,12 @@ def test_a_metrics_file_without_roles_is_refused_then_migrated_with_each_agents_
     by_agent = {AgentId("representation", "gpi"): some_metrics(0), AgentId("no-aux", "finetuned"): some_metrics(1),
                 AgentId("representation", "scratch"): some_metrics(2)}
     metrics.write_metrics(folder / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
-    entries = rundir.read_json(folder / "metrics.json")
+    entries = files.read_json(folder / "metrics.json")
     for entry in entries.values():
         for key in ("agent", "role"):
             entry.pop(key, None)
-    rundir.write_json(folder / "metrics.json", entries)
-    with pytest.raises(rundir.DamagedFile, match="older sfjax .*migrate_results.py"):
+    files.write_json(folder / "metrics.json", entries)
+    with pytest.raises(files.DamagedFile, match="older sfjax .*migrate_results.py"):
         metrics.read_metrics(folder / "metrics.json")
     assert MIGRATE["main"]([str(tmp_path)]) == 0
     back = metrics.read_metrics(folder / "metrics.json")
@@ -79,14 +79,16 @@ def test_a_library_of_an_older_format_is_refused_then_migrated_as_it_was_trained
 
 
 def test_a_protocol_phase_without_its_device_takes_its_run_folders(tmp_path):
-    """Phases logged before the log kept device and commit report those of their run folder's
-    provenance once migrated; a phase without a run folder of its own, "not recorded"."""
+    """Phases logged before the log kept device, commit and folders report those of their run
+    folder's provenance once migrated (a phase without a run folder of its own: "not recorded"),
+    and the folders the protocol always wrote that are there."""
     (tmp_path / "library-d32").mkdir()
-    rundir.write_json(tmp_path / "library-d32" / "metrics.json", {"provenance": {"device": "H100", "commit": "abc"}})
+    files.write_json(tmp_path / "library-d32" / "metrics.json", {"provenance": {"device": "H100", "commit": "abc"}})
     (tmp_path / "protocol.json").write_text(json.dumps({"preset": "tiny", "phases": {
         "libraries": {"wall_s": 1.0}, "figures": {"wall_s": 2.0}, "transfers": {"device": "cpu", "commit": "def"}}}))
     assert MIGRATE["main"]([str(tmp_path)]) == 0
-    phases = rundir.read_json(tmp_path / "protocol.json")["phases"]
-    assert phases["libraries"] == {"wall_s": 1.0, "device": "H100", "commit": "abc"}
-    assert phases["figures"] == {"wall_s": 2.0, "device": "not recorded", "commit": "not recorded"}
-    assert phases["transfers"] == {"device": "cpu", "commit": "def"}
+    phases = files.read_json(tmp_path / "protocol.json")["phases"]
+    assert phases["libraries"] == {"wall_s": 1.0, "device": "H100", "commit": "abc",
+                                   "folders": [[32, "library", "library-d32"]]}  # the folders there, as it wrote them
+    assert phases["figures"] == {"wall_s": 2.0, "device": "not recorded", "commit": "not recorded", "folders": []}
+    assert phases["transfers"] == {"device": "cpu", "commit": "def", "folders": []}

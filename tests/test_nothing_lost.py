@@ -11,7 +11,7 @@ import textwrap
 import pytest
 
 from sfjax import run
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, locks, metrics, rundir
 from sfjax.views import report
 
 PAPER = rundir.pathlib.Path(__file__).parents[1] / "results" / "protocol-paper"
@@ -25,8 +25,8 @@ def holder(child_env):
     def hold(folder):
         code = textwrap.dedent(f"""
             import sys
-            from sfjax.storage import rundir
-            rundir.lock({str(folder)!r})
+            from sfjax.storage import files, locks, rundir
+            locks.lock({str(folder)!r})
             print("held", flush=True)
             sys.stdin.read()
         """)
@@ -49,13 +49,13 @@ def test_a_run_inside_a_folder_another_process_writes_is_refused(tmp_path, holde
     holder(out)
     for folder in (out / "library-d32", out / "transfer-goal-d32-finetune"):
         with pytest.raises(rundir.RunDirError, match="lies inside .*which process"):
-            rundir.lock(folder)
-        assert rundir.pathlib.Path(folder).absolute() not in rundir._held
+            locks.lock(folder)
+        assert rundir.pathlib.Path(folder).absolute() not in locks._held
     inner = tmp_path / "other" / "library-d8"
     holder(inner)
     with pytest.raises(rundir.RunDirError, match="holds .*library-d8, which process"):
         rundir.claim(tmp_path / "other", "protocol", {"preset": "tiny"}, force=True, resume=False)
-    assert inner.exists() and (tmp_path / "other").absolute() not in rundir._held
+    assert inner.exists() and (tmp_path / "other").absolute() not in locks._held
 
 
 def test_the_cli_refuses_a_library_inside_a_running_protocol_before_touching_it(tmp_path, holder, capsys):
@@ -71,11 +71,11 @@ def test_the_cli_refuses_a_library_inside_a_running_protocol_before_touching_it(
 
 def test_a_process_holds_its_own_folders_nested(tmp_path):
     """A protocol's phases lock their folders inside the --out the same process holds."""
-    rundir.lock(tmp_path / "protocol")
-    rundir.writing(tmp_path / "protocol" / "library-d32")
-    assert (tmp_path / "protocol" / "library-d32").absolute() in rundir._held
+    locks.lock(tmp_path / "protocol")
+    locks.writing(tmp_path / "protocol" / "library-d32")
+    assert (tmp_path / "protocol" / "library-d32").absolute() in locks._held
     for folder in (tmp_path / "protocol" / "library-d32", tmp_path / "protocol"):
-        rundir.unlock(folder)
+        locks.unlock(folder)
 
 
 def test_a_run_folder_removed_mid_run_is_not_written_again(tmp_path):
@@ -83,11 +83,11 @@ def test_a_run_folder_removed_mid_run_is_not_written_again(tmp_path):
     rundir.claim(folder, "library", {}, force=False, resume=False)
     shutil.rmtree(folder)
     with pytest.raises(rundir.RunDirError, match="removed or replaced while this run wrote it"):
-        rundir.write_json(folder / "metrics.json", {"x": 1})
+        files.write_json(folder / "metrics.json", {"x": 1})
     with pytest.raises(rundir.RunDirError, match="removed or replaced"):
-        rundir.writing(folder)
+        locks.writing(folder)
     assert not folder.exists()
-    rundir.unlock(folder)
+    locks.unlock(folder)
 
 
 def test_resume_without_a_checkpoint_beside_a_finished_library_refuses(library_reference, tmp_path, library_cmd,
@@ -100,7 +100,7 @@ def test_resume_without_a_checkpoint_beside_a_finished_library_refuses(library_r
     assert run.main(library_cmd[3:] + ["--out", str(out), "--resume"]) == 2
     err = capsys.readouterr().err
     assert "nothing to resume" in err and "no checkpoint in state/" in err and "--force" in err
-    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != rundir.LOCK} == before
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != locks.LOCK} == before
 
 
 def test_a_resumed_transfer_refuses_a_library_trained_again(tmp_path, monkeypatch, capsys):
@@ -114,10 +114,10 @@ def test_a_resumed_transfer_refuses_a_library_trained_again(tmp_path, monkeypatc
     args = ["transfer", "--family", "goal", "--library", str(library), "--out", str(tmp_path), "--no-progress", "--no-video"]
     folder = tmp_path / "transfer-goal-d8"
     rundir.claim(folder, "transfer", {}, force=False, resume=False)  # the folder as the first run left it
-    rundir.unlock(folder)
+    locks.unlock(folder)
     settings = {"library": str(library.absolute()), "library_digest": "0123abcd", "tasks": "goal", "steps": 5000,
                 "finetune": False, "w_fit": "adam", "w_lr": None, "overrides": {}}
-    rundir.write_json(folder / rundir.MARKER, {"command": "transfer", "settings": settings})
+    files.write_json(folder / layout.MARKER, {"command": "transfer", "settings": settings})
     assert run.main(args + ["--resume"]) == 2
     assert "is not the one" in capsys.readouterr().err
 
@@ -136,7 +136,7 @@ def test_a_report_refuses_a_changed_number_in_the_files_it_reads(tmp_path, name)
     shutil.copytree(PAPER, root, ignore=shutil.ignore_patterns("library", "*.png"))
     report.claims(root)  # intact: reads
     flip_digit(root / name)
-    with pytest.raises(rundir.DamagedFile, match=f"{name.split('/')[-1]} is damaged: its contents do not match"):
+    with pytest.raises(files.DamagedFile, match=f"{name.split('/')[-1]} is damaged: its contents do not match"):
         report.claims(root)
 
 
@@ -145,7 +145,7 @@ def test_a_report_refuses_a_changed_number_in_the_files_it_reads(tmp_path, name)
 def test_a_json_file_read_back_is_refused_in_one_line(tmp_path, text, message):
     if text is not None:
         (tmp_path / "metrics.json").write_text(text)
-    with pytest.raises(rundir.DamagedFile, match=message):
+    with pytest.raises(files.DamagedFile, match=message):
         metrics.read_metrics(tmp_path / "metrics.json")
 
 
@@ -157,8 +157,8 @@ def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
     subprocess.run([sys.executable, "experiments/migrate_results.py", str(tmp_path)], check=True,
                    cwd=PAPER.parents[1], capture_output=True)
     entry = {**old["representation"], "agent": "representation", "role": "library"}  # a library's plain name
-    assert rundir.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry}
-    assert rundir.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
+    assert files.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry}
+    assert files.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
 
 
 def test_a_flipped_bit_in_a_checkpoints_meta_falls_back_to_the_one_before(tmp_path, capsys):
@@ -187,7 +187,7 @@ def test_resuming_a_finished_run_keeps_its_timing(library_reference, tmp_path, l
     timing (the checkpoint keeps it), not the resume's zero seconds."""
     out = tmp_path / "runs"
     shutil.copytree(library_reference, out, ignore=shutil.ignore_patterns(".lock"))
-    timing = lambda: {k: rundir.read_json(out / "library-d32" / "metrics.json")["representation"][k]
+    timing = lambda: {k: files.read_json(out / "library-d32" / "metrics.json")["representation"][k]
                       for k in ("wall_s", "first_chunk_s", "agent_steps_per_s")}
     before = timing()
     assert before["wall_s"] > 0 and before["first_chunk_s"] > 0
@@ -227,13 +227,13 @@ def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
     link = tmp_path / "out"
     link.symlink_to(tmp_path / "gone")
     with pytest.raises(rundir.RunDirError, match="symbolic link to .*gone, which does not exist"):
-        rundir.lock(link)
+        locks.lock(link)
 
 
-@pytest.mark.parametrize("name", ["protocol.json", rundir.MARKER])
+@pytest.mark.parametrize("name", ["protocol.json", layout.MARKER])
 def test_a_protocol_resumed_over_invalid_json_stops_in_one_line(tmp_path, name, capsys):
     rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=False)
-    rundir.unlock(tmp_path)
+    locks.unlock(tmp_path)
     (tmp_path / name).write_text('{"preset": "tiny", "pha')
     assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path), "--resume", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -245,7 +245,7 @@ def test_a_signal_ending_the_process_leaves_no_half_written_file(tmp_path):
     from sfjax.storage import signals
 
     with pytest.raises(SystemExit):
-        with rundir.replaced(tmp_path / "show.gif") as tmp:
+        with files.replaced(tmp_path / "show.gif") as tmp:
             tmp.write_text("half a GIF")
             for callback in signals._at_exit:
                 callback()
@@ -271,15 +271,15 @@ def test_one_process_may_force_its_own_nested_folders_again(tmp_path):
     process and removed by the second claim, are written again without a 'removed' refusal."""
     out = tmp_path / "sweep"
     rundir.claim(out, "sweep", {}, force=False, resume=False)
-    rundir.writing(out / "cell")
-    rundir.write_json(out / "cell" / "metrics.json", {"x": 1})
-    rundir.unlock(out)
-    assert not [f for f in rundir._held if out.absolute() in f.parents or f == out.absolute()]
+    locks.writing(out / "cell")
+    files.write_json(out / "cell" / "metrics.json", {"x": 1})
+    locks.unlock(out)
+    assert not [f for f in locks._held if out.absolute() in f.parents or f == out.absolute()]
     rundir.claim(out, "sweep", {}, force=True, resume=False)
-    rundir.writing(out / "cell")
-    rundir.write_json(out / "cell" / "metrics.json", {"x": 2})
-    assert rundir.read_json(out / "cell" / "metrics.json") == {"x": 2}
-    rundir.unlock(out)
+    locks.writing(out / "cell")
+    files.write_json(out / "cell" / "metrics.json", {"x": 2})
+    assert files.read_json(out / "cell" / "metrics.json") == {"x": 2}
+    locks.unlock(out)
 
 
 def test_a_library_writes_its_final_returns_and_the_cli_tells_its_version(library_reference, capsys):

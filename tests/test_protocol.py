@@ -13,7 +13,7 @@ import pytest
 from sfjax import config
 from sfjax.envs import reacher
 from sfjax.phases import protocol
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, metrics
 from sfjax.views import report
 
 CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
@@ -29,11 +29,11 @@ def protocol_runs(tmp_path_factory, child_env, killed_once):
     subprocess.run(CMD + ["--out", str(ref)], check=True, env=child_env, capture_output=True)
     for d in protocol.LIBRARIES:
         shutil.copytree(ref / f"library-d{d}", killed / f"library-d{d}")  # the figures are under each library
-    log = rundir.read_json(ref / protocol.LOG)
+    log = files.read_json(ref / layout.PROTOCOL_LOG)
     assert list(log["phases"]) == ["libraries", "figures", "transfers"]
     done = {k: log["phases"][k] for k in ("libraries", "figures")}
-    rundir.write_json(killed / protocol.LOG, {**log, "phases": done})
-    shutil.copy(ref / rundir.MARKER, killed / rundir.MARKER)  # the protocol's claim on its folder
+    files.write_json(killed / layout.PROTOCOL_LOG, {**log, "phases": done})
+    shutil.copy(ref / layout.MARKER, killed / layout.MARKER)  # the protocol's claim on its folder
     killed_once(CMD + ["--out", str(killed), "--resume"], killed / "state" / "transfers" / "1")
     assert "transfers" not in json.loads((killed / "protocol.json").read_text())["phases"]
     subprocess.run(CMD + ["--out", str(killed), "--resume"], check=True, env=child_env, capture_output=True)
@@ -49,10 +49,10 @@ def test_a_resumed_protocols_timings_count_the_killed_runs_training(protocol_run
     """The transfers phase, killed after its first chunk and resumed: its metrics and protocol.json
     add the killed run's training time to the resumed run's (they counted the resumed part alone)."""
     _, killed = protocol_runs
-    m = rundir.read_json(killed / "transfer-goal-d32-finetune" / "metrics.json")["representation"]
+    m = files.read_json(killed / "transfer-goal-d32-finetune" / "metrics.json")["representation"]
     earlier = m["resumed"]["earlier_s"]
     assert earlier > 0 and m["wall_s"] > earlier
-    assert rundir.read_json(killed / protocol.LOG)["phases"]["transfers"]["wall_s"] >= m["wall_s"]
+    assert files.read_json(killed / layout.PROTOCOL_LOG)["phases"]["transfers"]["wall_s"] >= m["wall_s"]
 
 
 @pytest.mark.slow
@@ -74,7 +74,7 @@ def test_every_phase_writes_its_run_folder(protocol_runs):
 def test_report_rows_come_from_the_metrics(protocol_runs):
     ref, _ = protocol_runs
     text = (ref / "REPORT.md").read_text()
-    summary = rundir.read_json(ref / "summary.json")
+    summary = files.read_json(ref / "summary.json")
     for phase in ("libraries", "transfers", "figures"):
         assert re.search(rf"\| {phase} \| `python -m sfjax.run .*\| \d+ s \| \d+ s \| cpu \| [^|]+ \|", text), phase
     rows = claims_of(text)[2:]
@@ -117,7 +117,7 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     """The driver alone (phases stubbed, nothing trained) for every preset: the paper preset
     sets no step count of its own, which once broke the progress bar before any phase ran."""
     ran = []
-    stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or protocol.Ran([f"python -m sfjax.run {name}"])
+    stub = lambda name: lambda p, out, progress, **_: ran.append((name, p)) or protocol.Ran([], [f"python -m sfjax.run {name}"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     protocol.run_protocol(preset, tmp_path, reacher.ENV, progress=True)
     assert [name for name, _ in ran] == ["libraries", "figures", "transfers"]
@@ -131,7 +131,7 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
 
 def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
     """--progress lines (for log files): a line as each phase starts, none carriage-returned."""
-    stub = lambda p, out, progress, **_: protocol.Ran(["python -m sfjax.run stub"])
+    stub = lambda p, out, progress, **_: protocol.Ran([], ["python -m sfjax.run stub"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub for name in protocol.PHASES})
     protocol.run_protocol("tiny", tmp_path, reacher.ENV, progress="lines")
     err = capsys.readouterr().err
@@ -144,7 +144,7 @@ def test_lines_progress_names_each_phase(tmp_path, monkeypatch, capsys):
 def stubbed_driver(monkeypatch):
     """The driver alone, its phases stubbed: returns the list of the phases that ran, in order."""
     events = []
-    stub = lambda name: lambda p, out, progress, **_: events.append(name) or protocol.Ran([f"python -m sfjax.run {name}"])
+    stub = lambda name: lambda p, out, progress, **_: events.append(name) or protocol.Ran([], [f"python -m sfjax.run {name}"])
     monkeypatch.setattr(protocol, "PHASES", {name: stub(name) for name in protocol.PHASES})
     return events
 
@@ -234,7 +234,7 @@ def test_compare_runs_flags_intervals_that_do_not_overlap(tmp_path, capsys):
     for name, values in (("a", {"x": "1.0 ± 0.5", "y": "1.0 ± 0.1", "n": "3000 (95% of final)"}),
                          ("b", {"x": "1.9 ± 0.5", "y": "1.5 ± 0.1"})):
         (tmp_path / name).mkdir()
-        rundir.write_json(tmp_path / name / "summary.json", values)
+        files.write_json(tmp_path / name / "summary.json", values)
     compare["main"](tmp_path / "a", tmp_path / "b")
     out = capsys.readouterr().out
     assert "| x | 1 ± 0.5 | 1.9 ± 0.5 | yes |" in out and "| y | 1 ± 0.1 | 1.5 ± 0.1 | **no** |" in out

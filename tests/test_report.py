@@ -4,7 +4,7 @@ import pathlib
 
 import numpy as np
 
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, metrics
 from sfjax.views import figures, report
 
 
@@ -46,7 +46,7 @@ def test_the_canonical_reports_claims_are_recomputed_from_its_committed_files():
                 f"nmse_on-policy_speed_d{d}_representation", f"distance_d{d}_mean_abs_representation"} <= keys, d
     assert "speed_d32_reward" in keys
     assert report.claims_table(rows) in (CANONICAL / "REPORT.md").read_text()
-    assert rundir.read_json(CANONICAL / "summary.json") == {key: ours for key, _, _, ours in rows}
+    assert files.read_json(CANONICAL / "summary.json") == {key: ours for key, _, _, ours in rows}
 
 
 def test_the_committed_w_study_table_is_recomputed_from_its_cells(tmp_path):
@@ -61,4 +61,4 @@ def test_the_committed_w_study_table_is_recomputed_from_its_cells(tmp_path):
     script = runpy.run_path(str(pathlib.Path(__file__).parents[1] / "experiments" / "w_study.py"))
     assert script["main"](["--out", str(copy), "--table-only", "--no-progress"]) == 0
     assert (copy / "W_STUDY.md").read_text() == (study / "W_STUDY.md").read_text()
-    assert rundir.read_json(copy / "w_study.json")["rows"] == rundir.read_json(study / "w_study.json")["rows"]
+    assert files.read_json(copy / "w_study.json")["rows"] == files.read_json(study / "w_study.json")["rows"]

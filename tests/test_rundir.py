@@ -10,7 +10,7 @@ import pytest
 
 from sfjax import run
 from sfjax.config import AgentId
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, locks, metrics, rundir
 
 
 def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
@@ -28,7 +28,7 @@ def test_protocol_force_removes_only_what_the_protocol_writes(tmp_path, capsys):
     removed = rundir.claim(out, "protocol", {"preset": "tiny"}, force=True, resume=False, owned=OUTPUTS)
     assert sorted(p.name for p in removed) == ["REPORT.md", "library-d32", "transfer-goal-d32-finetune"]
     assert all(path.read_text() == "precious" for path in keep)
-    assert rundir.read_json(out / rundir.MARKER) == {"command": "protocol", "settings": {"preset": "tiny"}}
+    assert files.read_json(out / layout.MARKER) == {"command": "protocol", "settings": {"preset": "tiny"}}
 
 
 def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, monkeypatch):
@@ -45,19 +45,19 @@ def test_cli_force_says_what_it_removed_and_keeps_the_rest(tmp_path, capsys, mon
 @pytest.mark.parametrize("found, message", [
     ({}, "nothing to resume: .* is empty; drop --resume"),
     ({"library-d32/metrics.json": "{}"}, "holds no protocol run"),
-    ({rundir.MARKER: {"command": "library", "settings": {}}}, "holds a library run, not a protocol run"),
-    ({rundir.MARKER: {"command": "protocol", "settings": {"preset": "quick"}}},
+    ({layout.MARKER: {"command": "library", "settings": {}}}, "holds a library run, not a protocol run"),
+    ({layout.MARKER: {"command": "protocol", "settings": {"preset": "quick"}}},
      "other settings \\(preset: was 'quick', now 'tiny'\\)"),
 ])
 def test_resume_refuses_a_folder_another_command_or_config_or_nothing_wrote(tmp_path, found, message):
     for name, text in found.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        rundir.write_json(tmp_path / name, text) if isinstance(text, dict) else (tmp_path / name).write_text(text)
+        files.write_json(tmp_path / name, text) if isinstance(text, dict) else (tmp_path / name).write_text(text)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.raises(rundir.RunDirError, match=message):
         rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=True)
-    rundir.unlock(tmp_path)
-    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.name != rundir.LOCK} == before
+    locks.unlock(tmp_path)
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and p.name != locks.LOCK} == before
 
 
 def test_resume_of_a_folder_that_does_not_exist_creates_nothing(tmp_path, capsys):
@@ -97,7 +97,7 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
     holder is dead its lock is free (the kernel drops it), and the folder can be taken."""
     holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
         import sys, time
-        from sfjax.storage import rundir
+        from sfjax.storage import files, locks, rundir
         rundir.claim(__import__("pathlib").Path({str(tmp_path)!r}), "library", {{}}, False, False)
         print("held", flush=True)
         time.sleep(600)""")], stdout=subprocess.PIPE, text=True)
@@ -105,13 +105,13 @@ def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(rundir.RunDirError, match=f"in use by process {holder.pid}"):
             rundir.claim(tmp_path, "library", {}, force=True, resume=False)
-        assert (tmp_path / rundir.MARKER).exists()  # --force deleted nothing under the holder
+        assert (tmp_path / layout.MARKER).exists()  # --force deleted nothing under the holder
     finally:
         holder.kill()
         holder.wait()
     rundir.claim(tmp_path, "library", {}, force=False, resume=True)  # the stale lock is taken over
-    assert (tmp_path / rundir.LOCK).read_text() == str(os.getpid())
-    rundir.unlock(tmp_path)
+    assert (tmp_path / locks.LOCK).read_text() == str(os.getpid())
+    locks.unlock(tmp_path)
 
 
 def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
@@ -121,7 +121,7 @@ def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
     (folder / "params").write_text("old params")
     for target in (path, folder):
         with pytest.raises(OSError):
-            with rundir.replaced(target) as tmp:
+            with files.replaced(target) as tmp:
                 if target is folder:
                     tmp.mkdir()
                 (tmp / "params" if target is folder else tmp).write_text("half")
@@ -129,16 +129,16 @@ def test_a_failed_write_leaves_the_previous_file_and_folder_whole(tmp_path):
                 raise OSError(errno.ENOSPC, "No space left on device")
     assert path.read_text() == "old" and (folder / "params").read_text() == "old params"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]  # no partial left
-    rundir.write_json(path, {"new": 1})
-    with rundir.replaced(folder) as tmp:
+    files.write_json(path, {"new": 1})
+    with files.replaced(folder) as tmp:
         tmp.mkdir()
         (tmp / "params").write_text("new params")
-    assert rundir.read_json(path) == {"new": 1} and (folder / "params").read_text() == "new params"
+    assert files.read_json(path) == {"new": 1} and (folder / "params").read_text() == "new params"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["library", "metrics.json"]
 
 
 def test_write_failures_are_named_from_os_errors_and_tensorstore_texts():
-    assert rundir.write_failure(OSError(errno.EROFS, "ro")) == "read-only file system"
+    assert files.write_failure(OSError(errno.EROFS, "ro")) == "read-only file system"
     wrapped = ValueError("RESOURCE_EXHAUSTED: Failed to write 1514555 bytes to file 8: No space left on device "
                          "[os_error_code='28']")
     try:
@@ -147,8 +147,8 @@ def test_write_failures_are_named_from_os_errors_and_tensorstore_texts():
         except ValueError as err:
             raise RuntimeError("orbax") from err
     except RuntimeError as outer:
-        assert rundir.write_failure(outer) == "no space left on the device"
-    assert rundir.write_failure(ValueError("shapes differ")) is None
+        assert files.write_failure(outer) == "no space left on the device"
+    assert files.write_failure(ValueError("shapes differ")) is None
 
 
 def test_provenance_names_the_cpus_and_a_resume_on_others_warns(monkeypatch, capsys):

@@ -14,7 +14,7 @@ from sfjax.api import inputs
 from sfjax.config import AgentId
 from sfjax.phases import sweep
 from sfjax.phases.library import run_library
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, layout, metrics, stored
 from stubs import CFG, STUB
 
 RESULTS = pathlib.Path(__file__).parent.parent / "results"
@@ -33,7 +33,7 @@ def swept(tmp_path_factory):
 def test_the_grid_is_every_combination_named_as_run_folders():
     grid = {"lambda_aux": [0.0, 0.1], "learning_rate": [5e-4, 1e-3]}
     assert sweep.cells(grid) == [{"lambda_aux": a, "learning_rate": lr} for a in (0.0, 0.1) for lr in (5e-4, 1e-3)]
-    assert sweep.cell_name({"lambda_aux": 0.1, "d": 8}) == "lambda_aux0.1-d8"
+    assert layout.cell_name({"lambda_aux": 0.1, "d": 8}) == "lambda_aux0.1-d8"
     configs = sweep.cell_configs(CFG, ["representation", "reward"], {"lambda_aux": [0.5]})
     assert {a.agent: c.lambda_aux for a, c in configs.items()} == {"representation": 0.5, "reward": 0.5}
     assert configs[AgentId("reward", run="lambda_aux0.5")].features == "reward"
@@ -45,7 +45,7 @@ def test_each_cell_equals_its_config_trained_alone_bit_for_bit(swept, tmp_path):
     out, _ = swept
     configs = sweep.cell_configs(CFG, ["representation"], GRID)
     for cell in sweep.cells(GRID):
-        name = sweep.cell_name(cell)
+        name = layout.cell_name(cell)
         run_library(configs[AgentId("representation", run=name)], ["representation"], 2, tmp_path / name, STUB,
                     progress=False)
         a = metrics.read_metrics(out / name / "metrics.json")[AgentId("representation")]
@@ -76,7 +76,7 @@ def test_loss_weight_cells_equal_the_library_commands_variants_bit_for_bit(tmp_p
 def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_nothing(swept):
     out, rows = swept
     assert [(r["learning_rate"], r["agent"]) for r in rows] == [(5e-4, "representation"), (1e-3, "representation")]
-    last = sweep.cell_name(sweep.cells(GRID)[1])
+    last = layout.cell_name(sweep.cells(GRID)[1])
     m = metrics.read_metrics(out / last / "metrics.json")[AgentId("representation")]
     assert rows[1]["library_per_seed"] == pytest.approx(m.final_return.mean(-1).tolist())
     assert rows[1]["library_return"] == pytest.approx(np.mean(rows[1]["library_per_seed"]))
@@ -84,7 +84,7 @@ def test_the_table_and_plots_come_from_each_cells_metrics_and_a_rerun_trains_not
     assert rows[1]["stub_per_seed"] == pytest.approx(moved.final_return.mean(-1).tolist())
     header = (out / "sweep.csv").read_text().splitlines()[0]
     assert header == "learning_rate,agent,library_return,library_ci95,stub_return,stub_ci95"
-    assert (out / "sweep_learning_rate.png").exists() and rundir.read_json(out / sweep.PHASES) == {"done": ["library", "transfer"]}
+    assert (out / "sweep_learning_rate.png").exists() and files.read_json(out / layout.SWEEP_LOG) == {"done": ["library", "transfer"]}
     stamp = (out / last / "metrics.json").stat().st_mtime_ns
     again = sweep.run_sweep(CFG, ["representation"], GRID, 2, out, STUB, FAMILY, 2_000, progress=False)
     assert again == rows and (out / last / "metrics.json").stat().st_mtime_ns == stamp  # finished phases skipped
@@ -96,8 +96,8 @@ def test_a_damaged_cell_with_the_transfer_pending_is_written_again_from_the_chec
     out, rows = swept
     copy = tmp_path / "sweep"
     shutil.copytree(out, copy, ignore=shutil.ignore_patterns(".lock"))
-    rundir.write_json(copy / sweep.PHASES, {"done": ["library"]})
-    cell = copy / sweep.cell_name(sweep.cells(GRID)[0]) / "metrics.json"
+    files.write_json(copy / layout.SWEEP_LOG, {"done": ["library"]})
+    cell = copy / layout.cell_name(sweep.cells(GRID)[0]) / "metrics.json"
     intact = cell.read_bytes()
     text = cell.read_text()
     at = text.index('"eval_return"') + 20

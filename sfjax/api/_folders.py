@@ -7,7 +7,7 @@ import pathlib
 import sys
 
 from sfjax.api.inputs import UsageError
-from sfjax.storage import metrics, rundir
+from sfjax.storage import layout, locks, metrics, rundir
 
 DEFAULT_OUT = pathlib.Path("runs")
 
@@ -35,13 +35,13 @@ def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, res
     try:
         yield folder
     finally:
-        rundir.unlock(folder)
+        locks.unlock(folder)
 
 
 def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
     """The newest library run folder under ``out``."""
     out = pathlib.Path(out)
-    found = sorted(out.glob("library-*"), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
+    found = sorted(out.glob(layout.library_name("*")), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
     if not found:
         raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
     return found[-1]

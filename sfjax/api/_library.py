@@ -10,7 +10,7 @@ from sfjax.api._views import final_video
 from sfjax.envs import reacher
 from sfjax.envs.base import Env
 from sfjax.phases.library import LIBRARY, library_settings, run_library
-from sfjax.storage import rundir, stored
+from sfjax.storage import layout, stored
 from sfjax.storage.stored import Library
 
 
@@ -38,9 +38,9 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     first_seed = inputs.count("first-seed", first_seed)
-    run_dir = pathlib.Path(out) / rundir.run_name(d)
+    run_dir = pathlib.Path(out) / layout.library_name(d)
     with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
-                 command, finished="library"):
+                 command, finished=layout.LIBRARY):
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
                               any_code=resume_any_code)
         if video:

@@ -12,7 +12,7 @@ from sfjax.envs import reacher
 from sfjax.envs.base import Env
 from sfjax.phases import protocol as protocol_lib
 from sfjax.phases import sweep as sweep_lib
-from sfjax.storage import rundir
+from sfjax.storage import layout
 
 
 def sweep(grid: dict[str, list], agents: str | list[str] = "representation,reward", *, seeds: int | None = None,
@@ -37,7 +37,7 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
     except ValueError as err:
         raise inputs.InputError(f"a cell of the grid: {err}") from None
     settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}
-    run_dir = pathlib.Path(out) / rundir.sweep_name(list(grid), transfer)
+    run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer)
     with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command):
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, inputs.preset(preset).transfer_steps,
                                    progress=progress, command=command, any_code=resume_any_code)

@@ -17,7 +17,7 @@ from sfjax.config import AgentId
 from sfjax.envs import reacher
 from sfjax.envs.base import Env
 from sfjax.phases import transfer as transfer_lib
-from sfjax.storage import rundir
+from sfjax.storage import layout
 from sfjax.storage.metrics import AgentMetrics
 from sfjax.storage.stored import Library, TransferAgents
 
@@ -83,8 +83,8 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
                 "steps": steps, "finetune": finetune, "w_fit": w_fit, "w_lr": w_lr, "overrides": fields,
                 "baselines": baselines}
     named_fit = None if w_fit == config.TRANSFER_W_FIT else w_fit  # folders name a fit other than the default
-    run_dir = pathlib.Path(out) / rundir.run_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields)
-    with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=transfer_lib.PARAMS):
+    run_dir = pathlib.Path(out) / layout.transfer_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields)
+    with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=layout.PARAMS):
         result = transfer_lib.run_transfer(library, task_set_, run_dir, options, progress=progress, command=command,
                                            measured=baselines, any_code=resume_any_code)
         if video:

@@ -12,7 +12,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
 from sfjax.envs.base import Env
 from sfjax.phases.library import LIBRARY
-from sfjax.storage import rundir
+from sfjax.storage import layout, rundir
 from sfjax.storage.stored import Library, LibraryError, TransferAgents
 from sfjax.views import show as show_lib
 
@@ -28,12 +28,13 @@ def final_video(traces: dict, run_dir: pathlib.Path, task_set: tasks_lib.TaskSet
     """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
     0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
     none, and its GIF comes from fresh greedy episodes of its stored agents (``stored()``) instead."""
-    if show_lib.draw_final(traces, task_set.tasks, task_set.names, len(LIBRARY.names), run_dir / "show.gif", env):
+    gif = layout.Run(run_dir).show_gif
+    if show_lib.draw_final(traces, task_set.tasks, task_set.names, len(LIBRARY.names), gif, env):
         return
     drawn = stored()
     n = tasks_lib.num_tasks(drawn.tasks)
     agents = drawn.agents[: max(1, show_lib.MAX_PANELS // n)]
-    show_lib.show(drawn, run_dir / "show.gif", agents, 0, list(range(min(n, show_lib.MAX_PANELS))), task_set.names)
+    show_lib.show(drawn, gif, agents, 0, list(range(min(n, show_lib.MAX_PANELS))), task_set.names)
 
 
 def check_output_file(path: pathlib.Path) -> pathlib.Path:
@@ -76,7 +77,7 @@ def show(run, out: str | pathlib.Path | None = None, agents: list[str] | None = 
         folder = folder or (stored.path.parent if stored.path is not None else None)
         if folder is None:
             raise UsageError("a run kept in memory has no folder: pass out, the GIF's path")
-        out = folder / f"show-seed{seed}.gif"
+        out = layout.Run(folder).show_seed(seed)
     out = check_output_file(out)
     try:
         drawn = show_lib.show(stored, out, agents or None, seed, picked)
@@ -96,9 +97,9 @@ def figures(library: Library, seed: int = 0) -> dict:
                          f"a library with and without auxiliary tasks (the paper's has d = 8): {FIGURES_LIBRARY}")
     if not 0 <= seed < library.seeds:
         raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library.path.parent}, got {seed}")
-    folder = library.path.parent / "figures"
-    check_output_file(folder / "figure5.png")
-    return make_figures(library, folder, seed=seed)
+    run = layout.Run(library.path.parent)
+    check_output_file(run.figure(5))
+    return make_figures(library, run, seed=seed)
 
 
 __all__ = ["FIGURES_LIBRARY", "LibraryError", "check_output_file", "figures", "final_video", "show"]

@@ -10,7 +10,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.api import inputs, task_inputs
 from sfjax.api.inputs import UsageError
 from sfjax.envs import reacher
-from sfjax.storage import rundir
+from sfjax.storage import layout
 
 
 def transfer_tasks(args) -> tasks_lib.TaskSet:
@@ -78,7 +78,7 @@ def sweep_command(args) -> None:
                      out=args.out, **_runs(args))
     cells, agents = len({tuple(r[f] for f in grid) for r in rows}), len({r["agent"] for r in rows})
     print(f"sweep: {cells} cells x {agents} agents x {len(rows[0]['library_per_seed'])} seeds in "
-          f"{time.perf_counter() - start:.0f} s; written to {args.out / rundir.sweep_name(list(grid), args.family)} "
+          f"{time.perf_counter() - start:.0f} s; written to {args.out / layout.sweep_name(list(grid), args.family)} "
           f"(sweep.csv: {len(rows)} rows)")
 
 

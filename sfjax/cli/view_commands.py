@@ -7,6 +7,7 @@ from sfjax import api
 from sfjax.api import _views
 from sfjax.api.inputs import UsageError
 from sfjax.cli.commands import transfer_tasks
+from sfjax.storage import layout
 from sfjax.storage.stored import LibraryError
 
 
@@ -26,7 +27,7 @@ def show_command(args) -> None:
 
 
 def figures_command(args) -> None:
-    library_dir = args.library or args.out / "library-d8"
+    library_dir = args.library or args.out / layout.library_name(8)
     try:
         library = api.load_library(library_dir)
     except LibraryError as err:
@@ -34,4 +35,4 @@ def figures_command(args) -> None:
     data = api.figures(library, seed=args.seed)
     pairs = ", ".join(f"{a}: a{d['most_distant_pair'][0]}/a{d['most_distant_pair'][1]} "
                       f"{d['action_distance'][d['most_distant_pair']]:.3f}" for a, d in data.items())
-    print(f"figures written to {library.path.parent / 'figures'}; largest action-feature distance {pairs}")
+    print(f"figures written to {layout.Run(library.path.parent).figures}; largest action-feature distance {pairs}")

@@ -13,7 +13,7 @@ from sfjax.learning.agent import identity_mask
 from sfjax.loop import driver
 from sfjax.loop import groups as groups_lib
 from sfjax.loop.phase import make_train
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import layout, locks, metrics, stored
 from sfjax.views import plots
 
 LIBRARY = tasks_lib.named_family("library")
@@ -43,14 +43,15 @@ def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict
     """The library folder: orbax checkpoint, metrics.json, eval.csv, final_returns.csv (the NMSE
     columns nan: a library measures none) and library.png; params and by_agent by
     ``config.AgentId``, configs by agent name."""
-    rundir.writing(run_dir)
-    stored.save(run_dir / "library", stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
+    locks.writing(run_dir)
+    run = layout.Run(run_dir)
+    stored.save(run.library, stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
                                                     LIBRARY.tasks, first_seed=first_seed))
-    metrics.write_metrics(run_dir / "metrics.json", by_agent, {"provenance": metrics.provenance(command, configs)})
-    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, LIBRARY.names)
-    metrics.write_final_table(run_dir / "final_returns.csv", by_agent, LIBRARY.names)
+    metrics.write_metrics(run.metrics, by_agent, {"provenance": metrics.provenance(command, configs)})
+    metrics.write_eval_csv(run.eval_csv, by_agent, LIBRARY.names)
+    metrics.write_final_table(run.final_returns, by_agent, LIBRARY.names)
     d = next(iter(configs.values())).d
-    plots.plot_curves(by_agent, f"Skill library (d = {d})", run_dir / "library.png")
+    plots.plot_curves(by_agent, f"Skill library (d = {d})", run.plot("library"))
 
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path, env: Env,
@@ -61,7 +62,7 @@ def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: path
     arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code.
     Returns what the program trained (params, metrics and traces by agent)."""
     configs, groups = library_groups(cfg, agents, env)
-    trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=run_dir / "state",
+    trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=layout.Run(run_dir).state,
                                   first_seed=first_seed, any_code=any_code).of_run()
     write_library(run_dir, configs, seeds, trained.params, trained.metrics, command, first_seed)
     return trained

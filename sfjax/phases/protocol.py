@@ -28,15 +28,15 @@ from sfjax.loop import groups as groups_lib
 from sfjax.loop import progress as progress_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import checkpoints, metrics, rundir, stored
+from sfjax.storage import checkpoints, files, layout, metrics, stored
 from sfjax.views import report
 
 
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
 FAMILIES = ("goal", "speed")
-LOG = "protocol.json"  # the finished phases, with their timings
 # what a protocol writes in its --out (glob patterns): all that --force there removes
-OUTPUTS = ["library-d32", "library-d8", "transfer-*-finetune", "state", LOG, "REPORT.md", "summary.json", "figure4_*.png"]
+OUTPUTS = [*(layout.library_name(d) for d in LIBRARIES), layout.transfer_name("*", "*", finetune=True), layout.STATE,
+           layout.PROTOCOL_LOG, "REPORT.md", "summary.json", "figure4_*.png"]
 
 
 def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[groups_lib.Group]]:
@@ -49,32 +49,36 @@ def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[gr
 
 
 class Ran(NamedTuple):
-    """What a phase tells the protocol's log: its command equivalents, the wall time of its
+    """What a phase tells the protocol's log: the folders it wrote ([d, kind, folder under --out]:
+    kind "library", "goal", "speed" or "figures"), its command equivalents, the wall time of its
     program's first chunk (its compile, or its load from the cache, and one chunk; 0 for the figures),
     and the training time of earlier runs that this one resumed."""
 
+    folders: list[list]
     commands: list[str]
     first_chunk_s: float = 0.0
     earlier_s: float = 0.0
 
 
-def _ran(commands: list[str], by_agent: dict) -> Ran:
+def _ran(folders: list[list], commands: list[str], by_agent: dict) -> Ran:
     timing = next(iter(by_agent.values())).timing  # every agent of a program shares it
-    return Ran(commands, float(timing.first_chunk_s), float((timing.resumed or {}).get("earlier_s", 0.0)))
+    return Ran(folders, commands, float(timing.first_chunk_s), float((timing.resumed or {}).get("earlier_s", 0.0)))
 
 
 def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     configs, groups = libraries_program(preset.library, env)
     trained = driver.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
-                                  state_dir=out / "state" / "libraries", any_code=any_code)
-    commands = []
+                                  state_dir=layout.Run(out).state_of("libraries"), any_code=any_code)
+    folders, commands = [], []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
         mine = trained.of_run(f"d{d}")
         ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
-        write_library(out / rundir.run_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics), args)
+        write_library(out / layout.library_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics),
+                      args)
+        folders.append([d, "library", layout.library_name(d)])
         commands.append(_command(args))
-    return _ran(commands, mine.metrics)
+    return _ran(folders, commands, mine.metrics)
 
 
 def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
@@ -86,30 +90,34 @@ def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list
 
 
 def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
-    libraries = {d: stored.load_library(out / rundir.run_name(d) / "library", env) for d in LIBRARIES}
+    libraries = {d: stored.load_library((layout.Run(out) / layout.library_name(d)).library, env) for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
-    results = train_transfers([spec for spec, _ in specs], progress, out / "state" / "transfers", desc="transfers",
-                              any_code=any_code)
-    commands = []
+    results = train_transfers([spec for spec, _ in specs], progress, layout.Run(out).state_of("transfers"),
+                              desc="transfers", any_code=any_code)
+    folders, commands = [], []
     for (spec, task_set), result in zip(specs, results):
         args = transfer_args(preset, out, task_set.name, spec.library.d)
-        write_transfer(out / rundir.run_name(spec.library.d, task_set.name, finetune=True), result, spec.library, task_set, args)
+        name = layout.transfer_name(spec.library.d, task_set.name, finetune=True)
+        write_transfer(out / name, result, spec.library, task_set, args)
+        folders.append([spec.library.d, task_set.name, name])
         commands.append(_command(args))
-    return _ran(commands, results[0].metrics)
+    return _ran(folders, commands, results[0].metrics)
 
 
 def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> list[str]:
     """The single command a transfer of the phase equals, its library named as ``out`` names it."""
-    return ["transfer", "--family", family, "--library", str(out / rundir.run_name(d)), "--finetune", *_preset_args(preset)]
+    return ["transfer", "--family", family, "--library", str(out / layout.library_name(d)), "--finetune",
+            *_preset_args(preset)]
 
 
 def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
     from sfjax.views.figures import make_figures
 
-    for d in LIBRARIES:
-        library = stored.load_library(out / rundir.run_name(d) / "library", env)
-        make_figures(library, out / rundir.run_name(d) / "figures")
-    return Ran([_command(["figures", "--library", str(out / rundir.run_name(d))]) for d in LIBRARIES])
+    runs = {d: layout.Run(out) / layout.library_name(d) for d in LIBRARIES}
+    for run in runs.values():
+        make_figures(stored.load_library(run.library, env), run)
+    return Ran([[d, "figures", f"{layout.library_name(d)}/{layout.FIGURES}"] for d in LIBRARIES],
+               [_command(["figures", "--library", str(run.path)]) for run in runs.values()])
 
 
 # the figures read the libraries alone: before the transfers, so a kill in the longest phase
@@ -140,8 +148,8 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
     names = names[:names.index(until) + 1] if until else names
     preset = config.PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
-    log_path = out / LOG
-    log = rundir.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
+    log_path = layout.Run(out).protocol_log
+    log = files.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
     if log["preset"] != preset_name:
         raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
     steps = phase_steps(preset)
@@ -157,9 +165,9 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
         start = time.perf_counter()
         ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
         wall_s, where = time.perf_counter() - start + ran.earlier_s, metrics.provenance(None, {})
-        log["phases"][name] = {"commands": ran.commands, "wall_s": wall_s, "compile_s": ran.first_chunk_s,
-                               "device": where["device"], "commit": where["commit"]}
-        rundir.write_json(log_path, log)
+        log["phases"][name] = {"folders": ran.folders, "commands": ran.commands, "wall_s": wall_s,
+                               "compile_s": ran.first_chunk_s, "device": where["device"], "commit": where["commit"]}
+        files.write_json(log_path, log)
     bar.close()
     prov = metrics.provenance(command, {})
     smoke = ("**The tiny preset checks that every phase runs: its numbers mean nothing about the paper's claims** "

@@ -26,10 +26,9 @@ from sfjax.loop import driver
 from sfjax.loop import groups as groups_lib
 from sfjax.phases.library import library_phase, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, layout, metrics, rundir, stored
 from sfjax.views import plots
 
-PHASES = "sweep-phases.json"  # the finished phases of a sweep's run folder
 
 
 def cells(grid: dict[str, list]) -> list[dict]:
@@ -37,16 +36,11 @@ def cells(grid: dict[str, list]) -> list[dict]:
     return [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
 
 
-def cell_name(cell: dict) -> str:
-    """A cell's run and folder name, as run folders name their fields: "lambda_aux0.1-d8"."""
-    return "-".join(f"{field}{value:g}" if isinstance(value, float) else f"{field}{value}" for field, value in cell.items())
-
-
 def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) -> dict[AgentId, config.Config]:
     """Every (cell, agent)'s library config: the agent's (``config.agent_configs``), the cell's values
     over it. Config checks each one, so a bad value fails here, before anything compiles."""
     by_agent = config.agent_configs(base, agents)
-    return {AgentId(agent, "library", cell_name(cell)): dataclasses.replace(cfg, **cell)
+    return {AgentId(agent, "library", layout.cell_name(cell)): dataclasses.replace(cfg, **cell)
             for cell in cells(grid) for agent, cfg in by_agent.items()}
 
 
@@ -54,7 +48,7 @@ def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: path
                 command: list[str] | None = None, any_code: bool = False) -> None:
     """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
     groups = groups_lib.groups_by_config(configs, library_phase(env))
-    trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=run_dir / "state" / "library",
+    trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=layout.Run(run_dir).state_of("library"),
                                   any_code=any_code)
     for run in dict.fromkeys(a.run for a in configs):
         mine = trained.of_run(run)
@@ -66,12 +60,12 @@ def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_d
                    progress=True, command: list[str] | None = None, any_code: bool = False) -> None:
     """Every cell's library transferred to ``family`` in one program, GPI and the learner from scratch,
     each written to run_dir/<cell>/transfer-<family>."""
-    libraries = {run: stored.load_library(run_dir / run / "library", env) for run in runs}
+    libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in runs}
     specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
-    results = train_transfers(specs, progress, run_dir / "state" / "transfer", desc=f"sweep {family.name} transfer",
+    results = train_transfers(specs, progress, layout.Run(run_dir).state_of("transfer"), desc=f"sweep {family.name} transfer",
                               any_code=any_code)
     for spec, result in zip(specs, results):
-        write_transfer(run_dir / spec.run / f"transfer-{family.name}", result, spec.library, family, command)
+        write_transfer(run_dir / spec.run / layout.cell_transfer_name(family.name), result, spec.library, family, command)
 
 
 def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str]:
@@ -80,12 +74,12 @@ def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str
     damaged = []
     for run in runs:
         try:
-            stored.load_library(run_dir / run / "library", env)
-            metrics.read_metrics(run_dir / run / "metrics.json")
+            stored.load_library((layout.Run(run_dir) / run).library, env)
+            metrics.read_metrics((layout.Run(run_dir) / run).metrics)
         except (stored.LibraryError, rundir.RunDirError) as err:
             damaged.append(run)
             print(f"sfjax: warning: {err}", file=sys.stderr, flush=True)
-    if damaged and not rundir.has_checkpoint(run_dir / rundir.STATE / "library"):
+    if damaged and not rundir.has_checkpoint(layout.Run(run_dir).state_of("library")):
         raise rundir.RunDirError(f"cells {', '.join(damaged)} of {run_dir} are damaged and the sweep's library "
                                  "checkpoint (state/library) is gone: restore them from a copy, or --force")
     if damaged:
@@ -101,21 +95,21 @@ def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], see
     other code only with ``any_code``); write sweep.csv and the plots. Returns sweep.csv's rows."""
     configs = cell_configs(base, agents, grid)
     runs = list(dict.fromkeys(a.run for a in configs))
-    log_path = run_dir / PHASES
-    done = rundir.read_json(log_path)["done"] if log_path.exists() else []
+    log_path = layout.Run(run_dir).sweep_log
+    done = files.read_json(log_path)["done"] if log_path.exists() else []
     run_dir.mkdir(parents=True, exist_ok=True)
     if "library" in done and family is not None and "transfer" not in done and _damaged_cells(runs, run_dir, env):
         done.remove("library")  # the cells' libraries are written again from the phase's final checkpoint
     if "library" not in done:
         train_cells(configs, seeds, run_dir, env, progress, command, any_code)
         done.append("library")
-        rundir.write_json(log_path, {"done": done})
+        files.write_json(log_path, {"done": done})
     if family is not None and "transfer" not in done:
         transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code)
         done.append("transfer")
-        rundir.write_json(log_path, {"done": done})
+        files.write_json(log_path, {"done": done})
     rows = table(run_dir, grid, agents, family)
-    write_table(run_dir / "sweep.csv", rows)
+    write_table(layout.Run(run_dir).sweep_csv, rows)
     plot(rows, grid, agents, run_dir)
     return rows
 
@@ -129,8 +123,9 @@ def table(run_dir: pathlib.Path, grid: dict[str, list], agents: list[str], famil
     the final GPI return on its tasks, each mean and 95% CI over seeds, and the per-seed values."""
     rows = []
     for cell in cells(grid):
-        lib = metrics.read_metrics(run_dir / cell_name(cell) / "metrics.json")
-        moved = family and metrics.read_metrics(run_dir / cell_name(cell) / f"transfer-{family.name}" / "metrics.json")
+        cell_run = layout.Run(run_dir) / layout.cell_name(cell)
+        lib = metrics.read_metrics(cell_run.metrics)
+        moved = family and metrics.read_metrics((cell_run / layout.cell_transfer_name(family.name)).metrics)
         for agent in agents:
             row = {**cell, "agent": agent}
             parts = [("library", lib[AgentId(agent)])] + ([(family.name, moved[AgentId(agent, "gpi")])] if moved else [])
@@ -147,7 +142,7 @@ def write_table(path: pathlib.Path, rows: list[dict]) -> None:
     columns = [k for k in rows[0] if not k.endswith("_per_seed")]
     lines = [",".join(columns)] + [",".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in columns)
                                    for r in rows]
-    rundir.write_text(path, "\n".join(lines) + "\n")
+    files.write_text(path, "\n".join(lines) + "\n")
 
 
 def plot(rows: list[dict], grid: dict[str, list], agents: list[str], run_dir: pathlib.Path) -> None:
@@ -159,10 +154,10 @@ def plot(rows: list[dict], grid: dict[str, list], agents: list[str], run_dir: pa
         curves = {(agent, what): [np.mean([r[f"{what}_per_seed"] for r in rows if r["agent"] == agent
                                            and r[field] == v], axis=0) for v in values]
                   for agent in agents for what in phases}
-        plots.plot_sweep(field, values, curves, phases, run_dir / f"sweep_{field}.png")
+        plots.plot_sweep(field, values, curves, phases, layout.Run(run_dir).plot(f"sweep_{field}"))
     if len(grid) == 2:
         (f1, v1), (f2, v2) = grid.items()
         means = {(agent, what): np.array([[np.mean(next(r[f"{what}_per_seed"] for r in rows if r["agent"] == agent
                                                         and r[f1] == a and r[f2] == b)) for b in v2] for a in v1])
                  for agent in agents for what in phases}
-        plots.plot_heatmaps((f1, v1), (f2, v2), means, run_dir / "sweep_heatmap.png")
+        plots.plot_heatmaps((f1, v1), (f2, v2), means, layout.Run(run_dir).plot("sweep_heatmap"))

@@ -24,11 +24,10 @@ from sfjax.loop import driver
 from sfjax.loop import groups as groups_lib
 from sfjax.loop.phase import make_train, Trace
 from sfjax.phases import measure
-from sfjax.storage import metrics, rundir, stored
+from sfjax.storage import files, layout, locks, metrics, stored
 from sfjax.storage.stored import Library
 from sfjax.views import plots
 
-PARAMS = "params"  # a transfer run folder's orbax checkpoint of its GPI and fine-tuned agents
 
 
 @dataclasses.dataclass
@@ -160,16 +159,17 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
                    command: list[str] | None = None) -> None:
     """The transfer's run folder: its agents' orbax checkpoint (w' and the fine-tuned skills; the
     skills' own tasks stay in the library), metrics.json, eval.csv, final_returns.csv, the plot."""
-    rundir.writing(run_dir)
-    stored.save(run_dir / PARAMS, result.as_stored(library, tasks))
+    locks.writing(run_dir)
+    run = layout.Run(run_dir)
+    stored.save(run.params, result.as_stored(library, tasks))
     by_agent = result.metrics
     header = {"provenance": metrics.provenance(command, {a.name: c for a, c in result.configs.items()}),
               "library": str(library.path), "library_digest": library.digest, "tasks": tasks.names}
-    metrics.write_metrics(run_dir / "metrics.json", by_agent, header)
-    metrics.write_eval_csv(run_dir / "eval.csv", by_agent, tasks.names)
-    metrics.write_final_table(run_dir / "final_returns.csv", by_agent, tasks.names)
+    metrics.write_metrics(run.metrics, by_agent, header)
+    metrics.write_eval_csv(run.eval_csv, by_agent, tasks.names)
+    metrics.write_final_table(run.final_returns, by_agent, tasks.names)
     plots.plot_curves(by_agent, f"Transfer to the {tasks.name} tasks (library d = {library.d})",
-                      run_dir / f"transfer_{tasks.name}.png")
+                      run.plot(f"transfer_{tasks.name}"))
 
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, run_dir: pathlib.Path, options: dict,
@@ -177,7 +177,7 @@ def run_transfer(library: Library, tasks: tasks_lib.TaskSet, run_dir: pathlib.Pa
                  any_code: bool = False) -> Transferred:
     """Train (``options``: transfer_groups' keywords), measure unless not ``measured``, write the
     run folder; returns what trained."""
-    result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, run_dir / "state",
+    result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, layout.Run(run_dir).state,
                               desc=f"{tasks.name} transfer", measured=measured, any_code=any_code)
     write_transfer(run_dir, result, library, tasks, command)
     return result
@@ -188,11 +188,12 @@ def load_transferred(run_dir: pathlib.Path, env: Env, library_dir: pathlib.Path 
     as the transfer recorded it, unless ``library_dir``), its skills acting in ``env``. Raises
     LibraryError."""
     run_dir = pathlib.Path(run_dir)
-    if (run_dir / "library").is_dir() and not (run_dir / PARAMS).exists():
+    run = layout.Run(run_dir)
+    if run.library.is_dir() and not run.params.exists():
         raise stored.LibraryError(f"{run_dir} is a library's run folder, not a transfer's: pass it as --library")
-    if not (run_dir / PARAMS).is_dir() or not (run_dir / "metrics.json").is_file():
-        raise stored.LibraryError(f"no finished transfer in {run_dir} (no {PARAMS}/ and metrics.json): pass a "
+    if not run.params.is_dir() or not run.metrics.is_file():
+        raise stored.LibraryError(f"no finished transfer in {run_dir} (no {layout.PARAMS}/ and {layout.METRICS}): pass a "
                                   "transfer's run folder, say runs/transfer-speed-d32")
-    meta = rundir.read_json(run_dir / "metrics.json")
+    meta = files.read_json(run.metrics)
     library = stored.run_library(library_dir or pathlib.Path(meta["library"]).parent, env)
-    return stored.load_transfer_agents(run_dir / PARAMS, library, meta["tasks"])
+    return stored.load_transfer_agents(run.params, library, meta["tasks"])

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, locks, metrics, rundir
 
 
 class CheckpointError(ValueError):
@@ -106,10 +106,10 @@ class RunCheckpoints:
         try:
             call()
         except Exception as err:
-            why = rundir.write_failure(err)
+            why = files.write_failure(err)
             if why is None:
                 raise
-            raise rundir.WriteError(f"cannot write the checkpoint under {self.path}: {why} (a checkpoint "
+            raise files.WriteError(f"cannot write the checkpoint under {self.path}: {why} (a checkpoint "
                                     f"needs about {self.pending_bytes / 2**20:,.0f} MiB); free space and "
                                     "continue with --resume") from None
 
@@ -118,10 +118,10 @@ class RunCheckpoints:
         trains (the next save, or close, waits for it). It writes host copies, so that the next
         chunk may donate the state's buffers and the runner fill in the metrics array. ``timing``:
         the run's wall time so far, which a resume adds to (kept with the integrity record)."""
-        rundir.check_held(self.path)
+        locks.check_held(self.path)
         host = lambda tree: jax.tree.map(np.array, jax.device_get(self._flat(tree)))
         state, history = host(state), host(history)
-        integrity = {"state": digests(state), "history": digests(history), "meta": rundir.json_digest(self.meta),
+        integrity = {"state": digests(state), "history": digests(history), "meta": files.json_digest(self.meta),
                      "code": metrics.running_code(), "host": metrics.host(), "timing": timing or {}}
         self._written(self.manager.wait_until_finished)  # the previous save's failure, named as its own
         self.pending_bytes = sum(x.nbytes for x in (*state.values(), *history.values()))
@@ -139,7 +139,7 @@ class RunCheckpoints:
         """(state, metrics, the integrity record: the code and host that wrote it) of ``chunk``."""
         meta = self._restore_json(chunk, "meta")
         integrity = self._restore_json(chunk, "integrity")
-        if "meta" in integrity and integrity["meta"] != rundir.json_digest(meta):
+        if "meta" in integrity and integrity["meta"] != files.json_digest(meta):
             raise DamagedCheckpoint(f"checkpoint {self.path}/{chunk} is damaged: its meta does not match the digest "
                                     "saved with it")
         diff = rundir.differences(meta, self.meta)

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import stats
 
 from sfjax.config import AgentId
-from sfjax.storage import rundir
+from sfjax.storage import files
 
 
 PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
@@ -97,10 +97,10 @@ def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], hea
 def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
     """Every agent's entry of a metrics.json, by AgentId (the header left out); DamagedFile naming the
     migration script for a file whose entries name no agent and role (written by older sfjax)."""
-    entries = {name: m for name, m in rundir.read_json(path).items() if isinstance(m, dict) and "eval_return" in m}
+    entries = {name: m for name, m in files.read_json(path).items() if isinstance(m, dict) and "eval_return" in m}
     if any("role" not in m for m in entries.values()):
-        raise rundir.DamagedFile(f"{path} was written by older sfjax (its entries name no agent and role): "
-                                 f"`python {rundir.MIGRATE} FOLDER` rewrites it in today's format")
+        raise files.DamagedFile(f"{path} was written by older sfjax (its entries name no agent and role): "
+                                 f"`python {files.MIGRATE} FOLDER` rewrites it in today's format")
     return dict(from_json(m) for m in entries.values())
 
 
@@ -199,12 +199,12 @@ def to_jsonable(obj):
 
 
 def write_json(path: pathlib.Path, data: dict) -> None:
-    rundir.write_json(path, to_jsonable(data))
+    files.write_json(path, to_jsonable(data))
 
 
 def write_eval_csv(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str]) -> None:
     """One row per agent, seed, evaluation step and task: greedy and random-agent returns."""
-    with rundir.replaced(path) as tmp, tmp.open("w", newline="") as f:
+    with files.replaced(path) as tmp, tmp.open("w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["agent", "seed", "step", "task", "greedy_return", "random_return"])
         for agent, m in by_agent.items():
@@ -228,4 +228,4 @@ def write_final_table(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics],
             rows.append(f"{agent.name},{name},{mean[t]:.3f},{half[t]:.3f},{nmse[0][t]:.4f},{nmse[1][t]:.4f}")
         rows.append(f"{agent.name},all,{final.mean(-1).mean():.3f},{mean_ci(final.mean(-1))[1]:.3f},"
                     f"{nmse[0].mean():.4f},{nmse[1].mean():.4f}")
-    rundir.write_text(path, "\n".join(rows) + "\n")
+    files.write_text(path, "\n".join(rows) + "\n")

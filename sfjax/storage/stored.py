@@ -6,7 +6,7 @@ A checkpoint folder holds one orbax checkpoint with two items: ``params`` ({agen
 leading seed axis}) and ``meta`` (JSON: each agent's config, the task family, the seeds, a CRC-32
 of every array and one of the meta itself, checked on load: a flipped bit is refused, never
 loaded as data). A checkpoint of an older format is refused with one line naming the script that
-migrates it (``rundir.MIGRATE``). The env a library's skills act in is not stored: its loader
+migrates it (``files.MIGRATE``). The env a library's skills act in is not stored: its loader
 names it.
 """
 
@@ -24,7 +24,7 @@ import orbax.checkpoint as ocp
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, locks, metrics
 from sfjax.storage.checkpoints import brief, digests, mismatch
 
 FORMAT = 4  # older ones: 3, before Config.forced; 2, configs without loss weights; 1, one config
@@ -108,7 +108,7 @@ def save(path: pathlib.Path, stored: Library | TransferAgents) -> None:
     meta["arrays"] = digests(_flat_params(params))
     meta["digest"] = _meta_digest(meta)
     # into a new folder renamed over the old: a failed write leaves the previous library whole
-    with rundir.replaced(pathlib.Path(path).absolute()) as tmp, ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
+    with files.replaced(pathlib.Path(path).absolute()) as tmp, ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         ckpt.save(tmp, args=ocp.args.Composite(params=ocp.args.StandardSave(params), meta=ocp.args.JsonSave(meta)))
 
 
@@ -116,30 +116,31 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     """The library of a library run folder (``runs/library-d32``); a LibraryError that says what
     the folder is instead (a file, a transfer, an unfinished library) and what to pass."""
     run_dir = pathlib.Path(run_dir)
+    run = layout.Run(run_dir)
     if run_dir.is_file():
         raise LibraryError(f"{run_dir} is a file; pass a library's run folder, say runs/library-d32")
     if (run_dir / "_CHECKPOINT_METADATA").exists():
         raise LibraryError(f"{run_dir} is a stored checkpoint itself; pass the run folder that holds it, {run_dir.parent}")
-    for marker, what in (("protocol.json", "a protocol's"), ("sweep-phases.json", "a sweep's")):
-        if (run_dir / marker).exists():
-            inner = sorted(p.name for p in run_dir.iterdir() if (p / "library").is_dir())
+    for log, what in ((run.protocol_log, "a protocol's"), (run.sweep_log, "a sweep's")):
+        if log.exists():
+            inner = sorted(p.name for p in run_dir.iterdir() if (run / p.name).library.is_dir())
             raise LibraryError(f"{run_dir} is {what} folder; pass one of its libraries"
                                + (f", say {run_dir / inner[0]}" if inner else " (none is finished yet)"))
-    if (run_dir / "params").is_dir() and not (run_dir / "library").exists():
+    if run.params.is_dir() and not run.library.exists():
         raise LibraryError(f"{run_dir} is a transfer's run folder, not a library's: pass it as --transfer "
                            "(show), or pass the library it transferred from")
-    writer = rundir.writer(run_dir)
-    if not (run_dir / "library").exists() and writer:
+    writer = locks.writer(run_dir)
+    if not run.library.exists() and writer:
         raise LibraryError(f"the library in {run_dir} is being trained now, by process {writer}; wait for it to end")
-    if not (run_dir / "library").exists() and (run_dir / "state").is_dir():
+    if not run.library.exists() and run.state.is_dir():
         raise LibraryError(f"the library in {run_dir} is unfinished (its training stopped before the end): "
                            f"continue it with `python -m sfjax.run library --resume --out {run_dir.parent}` "
                            "and the flags it was started with")
     if not run_dir.is_dir():
         raise LibraryError(f"no run folder at {run_dir}; run `python -m sfjax.run library` first, or pass the "
                            "run folder it wrote (say runs/library-d32)")
-    library = load_library(run_dir / "library", env)
-    found = run_dir / "metrics.json"
+    library = load_library(run.library, env)
+    found = run.metrics
     return dataclasses.replace(library, metrics=metrics.read_metrics(found)) if found.is_file() else library
 
 
@@ -181,7 +182,7 @@ def _load(path: pathlib.Path) -> tuple[dict, dict[str, Config], dict]:
                            "(--force) or restore a copy") from None
     if not current(meta):
         raise LibraryError(f"the skill library at {path} has format {meta.get('format')}, written by older sfjax: "
-                           f"`python {rundir.MIGRATE} FOLDER` rewrites it in today's format {FORMAT}")
+                           f"`python {files.MIGRATE} FOLDER` rewrites it in today's format {FORMAT}")
     damaged = None
     if meta["digest"] != _meta_digest(meta):
         damaged = "its meta (configs, tasks, seeds)"

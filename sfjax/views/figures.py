@@ -33,7 +33,7 @@ from sfjax import config  # noqa: E402
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.learning.agent import Agent, make_agent  # noqa: E402
 from sfjax.loop import rollout, seeding  # noqa: E402
-from sfjax.storage import metrics  # noqa: E402
+from sfjax.storage import layout, metrics  # noqa: E402
 from sfjax.storage.stored import Library  # noqa: E402
 from sfjax.views import plots  # noqa: E402
 
@@ -239,7 +239,7 @@ def most_often(pairs: dict[str, int], seeds: int) -> str:
     return f"{' and '.join(tied)} ({top} of {seeds} seeds{' each' if len(tied) > 1 else ''})"
 
 
-def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
+def make_figures(library: Library, run: layout.Run, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON (with
     every distance reading over all seeds under "over_seeds"). Every seed's random states come
@@ -263,9 +263,9 @@ def make_figures(library: Library, out_dir: pathlib.Path, seed: int = 0,
             distances = jax.device_get(action_distances(agent, params, batches.obs))
             data[name] = figure_data(agent, pick(params), traj_keys[seed], pick(batches), pick(distances))
             over_seeds[name] = summarise_over_seeds(distances)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    plot_figure5(data, out_dir / "figure5.png", library.d)
-    plot_figure6(data, over_seeds, out_dir / "figure6.png", env.actions, library.d)
-    metrics.write_json(out_dir / "figures.json", {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
+    run.figures.mkdir(parents=True, exist_ok=True)
+    plot_figure5(data, run.figure(5), library.d)
+    plot_figure6(data, over_seeds, run.figure(6), env.actions, library.d)
+    metrics.write_json(run.figures_json, {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
                                                   **data, "over_seeds": over_seeds})
     return data

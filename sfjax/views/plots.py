@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from sfjax import config  # noqa: E402
 from sfjax.config import AgentId  # noqa: E402
-from sfjax.storage import rundir  # noqa: E402
+from sfjax.storage import files  # noqa: E402
 from sfjax.storage.metrics import AgentMetrics, mean_ci, smooth_episodes  # noqa: E402
 
 EPISODES_PER_POINT = 10  # training curves average 10 episodes (1K steps) per point
@@ -112,6 +112,6 @@ def plot_heatmaps(first: tuple[str, list], second: tuple[str, list], means: dict
 
 def save(fig, path: pathlib.Path, dpi: int) -> None:
     """Write the figure whole or not at all (a failed write keeps the previous file), then close it."""
-    with rundir.replaced(path) as tmp:
+    with files.replaced(path) as tmp:
         fig.savefig(tmp, dpi=dpi)
     plt.close(fig)

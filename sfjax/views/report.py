@@ -1,8 +1,8 @@
 """The paper's claims against a protocol's metrics: rows of (claim, paper, measured), Figure 4.
 
-``claims(root)`` reads the run folders under ``root`` (``library-d32/``, ``library-d8/``,
-``transfer-{goal,speed}-d{32,8}[-finetune]/``, each ``metrics.json`` written by ``python -m
-sfjax.run``, and ``library-d{8,32}/figures/figures.json``); a phase that is absent gives no rows.
+``claims(root)`` reads the run folders that the protocol under ``root`` recorded in its
+protocol.json (each library's and transfer's metrics.json, each library's figures.json); a phase
+not yet finished gives no rows.
 ``write_report`` writes REPORT.md and summary.json from them, with each phase's command, wall
 time and compile time, the commit and the device.
 """
@@ -15,7 +15,7 @@ import numpy as np
 
 from sfjax import config
 from sfjax.config import AgentId
-from sfjax.storage import metrics, rundir
+from sfjax.storage import files, layout, metrics
 from sfjax.views import plots
 from sfjax.views.figures import most_often
 
@@ -31,7 +31,7 @@ TITLES = {"library": "Skill library", "goal": "Goal transfer", "speed": "Speed t
 
 def load_phase(folder: pathlib.Path) -> dict[AgentId, metrics.AgentMetrics]:
     """Every agent's metrics from a run folder's metrics.json, or {} where the folder has none."""
-    found = folder / "metrics.json"
+    found = layout.Run(folder).metrics
     return metrics.read_metrics(found) if found.is_file() else {}
 
 
@@ -69,31 +69,26 @@ def fmt(pair, digits: int = 1) -> str:
     return f"{pair[0]:.{digits}f} ± {pair[1]:.{digits}f}"
 
 
-def transfer_folder(root: pathlib.Path, family: str, d: int) -> pathlib.Path:
-    """The fine-tuned run where there is one (it holds the plain GPI agents too)."""
-    plain = root / f"transfer-{family}-d{d}"
-    return plain.with_name(plain.name + "-finetune") if plain.with_name(plain.name + "-finetune").exists() else plain
-
-
-def run_folders(root: pathlib.Path):
-    """(d, kind, folder) of every phase of the protocol, kind "library", "goal" or "speed"."""
-    for d in (32, 8):
-        yield d, "library", root / f"library-d{d}"
-        for family in ("goal", "speed"):
-            yield d, family, transfer_folder(root, family, d)
+def run_folders(root: pathlib.Path) -> list[tuple[int, str, pathlib.Path]]:
+    """(d, kind, folder) of every phase the protocol under ``root`` finished, as its protocol.json
+    records them: kind "library", "goal", "speed" or "figures"."""
+    log = files.read_json(layout.Run(root).protocol_log)
+    return [(d, kind, root / folder) for phase in log["phases"].values() for d, kind, folder in phase["folders"]]
 
 
 def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     """(key, claim, paper, measured) rows from the phases present under root."""
     rows = []
-    found = {folder.name: load_phase(folder) for _, kind, folder in run_folders(root)}
+    folders = run_folders(root)
+    found = {(d, kind): load_phase(folder) for d, kind, folder in folders if kind != "figures"}
+    figures = {d: layout.Run(folder.parent).figures_json for d, kind, folder in folders if kind == "figures"}
 
     def claim(key, text, paper, ours):
         rows.append((key, text, paper, ours))
 
     steps_of = lambda run: f"{next(iter(run.values())).eval_steps[-1] // 1000}K" if run else ""
     for d in (32, 8):
-        lib = found.get(f"library-d{d}", {})
+        lib = found.get((d, "library"), {})
         for agent in (AgentId(a) for a in AGENTS if AgentId(a) in lib):
             claim(f"library_d{d}_{agent.name}", f"library return at {steps_of(lib)}, {agent.name} (d = {d})",
                   PAPER_LIBRARY.get(agent.name, "not shown"), fmt(final(lib[agent])))
@@ -104,7 +99,7 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
             claim(f"library_plateau_d{d}", f"library plateau step, representation (d = {d})", "~20K",
                   plateaus(representation))
         for family in ("goal", "speed"):
-            run = found[transfer_folder(root, family, d).name]
+            run = found.get((d, family))
             if not run:
                 continue
             paper = {"goal": PAPER_GOAL, "speed": PAPER_SPEED}[family]
@@ -132,10 +127,9 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
                               f"speed tasks, {agent.name} (d = {d})", PAPER_NMSE.get(agent.name, "not given"),
                               fmt(metrics.mean_ci(nmse.mean(-1)), 3))
     for d in (8, 32):
-        fig_path = root / f"library-d{d}" / "figures" / "figures.json"
-        if not fig_path.exists():
+        if d not in figures:
             continue
-        figs = rundir.read_json(fig_path)
+        figs = files.read_json(figures[d])
         for agent, paper in PAPER_DISTANCE.items():
             for reading, r in figs.get("over_seeds", {}).get(agent, {}).items():
                 claim(f"distance_d{d}_{reading}_{agent}", f"largest action-feature distance, {agent}, {reading} "
@@ -148,9 +142,9 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
 def plot_figure4(root: pathlib.Path) -> None:
     """Figure 4's panels, one PNG per phase present: root/figure4_<run folder>.png."""
     for d, kind, folder in run_folders(root):
-        by_agent = load_phase(folder)
+        by_agent = load_phase(folder) if kind != "figures" else {}
         if by_agent:
-            plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", root / f"figure4_{folder.name}.png")
+            plots.plot_curves(by_agent, f"{TITLES[kind]} (library d = {d})", layout.Run(root).plot(f"figure4_{folder.name}"))
 
 
 def claims_table(rows) -> str:
@@ -162,7 +156,7 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
     """Figure 4's panels and summary.json ({claim key: measured}) under root; returns the claims."""
     rows = claims(root)
     plot_figure4(root)
-    rundir.write_json(root / "summary.json", {key: ours for key, _, _, ours in rows})
+    files.write_json(layout.Run(root).summary, {key: ours for key, _, _, ours in rows})
     return rows
 
 
@@ -178,5 +172,5 @@ def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or its "
                   "load from JAX's compilation cache, and one chunk of steps).")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
-    rundir.write_text(root / "REPORT.md", text)
+    files.write_text(layout.Run(root).report, text)
     return text

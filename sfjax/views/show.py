@@ -26,7 +26,7 @@ from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
 from sfjax.learning.agent import Agent, gpi_mask, identity_mask, make_agent  # noqa: E402
 from sfjax.loop import rollout, seeding  # noqa: E402
-from sfjax.storage import rundir  # noqa: E402
+from sfjax.storage import files  # noqa: E402
 from sfjax.storage.stored import Library, TransferAgents  # noqa: E402
 
 MAX_PANELS = 20  # every agent of a library (4 x 5 tasks); pick agents or tasks beyond it
@@ -157,10 +157,10 @@ def draw(episodes: list[Episode], env, path: pathlib.Path, num_skills: int, colu
         for artist in update(t):
             artist.axes.draw_artist(artist)
         images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
-    with rundir.replaced(path) as tmp:
+    with files.replaced(path) as tmp:
         images[0].save(tmp, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
     if animation.writers.is_available("ffmpeg"):
-        with rundir.replaced(path.with_suffix(".mp4")) as tmp:
+        with files.replaced(path.with_suffix(".mp4")) as tmp:
             animation.FuncAnimation(fig, update, frames=frames).save(tmp, writer=animation.FFMpegWriter(fps=fps), dpi=DPI)
     plt.close(fig)
     return {"frames": frames, "panels": len(episodes), "size": images[0].size}

@@ -9,14 +9,14 @@ import pathlib
 import re
 import sys
 
-from sfjax.storage import files
+from sfjax.storage import files, layout
 
 INTERVAL = re.compile(r"^(-?[\d.]+) ± ([\d.]+)")
 
 
 def intervals(folder: pathlib.Path) -> dict[str, tuple[float, float]]:
     out = {}
-    for key, value in files.read_json(folder / "summary.json").items():
+    for key, value in files.read_json(layout.Run(folder).summary).items():
         match = INTERVAL.match(value)
         if match:
             out[key] = (float(match[1]), float(match[2]))

@@ -26,7 +26,7 @@ from sfjax.loop import driver, progress
 from sfjax.loop import groups as groups_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import files, metrics, stored
+from sfjax.storage import files, layout, metrics, stored
 from sfjax.views import report
 
 STUDY = {f"{agent}-d{d}-{'forced' if forced else 'unforced'}": (agent, d, forced)
@@ -40,18 +40,18 @@ def library_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
         configs[run], mine = library_groups(config.Config(d=d, forced=forced, **preset.library), [agent], reacher.ENV, run)
         groups += mine
     trained = driver.train_groups(groups_lib.merge_groups(groups), preset.seeds, desc="libraries", progress=shown,
-                                  state_dir=out / "state" / "libraries")
+                                  state_dir=layout.Run(out).state_of("libraries"))
     for run in STUDY:
         mine = trained.of_run(run)
         write_library(out / f"library-{run}", configs[run], preset.seeds, mine.params, mine.metrics, sys.argv)
 
 
 def transfer_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
-    libraries = {run: stored.load_library(out / f"library-{run}" / "library", reacher.ENV) for run in STUDY}
+    libraries = {run: stored.load_library((layout.Run(out) / f"library-{run}").library, reacher.ENV) for run in STUDY}
     specs = [(Spec(f"{family}-{run}", library, tasks_lib.named_family(family).tasks,
                    dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family), run)
              for run, library in libraries.items() for family in FAMILIES]
-    results = train_transfers([spec for spec, _, _ in specs], shown, out / "state" / "transfers", desc="transfers")
+    results = train_transfers([spec for spec, _, _ in specs], shown, layout.Run(out).state_of("transfers"), desc="transfers")
     for (spec, task_set, run), result in zip(specs, results):
         write_transfer(out / f"transfer-{task_set.name}-{run}-finetune", result, spec.library, task_set, sys.argv)
 
@@ -60,11 +60,11 @@ def table(out: pathlib.Path) -> list[dict]:
     """One row per study config, from the run folders' metrics."""
     rows = []
     for run, (agent, d, forced) in STUDY.items():
-        lib = metrics.read_metrics(out / f"library-{run}" / "metrics.json")[AgentId(agent)]
+        lib = metrics.read_metrics((layout.Run(out) / f"library-{run}").metrics)[AgentId(agent)]
         row = {"agent": agent, "d": d, "forced": forced, "library": report.fmt(report.final(lib)),
                "library_plateau": report.plateaus(lib)}
         for family in FAMILIES:
-            got = metrics.read_metrics(out / f"transfer-{family}-{run}-finetune" / "metrics.json")
+            got = metrics.read_metrics((layout.Run(out) / f"transfer-{family}-{run}-finetune").metrics)
             for role in ("gpi", "finetuned", "scratch"):
                 key = AgentId("representation" if role == "scratch" else agent, role)
                 row[f"{family}_{role}"] = report.fmt(report.final(got[key]))

@@ -29,7 +29,7 @@ from sfjax.envs import reacher
 from sfjax.loop import progress
 from sfjax.phases.measure import constant_action_returns
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
-from sfjax.storage import files, metrics, stored
+from sfjax.storage import files, layout, metrics, stored
 from sfjax.views import report
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
@@ -53,7 +53,7 @@ def train_library(library: stored.Library, out: pathlib.Path, args, shown) -> No
                   dict(steps=args.steps, finetune=False, eval_every=args.eval_every, scratch=False,
                        overrides={"eval_episodes": args.eval_episodes}, **fit))
              for family, name, fit in cells]
-    results = train_transfers(specs, shown, out / "state" / f"d{library.d}", desc=f"w' study, d = {library.d}")
+    results = train_transfers(specs, shown, layout.Run(out).state_of(f"d{library.d}"), desc=f"w' study, d = {library.d}")
     for (family, name, _), result in zip(cells, results):
         write_transfer(out / cell_folder(family, library.d, name), result, library, tasks_lib.named_family(family), sys.argv)
 
@@ -62,7 +62,7 @@ def table(out: pathlib.Path) -> list[dict]:
     """One row per cell and agent, from the cells' run folders."""
     rows = []
     for folder, labels in files.read_json(out / CELLS).items():
-        for agent, m in metrics.read_metrics(out / folder / "metrics.json").items():
+        for agent, m in metrics.read_metrics((layout.Run(out) / folder).metrics).items():
             nmse = np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1)
             rows.append({**labels, "agent": agent.name, "final_return": [float(x) for x in report.final(m)],
                          "knee": report.plateau_step_fraction(m, 0.8), "step_to_95": report.plateau_step_95(m),
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out, shown = args.out, progress.mode(args.progress)
     try:
-        libraries = [stored.load_library(folder / "library", reacher.ENV) for folder in args.library]
+        libraries = [stored.load_library(layout.Run(folder).library, reacher.ENV) for folder in args.library]
     except stored.LibraryError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         mine = {cell_folder(family, library.d, name): {"d": library.d, "family": family, "fit": name,
                                                        "library": str(library.path.parent)}
                 for family in FAMILIES for name in fits(args.w_lrs)}
-        if all((out / folder / "metrics.json").exists() for folder in mine):
+        if all(((layout.Run(out) / folder).metrics).exists() for folder in mine):
             continue
         start = time.perf_counter()
         train_library(library, out, args, shown)

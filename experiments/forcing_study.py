@@ -27,7 +27,7 @@ from sfjax.loop import groups as groups_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import files, layout, metrics, stored
-from sfjax.views import report
+from sfjax.phases import report
 
 STUDY = {f"{agent}-d{d}-{'forced' if forced else 'unforced'}": (agent, d, forced)
          for agent, d in (("representation", 32), ("representation", 8), ("attached", 32)) for forced in (True, False)}

@@ -21,7 +21,8 @@ from scipy import stats
 from sfjax.config import AgentId
 from sfjax.phases import sweep
 from sfjax.storage import files, layout, metrics
-from sfjax.views import plots, report
+from sfjax.phases import report
+from sfjax.views import plots
 
 GPI, SCRATCH = AgentId("representation", "gpi"), AgentId("representation", "scratch")
 REWARD = AgentId("reward", "gpi")

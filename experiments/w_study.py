@@ -30,7 +30,7 @@ from sfjax.loop import progress
 from sfjax.phases.measure import constant_action_returns
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import files, layout, metrics, stored
-from sfjax.views import report
+from sfjax.phases import report
 
 W_LRS = (5e-4, 5e-3, 5e-2)  # 5e-4: the library's learning rate (the only rate the paper gives)
 FAMILIES = ("goal", "speed")

@@ -12,7 +12,7 @@ from sfjax.envs import reacher
 from sfjax.learning.agent import make_agent
 from sfjax.loop import rollout
 from sfjax.storage import layout, stored
-from sfjax.views import figures
+from sfjax.phases import figures
 
 CFG = Config(d=8, hidden=16, aux_hidden=8)
 LIB = tasks.family("library")

@@ -213,7 +213,7 @@ def test_first_seed_gives_the_seeds_of_a_larger_run():
     assert np.array_equal(jax.random.key_data(driver.seed_keys(2, 2, first=3)), larger[:, 3:])
     # every other use of a seed too (the measurements, show, the figures), each from its own base key
     from sfjax.loop import seeding
-    from sfjax.views import figures
+    from sfjax.phases import figures
 
     purposes = [seeding.TRAIN, seeding.HELD_OUT, seeding.ON_POLICY, seeding.SKILLS, seeding.SHOW, seeding.FIGURES]
     assert len(set(purposes)) == len(purposes)

@@ -12,7 +12,7 @@ import pytest
 
 from sfjax import run
 from sfjax.storage import files, layout, locks, metrics, rundir
-from sfjax.views import report
+from sfjax.phases import report
 
 PAPER = rundir.pathlib.Path(__file__).parents[1] / "results" / "protocol-paper"
 

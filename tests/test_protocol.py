@@ -14,7 +14,7 @@ from sfjax import config
 from sfjax.envs import reacher
 from sfjax.phases import protocol
 from sfjax.storage import files, layout, metrics
-from sfjax.views import report
+from sfjax.phases import report
 
 CMD = [sys.executable, "-m", "sfjax.run", "protocol", "--preset", "tiny", "--no-progress"]
 
@@ -80,7 +80,7 @@ def test_report_rows_come_from_the_metrics(protocol_runs):
     rows = claims_of(text)[2:]
     assert len(rows) == len(summary) >= 40
     assert all(row.count("|") == 4 and row.split("|")[3].strip() for row in rows)
-    # recompute some from the run folders, independently of sfjax.views.report
+    # recompute some from the run folders, independently of sfjax.phases.report
     lib = json.loads((ref / "library-d32" / "metrics.json").read_text())
     for agent in ("representation", "reward", "attached", "no-aux"):
         per_seed = np.asarray(lib[agent]["eval_return"])[:, -1, :].mean(-1)

@@ -5,7 +5,8 @@ import pathlib
 import numpy as np
 
 from sfjax.storage import files, metrics
-from sfjax.views import figures, report
+from sfjax.phases import report
+from sfjax.views import figures
 
 
 def curve_metrics(curve: list[float], random: float) -> metrics.AgentMetrics:

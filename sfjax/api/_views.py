@@ -89,7 +89,7 @@ def show(run, out: str | pathlib.Path | None = None, agents: list[str] | None = 
 def figures(library: Library, seed: int = 0) -> dict:
     """Figures 5 and 6 of a library with and without auxiliary tasks (the paper's has d = 8), in
     its run folder's figures/; returns figures.json's data by agent."""
-    from sfjax.views.figures import make_figures
+    from sfjax.phases.figures import make_figures
 
     missing = [a for a in FIGURE_AGENTS if a not in library.params]
     if missing:

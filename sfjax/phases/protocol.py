@@ -29,7 +29,7 @@ from sfjax.loop import progress as progress_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import checkpoints, files, layout, metrics, stored
-from sfjax.views import report
+from sfjax.phases import report
 
 
 LIBRARIES = {32: list(config.AGENTS), 8: ["representation", "no-aux"]}  # d -> agents
@@ -111,7 +111,7 @@ def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> lis
 
 
 def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
-    from sfjax.views.figures import make_figures
+    from sfjax.phases.figures import make_figures
 
     runs = {d: layout.Run(out) / layout.library_name(d) for d in LIBRARIES}
     for run in runs.values():

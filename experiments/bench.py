@@ -30,7 +30,7 @@ from sfjax.envs import reacher
 from sfjax.learning import buffer as buffer_lib
 from sfjax.learning.agent import identity_mask, make_agent
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 from sfjax.storage import metrics
 
@@ -91,23 +91,23 @@ def update_us(seeds: int, reps: int = 500, **fields) -> float:
     return (time.perf_counter() - t0) / reps * 1e6
 
 
-def chunk_timing(groups: Sequence[groups_lib.Group], seeds: int) -> tuple[float, float, float, tuple]:
+def chunk_timing(groups: Sequence[compiled.Group], seeds: int) -> tuple[float, float, float, tuple]:
     """(chunk s, lower s, compile s, bytes of each leaf of the initial states) of the groups'
     program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
     included) and the XLA compile timed apart."""
-    inits, chunk = driver.compiled(groups)
-    state = tuple(init(driver.seed_keys(seeds, len(g.agents))) for init, g in zip(inits, groups))
+    phases = tuple(g.phase for g in groups)
+    state = tuple(compiled.init(g.phase, driver.seed_keys(seeds, len(g.agents)), None, g.families) for g in groups)
     weights = tuple(g.weights for g in groups)
     t0 = time.perf_counter()
-    lowered = chunk.lower(state, weights)
+    lowered = compiled.chunk.lower(phases, state, weights)
     t1 = time.perf_counter()
-    compiled = lowered.compile()
+    program = lowered.compile()
     t2 = time.perf_counter()
     memory = jax.tree.map(lambda x: x.nbytes, state)  # read before the chunk donates the states
-    state, m = compiled(state, weights)
+    state, m = program(state, weights)
     jax.block_until_ready(m)
     t3 = time.perf_counter()
-    state, m = compiled(state, weights)
+    state, m = program(state, weights)
     jax.block_until_ready(m)
     return time.perf_counter() - t3, t1 - t0, t2 - t1, memory
 
@@ -116,8 +116,8 @@ def library_rate(seeds: int, steps: int) -> tuple[float, float, dict]:
     """(agent-steps/s, compile s, bytes per agent) of the representation agent's library phase:
     one chunk of ``steps`` steps and its greedy evaluation, timed on its second run."""
     cfg = config.Config(steps=2 * steps, eval_every=steps, learning_starts=0)
-    phase = make_train(cfg, ENV, LIB, LIB, identity_mask(NUM_SKILLS))
-    group = groups_lib.Group([config.AgentId("representation")], phase, groups_lib.stack_weights([config.loss_weights(phase.agent.cfg)]))
+    phase = make_train(cfg, ENV, LIB, LIB, "own")
+    group = compiled.Group([config.AgentId("representation")], phase, compiled.stack_weights([config.loss_weights(phase.agent.cfg)]))
     chunk_s, lower_s, compile_s, (sizes,) = chunk_timing([group], seeds)
     nbytes = lambda tree: sum(jax.tree.leaves(tree)) // seeds
     memory = {"buffer": nbytes(sizes.buffer), "params": nbytes(sizes.params) * 2,  # with the target copy

@@ -23,7 +23,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
 from sfjax.envs import reacher
 from sfjax.loop import driver, progress
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import files, layout, metrics, stored
@@ -39,7 +39,7 @@ def library_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
     for run, (agent, d, forced) in STUDY.items():
         configs[run], mine = library_groups(config.Config(d=d, forced=forced, **preset.library), [agent], reacher.ENV, run)
         groups += mine
-    trained = driver.train_groups(groups_lib.merge_groups(groups), preset.seeds, desc="libraries", progress=shown,
+    trained = driver.train_groups(compiled.merge_groups(groups), preset.seeds, desc="libraries", progress=shown,
                                   state_dir=layout.Run(out).state_of("libraries"))
     for run in STUDY:
         mine = trained.of_run(run)

@@ -10,23 +10,21 @@ import pytest
 from sfjax import config, tasks
 from sfjax.config import AgentId
 from sfjax.envs import reacher
-from sfjax.learning.agent import identity_mask
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 from sfjax.storage import stored
 
 LIB = tasks.family("library")
-MASK = identity_mask(5)
 # 8K steps, learning from 1K: enough for greedy returns to pull clear of the random agent
 CFG = config.Config(steps=8_000, eval_every=1_000, learning_starts=1_000, target_period=500, buffer_size=8_000)
 MARGIN = 3.0  # greedy return above the random agent's, per episode of T = 100 (measured: 5 to 8)
-MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=LIB, skill_mask=MASK)
+MAKE_PHASE = functools.partial(make_train, env=reacher.ENV, library=LIB, family=LIB, mask="own")
 
 
 @pytest.fixture(scope="module")
 def trained():
-    return driver.train_groups(groups_lib.groups_by_config({AgentId("representation"): CFG}, MAKE_PHASE), 2,
+    return driver.train_groups(compiled.groups_by_config({AgentId("representation"): CFG}, MAKE_PHASE), 2,
                                progress=False).of_run()
 
 
@@ -69,7 +67,7 @@ def test_missing_or_partial_library_is_named(tmp_path):
 
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
-    groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = compiled.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     keys = driver.seed_keys(2, 1)
     _, ((batched,),), _ = driver.run_phase(groups, [keys], progress=False)
     _, ((alone,),), _ = driver.run_phase(groups, [keys[:, 1:2]], progress=False)
@@ -79,7 +77,7 @@ def test_seed_in_vmapped_batch_equals_seed_run_alone():
 
 
 def test_no_prng_key_is_reused():
-    groups = groups_lib.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
+    groups = compiled.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))

@@ -3,23 +3,21 @@
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from sfjax import config, tasks
 from sfjax.config import AgentId, Config
 from sfjax.learning import networks
-from sfjax.learning.agent import identity_mask
 from sfjax.loop import driver, progress
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 
 from stubs import CFG, LIB, NUM_ACTIONS, OBS_DIM, STUB, T
 
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
-    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     (state,), ((out,),), _ = driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
@@ -35,15 +33,15 @@ def test_one_chunk_on_a_stub_env_of_another_shape():
 
 def test_cadences_must_be_whole_episodes_of_the_env():
     with pytest.raises(ValueError, match="eval_every .* multiple of the episode length 10"):
-        make_train(Config(steps=55, eval_every=55), STUB, LIB, LIB, identity_mask(2))
-    with pytest.raises(ValueError, match="skill_mask has shape"):
-        make_train(CFG, STUB, LIB, LIB, identity_mask(3))
+        make_train(Config(steps=55, eval_every=55), STUB, LIB, LIB, "own")
+    with pytest.raises(ValueError, match="unknown skill mask 'all'"):
+        make_train(CFG, STUB, LIB, LIB, "all")
 
 
-def three_agents_in_two_groups() -> list[groups_lib.Group]:
+def three_agents_in_two_groups() -> list[compiled.Group]:
     """Two learnt-feature variants in one group, reward features in another, on the stub env."""
     configs = config.agent_configs(CFG, ["representation", "no-aux", "reward"])  # each agent's loss weights
-    return groups_lib.groups_by_config({AgentId(a): c for a, c in configs.items()}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    return compiled.groups_by_config({AgentId(a): c for a, c in configs.items()}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
 
 
 def test_groups_in_one_program_learn_as_each_group_alone():
@@ -66,10 +64,10 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     """Two groups of one config on two task families of one shape, merged into one group (the
     tasks become data of each variant), give what each gives apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = [groups_lib.groups_by_config({AgentId("representation", run=run): CFG},
-                                         lambda c, f=f: make_train(c, STUB, LIB, f, identity_mask(2)))[0]
+    apart = [compiled.groups_by_config({AgentId("representation", run=run): CFG},
+                                         lambda c, f=f: make_train(c, STUB, LIB, f, "own"))[0]
              for f, run in ((LIB, ""), (other, "other"))]
-    (merged,) = groups_lib.merge_groups(apart)
+    (merged,) = compiled.merge_groups(apart)
     assert merged.agents == [AgentId("representation"), AgentId("representation", run="other")]
     _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
@@ -80,19 +78,22 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
     assert not np.allclose(both[0].episode_return, both[1].episode_return)  # other rewards, other returns
 
 
-def test_a_program_is_jitted_once_per_key_in_a_process():
-    """Groups built again from equal configs, env, skills and mask get the same jitted chunk (JAX's
-    in-memory cache then serves it); another config, skill mask or reward-feature library does not."""
-    build = lambda cfg=CFG, mask=identity_mask(2), lib=LIB: groups_lib.groups_by_config(
-        {AgentId("representation"): cfg}, lambda c: make_train(c, STUB, lib, lib, mask))
-    chunk = lambda groups: driver.compiled(groups)[1]
-    assert chunk(build()) is chunk(build())
-    assert chunk(build()) is not chunk(build(dataclasses.replace(CFG, batch_size=16)))
-    assert chunk(build()) is not chunk(build(mask=jnp.ones((2, 2), bool)))
+def test_phases_are_values_so_jits_own_cache_serves_one_built_again():
+    """Phases built again from equal configs, env, skills and mask are equal (and hash alike), so
+    jit's cache serves their program: a second run of rebuilt groups compiles nothing; another
+    config, skill mask or reward-feature library is another phase."""
+    build = lambda cfg=CFG, mask="own", lib=LIB: make_train(cfg, STUB, lib, lib, mask)
+    assert build() == build() and hash(build()) == hash(build())
+    assert build() != build(dataclasses.replace(CFG, batch_size=16)) and build() != build(mask="gpi")
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
     reward = dataclasses.replace(CFG, features="reward")
-    assert chunk(build(reward)) is not chunk(build(reward, lib=other))  # reward features are the library's rewards
-    assert chunk(build()) is chunk(build(lib=other))  # learnt features read its size alone
+    assert build(reward) != build(reward, lib=other)  # reward features are the library's rewards
+    assert build() == build(lib=other)  # learnt features read its size alone
+    groups = lambda: compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: build(c))
+    driver.run_phase(groups(), [driver.seed_keys(1, 1)], progress=False)
+    sizes = compiled.chunk._cache_size(), compiled.init._cache_size()
+    driver.run_phase(groups(), [driver.seed_keys(1, 1)], progress=False)
+    assert (compiled.chunk._cache_size(), compiled.init._cache_size()) == sizes
 
 
 def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewards():
@@ -100,11 +101,11 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
     the learners from scratch of two families) merge; reward features are those rewards, so
     reward-feature agents of two libraries stay apart."""
     other = tasks.stack([tasks.goal_task(-0.05, 0.1), tasks.speed_task(-1, 0)])
-    apart = lambda cfg: [groups_lib.groups_by_config({AgentId("representation", run=run): cfg},
-                                                     lambda c: make_train(c, STUB, lib, lib, identity_mask(2)))[0]
+    apart = lambda cfg: [compiled.groups_by_config({AgentId("representation", run=run): cfg},
+                                                     lambda c: make_train(c, STUB, lib, lib, "own"))[0]
                          for lib, run in ((LIB, ""), (other, "other"))]
-    assert len(groups_lib.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
-    (merged,) = groups_lib.merge_groups(apart(CFG))
+    assert len(compiled.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
+    (merged,) = compiled.merge_groups(apart(CFG))
     _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
         _, ((alone,),), _ = driver.run_phase([g], [driver.seed_keys(1, 1)], progress=False)
@@ -117,7 +118,7 @@ def test_a_shared_progress_bar_advances_by_each_phase():
 
     from tqdm import tqdm
 
-    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
         for _ in range(2):
             driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
@@ -139,7 +140,7 @@ def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
                 os.kill(os.getpid(), signal.SIGTERM)
             return super().update(n)
 
-    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(driver.Interrupted, match="SIGTERM at step 50"):
         driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
@@ -149,7 +150,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     """For log files: a newline-ended line at the start and after each chunk, with its steps and
     rate; no carriage returns."""
     cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
-    groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
@@ -169,18 +170,13 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
 
     from tqdm import tqdm
 
-    groups = groups_lib.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
         driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
-    compiled = driver.compiled
-
-    def slowly_compiled(groups):
-        inits, chunk = compiled(groups)
-        return inits, lambda *args: time.sleep(0.3) or chunk(*args)
-
-    monkeypatch.setattr(driver, "compiled", slowly_compiled)
+    chunk = compiled.chunk
+    monkeypatch.setattr(compiled, "chunk", lambda *args: time.sleep(0.3) or chunk(*args))
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
     driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err
@@ -209,7 +205,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     and the GPI skill at each step; -1 labels where a task may use its own skill only."""
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
-    groups = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, jnp.asarray(gpi)))
+    groups = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "gpi"))
     (state,), ((out,),), (trace,) = driver.run_phase(groups, [driver.seed_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
@@ -222,7 +218,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         np.testing.assert_array_equal(skill[task], q[np.arange(T), :, actions[task]].argmax(-1))
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
-    own = groups_lib.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, identity_mask(2)))
+    own = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     _, _, (trace,) = driver.run_phase(own, [driver.seed_keys(1, 1)], progress=False)
     assert np.all(np.asarray(trace.skill) == -1)
 

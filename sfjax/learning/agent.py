@@ -17,6 +17,7 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from sfjax import tasks as tasks_lib
@@ -30,7 +31,7 @@ Policy = Callable[[jax.Array, jax.Array], jax.Array]  # (obs, key) -> action
 LEARNS = {"all": {"phi", "aux", "psi", "w"}, "w": {"w"}, "finetune": {"w", "psi_new"}}
 
 
-@dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: a static argument of jit
+@dataclasses.dataclass(frozen=True, eq=False)  # compared by value (``value``): a static argument of jit
 class Agent:
     cfg: Config
     env: Env
@@ -47,6 +48,20 @@ class Agent:
     sf_input: Callable[..., jax.Array]  # (params, obs, detach) -> what Psi reads
     optimizer: optax.GradientTransformation
     fits_w_by_lstsq: bool = False  # cfg.w_fit == "lstsq": w from running sums, not the optimiser
+
+    @property
+    def value(self) -> tuple:
+        """What the agent is, all the rest derived from it: its config, env and number of tasks, and
+        its skills' tasks (their rewards where reward features read them, their shape otherwise).
+        Agents of one value act and learn alike, so jit's cache serves one for the other."""
+        skills = tuple(np.asarray(x).tobytes() for x in jax.tree.leaves(self.library)) if self.reads_library_rewards else ()
+        return self.cfg, self.env, self.num_tasks, tasks_lib.shape(self.library), skills
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Agent) and self.value == other.value
+
+    def __hash__(self) -> int:
+        return hash(self.value)
 
     @property
     def num_skills(self) -> int:
@@ -160,6 +175,16 @@ def gpi_mask(agent: Agent) -> jax.Array:
     if agent.num_heads > agent.num_skills:
         mask = jnp.concatenate([mask, identity_mask(agent.num_tasks)], axis=1)
     return mask
+
+
+MASKS = ("own", "gpi")  # which skills a task's policy may use: its own skill alone, or GPI over them
+
+
+def skill_mask(agent: Agent, kind: str) -> jax.Array:
+    """The mask of ``kind`` (MASKS) for ``agent``: (num_tasks, num_heads)."""
+    if kind not in MASKS:
+        raise ValueError(f"unknown skill mask {kind!r}; choose from {', '.join(MASKS)}")
+    return identity_mask(agent.num_tasks) if kind == "own" else gpi_mask(agent)
 
 
 def make_agent(cfg: Config, env: Env, library: tasks_lib.Task, num_tasks: int) -> Agent:

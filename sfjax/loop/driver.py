@@ -1,14 +1,13 @@
-"""Run phases from Python: compiled chunks vmapped over (variant, seed), a progress bar between.
-
-``make_program`` runs several groups of agents (``sfjax.loop.groups``) in lockstep with one batched env
-step. ``run_phase`` only loops over a program's chunks, and ``train_groups`` (the driver every
-phase uses) names what it returns by agent.
+"""The Python side of the loop: call a program's compiled chunks (``sfjax.loop.compiled``) one
+after another, checkpoint and report between them. ``run_phase`` loops over the chunks;
+``train_groups`` (the driver every phase uses) names what it returns by agent.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import pathlib
 import sys
 import time
@@ -23,9 +22,9 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
 from sfjax.loop import device, seeding
 from sfjax.loop import progress as progress_lib
-from sfjax.loop.groups import Group
+from sfjax.loop import compiled
+from sfjax.loop.compiled import Group
 from sfjax.loop.phase import ChunkMetrics, Trace, TrainState
-from sfjax.loop.program import jitted, make_program, over_agents, phase_key
 from sfjax.storage import signals
 from sfjax.storage import metrics as metrics_lib
 from sfjax.storage.checkpoints import RunCheckpoints
@@ -59,21 +58,6 @@ def check_finite(metrics: ChunkMetrics, params: dict, step: int, names: Sequence
                                  "(--resume would meet the same values)")
 
 
-def _init(g: Group):
-    """g's init over (variant, seed): (keys, params or None) -> states, each variant on its tasks."""
-    init = jitted(("init", phase_key(g.phase)), lambda: over_agents(g.phase.training.init, weighted=True))
-    return lambda keys, params=None: init(keys, params, g.families)
-
-
-def compiled(groups: Sequence[Group]):
-    """(init per group, the program's chunk) jitted once per program key in a process
-    (``program.jitted``): init(keys[, params]) of each group, and chunk(states, weights) of all
-    groups at once, its input states donated."""
-    phases = [g.phase for g in groups]
-    chunk = jitted(("chunk", *map(phase_key, phases)), lambda: make_program(phases), donate_argnums=0)
-    return [_init(g) for g in groups], chunk
-
-
 def run_phase(
     groups: Sequence[Group],
     keys: Sequence[jax.Array],
@@ -100,9 +84,10 @@ def run_phase(
     device.full_float32_matmuls()
     sharding = device.seed_sharding(seeds)
     starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
-    inits, chunk = compiled(groups)
-    state = tuple(init(k) if p is None else init(k, p) for init, (k, p) in zip(inits, starts))
+    phases = tuple(g.phase for g in groups)
+    state = tuple(compiled.init(g.phase, k, p, g.families) for g, (k, p) in zip(groups, starts))
     weights = tuple(g.weights for g in groups)
+    chunk = functools.partial(compiled.chunk, phases)
     n_chunks = cfg.steps // cfg.eval_every
     shapes = [m._replace(trace=None) for m in jax.eval_shape(chunk, state, weights)[1]]  # traces: the last only
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)

@@ -1,4 +1,4 @@
-"""The training loop, pure: ``make_train`` returns one agent's Phase (``sfjax.loop.program`` runs
+"""The training loop, pure: ``make_train`` returns one agent's Phase (``sfjax.loop.compiled`` runs
 several in lockstep, one chunk a call).
 
 One chunk is ``cfg.eval_every`` environment steps followed by a greedy evaluation: a scan over
@@ -20,6 +20,7 @@ not per-seed conds, which vmap would turn into both branches.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -32,7 +33,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import Config, LossWeights
 from sfjax.envs.base import Env
 from sfjax.learning import buffer as buffer_lib
-from sfjax.learning.agent import Agent, make_agent
+from sfjax.learning.agent import Agent, make_agent, skill_mask
 
 
 @struct.dataclass
@@ -86,33 +87,40 @@ class Evaluation(NamedTuple):
     traced: np.ndarray  # the episodes a Trace keeps: the first greedy one of each task
 
 
-class Phase(NamedTuple):
-    """One agent's training and evaluation, as the pieces a program interleaves (``make_program``)."""
+@dataclasses.dataclass(frozen=True)
+class Phase:
+    """One agent's training and evaluation, as the pieces a program interleaves (``make_program``).
+    A value: its agent, its skill mask's kind and its tasks' shape; phases equal in these build the
+    same program, so a static argument of jit (the tasks themselves are data of its state)."""
 
     agent: Agent
-    env: Env
-    family: tasks_lib.Task  # the tasks acted on, unless init is given others of the same shape
-    skill_mask: jax.Array
-    training: Training
-    evaluation: Evaluation
+    mask: str  # learning.agent.MASKS: "own" (each task its own skill) or "gpi"
+    goal_terms: int  # the tasks' shape beyond their number (the agent's): goal terms per task
+    family: tasks_lib.Task = dataclasses.field(compare=False)  # the tasks acted on, unless init is given others
+    training: Training = dataclasses.field(compare=False)
+    evaluation: Evaluation = dataclasses.field(compare=False)
+
+    @property
+    def env(self) -> Env:
+        return self.agent.env
+
+    @property
+    def skill_mask(self) -> jax.Array:
+        return skill_mask(self.agent, self.mask)
 
 
-def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib.Task,
-               skill_mask: jax.Array | Callable[[Agent], jax.Array]) -> Phase:
+def make_train(cfg: Config, env: Env, library: tasks_lib.Task, family: tasks_lib.Task, mask: str) -> Phase:
     """library: the skills' tasks (reward features come from them); family: the tasks acted on;
-    skill_mask: (num_tasks, num_skills [+ num_tasks when fine-tuning]), which skills each task's
-    policy may use, or a function of the agent giving it (say ``gpi_mask``)."""
+    mask: which skills each task's policy may use (``learning.agent.MASKS``)."""
     T = env.episode_length
     for name in ("eval_every", "target_period"):  # both act at episode starts
         if getattr(cfg, name) % T:
             raise ValueError(f"{name} ({getattr(cfg, name)}) must be a multiple of the episode length {T}")
     num_tasks = tasks_lib.num_tasks(family)
     agent = make_agent(cfg, env, library, num_tasks)
-    skill_mask = skill_mask(agent) if callable(skill_mask) else skill_mask
-    if skill_mask.shape != (num_tasks, agent.num_heads):
-        raise ValueError(f"skill_mask has shape {skill_mask.shape}, expected {(num_tasks, agent.num_heads)}")
-    policy = lambda params, task, epsilon: agent.policy(params, skill_mask, task, epsilon)
-    return Phase(agent, env, family, skill_mask, _training(cfg, env, agent, policy, family),
+    mask_array = skill_mask(agent, mask)
+    policy = lambda params, task, epsilon: agent.policy(params, mask_array, task, epsilon)
+    return Phase(agent, mask, family.num_goal_terms, family, _training(cfg, env, agent, policy, family),
                  _evaluation(cfg, env, policy, num_tasks))
 
 

@@ -163,14 +163,13 @@ def make_figures(library: Library, run: layout.Run, seed: int = 0,
     data_keys, traj_keys = seed_keys(library.first_seed, library.seeds)
     batches = jax.device_get(rollout.random_transitions(env, data_keys, distance_episodes))
     pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf
-    agents = {}  # one Agent per config: agents of one config share the compiled functions
     data, over_seeds = {}, {}
     for name in AGENTS:
         if name in library.params:
-            cfg = config.program_config(library.configs[name])
-            if cfg not in agents:
-                agents[cfg] = make_agent(cfg, env, library.tasks, tasks_lib.num_tasks(library.tasks))
-            agent = agents[cfg]
+            # the config without its loss weights, which the figures do not read: agents of one such
+            # config are one value, whose compiled functions jit's cache shares
+            agent = make_agent(config.program_config(library.configs[name]), env, library.tasks,
+                               tasks_lib.num_tasks(library.tasks))
             params = library.params[name]
             distances = jax.device_get(action_distances(agent, params, batches.obs))
             data[name] = figure_data(agent, pick(params), traj_keys[seed], pick(batches), pick(distances))

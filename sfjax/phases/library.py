@@ -9,9 +9,8 @@ import pathlib
 from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.envs.base import Env
-from sfjax.learning.agent import identity_mask
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 from sfjax.storage import layout, locks, metrics, stored
 from sfjax.views import plots
@@ -22,15 +21,14 @@ LIBRARY = tasks_lib.named_family("library")
 def library_phase(env: Env):
     """config -> the library phase of that config in ``env`` (``train.make_train``): each library
     task by its own skill."""
-    return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks,
-                             skill_mask=identity_mask(len(LIBRARY.names)))
+    return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks, mask="own")
 
 
-def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[groups_lib.Group]]:
+def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[compiled.Group]]:
     """({agent: config}, the groups that train them in ``env``, as the program's run ``run``)."""
     configs = config.agent_configs(cfg, agents)
     ids = {config.AgentId(agent, "library", run): c for agent, c in configs.items()}
-    return configs, groups_lib.groups_by_config(ids, library_phase(env))
+    return configs, compiled.groups_by_config(ids, library_phase(env))
 
 
 def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:

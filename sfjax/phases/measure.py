@@ -11,17 +11,17 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
-from sfjax.learning.agent import Agent, identity_mask, make_agent
+from sfjax.learning.agent import Agent, make_agent, skill_mask
 from sfjax.learning.buffer import Transition
 from sfjax.loop import rollout, seeding
-from sfjax.loop.program import agent_key, jitted, over_agents, stack_variants
+from sfjax.loop.compiled import over_agents, stack_variants
 from sfjax.storage.metrics import Measured
 from sfjax.storage.stored import Library
 
@@ -30,15 +30,21 @@ ON_POLICY_EPISODES = 4  # greedy episodes per task for the on-policy NMSE
 SKILL_EPISODES = 4  # greedy episodes of each library skill, as many as an evaluation runs
 
 
+class Kind(NamedTuple):
+    """What a batch's program folds in: its agent (a value), acting by the skills of ``mask``
+    (``learning.agent.MASKS``)."""
+
+    agent: Agent
+    mask: str
+
+
 @dataclasses.dataclass
 class Batch:
-    """Agents of one kind, measured together over (variants, seeds): ``agent`` acts by
-    ``mask``'s skills; ``params`` have leading axes (variants, seeds), ``families`` (variants,):
-    the tasks each variant's rewards are measured on."""
+    """Agents of one kind, measured together over (variants, seeds): ``params`` have leading axes
+    (variants, seeds), ``families`` (variants,): the tasks each variant's rewards are measured on."""
 
     agents: list[config.AgentId]
-    agent: Agent
-    mask: jax.Array
+    kind: Kind
     params: dict
     families: tasks_lib.Task
 
@@ -58,7 +64,8 @@ def _own_episodes(b: Batch, params: dict, keys: jax.Array):
     seeds, tasks, episodes), policy, record), the keys as transfer measured them alone."""
     per_task = jax.vmap(lambda k: jax.vmap(lambda k: jax.random.split(k, ON_POLICY_EPISODES))(
         jax.random.split(k, b.agent.num_tasks)))(keys)
-    act = lambda p, obs, k: jax.vmap(lambda task, obs, k: jax.vmap(b.agent.policy(p, b.mask, task, 0.0))(obs, k))(
+    mask = skill_mask(b.agent, b.mask)
+    act = lambda p, obs, k: jax.vmap(lambda task, obs, k: jax.vmap(b.agent.policy(p, mask, task, 0.0))(obs, k))(
         jnp.arange(b.agent.num_tasks), obs, k)
     lead = jax.tree.leaves(params)[0].shape[:2]
     return (jnp.broadcast_to(per_task, (*lead, *per_task.shape[1:])), lambda obs, k: over_agents(act)(params, obs, k),
@@ -71,41 +78,38 @@ def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.
     n = b.agent.num_skills
     per_skill = jax.vmap(lambda k: jax.random.split(k, (n, SKILL_EPISODES)))(keys)
     own = jnp.broadcast_to(jnp.arange(n)[:, None], (n, SKILL_EPISODES))
-    act = lambda p, obs, k: jax.vmap(jax.vmap(lambda j, obs, k: b.agent.policy(p, b.mask, j, 0.0)(obs, k)))(own, obs, k)
+    mask = skill_mask(b.agent, b.mask)
+    act = lambda p, obs, k: jax.vmap(jax.vmap(lambda j, obs, k: b.agent.policy(p, mask, j, 0.0)(obs, k)))(own, obs, k)
     rewards = lambda family, next_obs: jax.vmap(jax.vmap(jax.vmap(lambda o: tasks_lib.rewards(family, o, b.agent.env))))(next_obs)
     lead = jax.tree.leaves(params)[0].shape[:2]
     return (jnp.broadcast_to(per_skill, (*lead, *per_skill.shape[1:])), lambda obs, k: over_agents(act)(params, obs, k),
             lambda obs, action, next_obs: jax.vmap(rewards)(families, next_obs))
 
 
-def program(errors: Sequence[Batch], skills: Sequence[Batch]):
-    """The jitted program (errors' params and families, skills' params and families, keys)
-    -> ([(NMSE held out, NMSE on policy), both (variants, seeds, num_tasks)] per errors batch,
-    [returns (variants, seeds, num_skills, num_tasks)] per skills batch); keys: ``seed_keys``.
-    Every batch's agent acts in one env."""
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_families, s_params, s_families, keys):
+    """The measurements of every errors and skills batch of these kinds, from their params and
+    families and the keys of ``seed_keys``: ([(NMSE held out, NMSE on policy), both (variants,
+    seeds, num_tasks)] per errors batch, [returns (variants, seeds, num_skills, num_tasks)] per
+    skills batch). Every batch's agent acts in one env."""
     env = (list(errors) + list(skills))[0].agent.env
+    batches = [_own_episodes(b, p, keys["on_policy"]) for b, p in zip(errors, e_params)]
+    batches += [_skill_episodes(b, p, f, keys["skills"]) for b, p, f in zip(skills, s_params, s_families)]
+    if errors:  # the held-out transitions: random-policy episodes, as rollout.random_transitions's
+        batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(env)),
+                        rollout.step_transition))
+    out = rollout.lockstep(env, *zip(*[(k, policy) for k, policy, _ in batches]), env.episode_length,
+                           [record for *_, record in batches])
+    held_out = rollout.as_transitions(*out[-1]) if errors else None
 
-    def run(e_params, e_families, s_params, s_families, keys):
-        batches = [_own_episodes(b, p, keys["on_policy"]) for b, p in zip(errors, e_params)]
-        batches += [_skill_episodes(b, p, f, keys["skills"]) for b, p, f in zip(skills, s_params, s_families)]
-        if errors:  # the held-out transitions: random-policy episodes, as rollout.random_transitions's
-            batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(env)),
-                            rollout.step_transition))
-        out = rollout.lockstep(env, *zip(*[(k, policy) for k, policy, _ in batches]), env.episode_length,
-                               [record for *_, record in batches])
-        held_out = rollout.as_transitions(*out[-1]) if errors else None
+    def nmse(agent, params, family, own):
+        on_policy = jax.vmap(lambda batch: prediction_error(agent, params, family, batch))(own)
+        return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
 
-        def nmse(agent, params, family, own):
-            on_policy = jax.vmap(lambda batch: prediction_error(agent, params, family, batch))(own)
-            return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
-
-        measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, rollout.as_transitions(*own))
-                    for b, p, f, own in zip(errors, e_params, e_families, out)]
-        returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
-        return measured, returns
-
-    key = ("measure", tuple(agent_key(b.agent, b.mask) for b in errors), tuple(agent_key(b.agent, b.mask) for b in skills))
-    return jitted(key, lambda: run)
+    measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, rollout.as_transitions(*own))
+                for b, p, f, own in zip(errors, e_params, e_families, out)]
+    returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
+    return measured, returns
 
 
 def seed_keys(first_seed: int, seeds: int) -> dict:
@@ -116,10 +120,10 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
 
 
 def error_batches(groups, stacked: Sequence[dict]) -> list[Batch]:
-    """The GPI and fine-tuned groups of a transfer program (``sfjax.loop.groups.Group``; the learner from
+    """The GPI and fine-tuned groups of a transfer program (``sfjax.loop.compiled.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with each group's trained
     params as the program held them (``runner.Trained.stacked``)."""
-    return [Batch(g.agents, g.phase.agent, g.phase.skill_mask, params, g.families)
+    return [Batch(g.agents, Kind(g.phase.agent, g.phase.mask), params, g.families)
             for g, params in zip(groups, stacked) if g.params is not None]
 
 
@@ -136,7 +140,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]
         agent = make_agent(cfg, library.env, library.tasks, tasks_lib.num_tasks(library.tasks))
-        batches.append(Batch([name for name, *_ in entries], agent, identity_mask(agent.num_skills),
+        batches.append(Batch([name for name, *_ in entries], Kind(agent, "own"),
                              stack_variants([library.params[a] for _, _, a, _ in entries]), stack_variants([f for *_, f in entries])))
     return batches
 
@@ -150,7 +154,8 @@ def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
     """In one program, every errors batch's agents' reward-prediction NMSEs (seeds, num_tasks), and
     every skills batch's agents' skill returns (seeds, num_skills, num_tasks) with the best skill's
     return on each task (seeds, num_tasks); by agent."""
-    measured, returns = jax.device_get(program(errors, skills)(*_inputs(errors, skills, first_seed, seeds)))
+    kinds = lambda batches: tuple(b.kind for b in batches)
+    measured, returns = jax.device_get(program(kinds(errors), kinds(skills), *_inputs(errors, skills, first_seed, seeds)))
     fields: dict = {}
     for b, (off, on) in zip(errors, measured):
         for v, agent in enumerate(b.agents):

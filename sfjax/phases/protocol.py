@@ -24,7 +24,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import Preset
 from sfjax.envs.base import Env
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop import progress as progress_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
@@ -39,7 +39,7 @@ OUTPUTS = [*(layout.library_name(d) for d in LIBRARIES), layout.transfer_name("*
            layout.PROTOCOL_LOG, "REPORT.md", "summary.json", "figure4_*.png"]
 
 
-def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[groups_lib.Group]]:
+def libraries_program(library: dict, env: Env) -> tuple[dict[int, dict], list[compiled.Group]]:
     """The libraries phase's groups in ``env``, of the Config fields ``library``: ({d: {agent: config}}, groups)."""
     groups, configs = [], {}
     for d, agents in LIBRARIES.items():

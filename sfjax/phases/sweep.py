@@ -2,7 +2,7 @@
 
 A grid is {field: [values]}; its cells are the Cartesian product, each one a run of the program
 (``config.AgentId.run``): cells that differ by loss weights alone are variants of one group, the
-others groups of their own, and all of them step in lockstep (``sfjax.loop.program``). A cell's
+others groups of their own, and all of them step in lockstep (``sfjax.loop.compiled``). A cell's
 configs are each agent's with the cell's values set over it. With ``family``, every cell's
 library then transfers to that family's tasks, all cells in one more program. The run folder
 holds a folder per cell (as ``library`` and ``transfer`` write them), sweep.csv and a plot per
@@ -23,7 +23,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
 from sfjax.envs.base import Env
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.phases.library import library_phase, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import files, layout, metrics, rundir, stored
@@ -47,7 +47,7 @@ def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) 
 def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,
                 command: list[str] | None = None, any_code: bool = False) -> None:
     """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
-    groups = groups_lib.groups_by_config(configs, library_phase(env))
+    groups = compiled.groups_by_config(configs, library_phase(env))
     trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=layout.Run(run_dir).state_of("library"),
                                   any_code=any_code)
     for run in dict.fromkeys(a.run for a in configs):

@@ -19,9 +19,8 @@ from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
 from sfjax.envs.base import Env
-from sfjax.learning.agent import gpi_mask, identity_mask, make_agent
 from sfjax.loop import driver
-from sfjax.loop import groups as groups_lib
+from sfjax.loop import compiled
 from sfjax.loop.phase import make_train, Trace
 from sfjax.phases import measure
 from sfjax.storage import files, layout, locks, metrics, stored
@@ -73,7 +72,7 @@ def common_families(specs: list[Spec]) -> list[tasks_lib.Task]:
     return [tasks_lib.with_goal_terms(spec.family, g) for spec in specs]
 
 
-def program_groups(specs: list[Spec]) -> tuple[list[groups_lib.Group], list[dict], list[tasks_lib.Task]]:
+def program_groups(specs: list[Spec]) -> tuple[list[compiled.Group], list[dict], list[tasks_lib.Task]]:
     """Every spec's groups in one program (transfers that differ by their tasks only share a
     group: their families are brought to one number of goal terms), each spec's transfer configs
     and its family as the program runs it."""
@@ -82,7 +81,7 @@ def program_groups(specs: list[Spec]) -> tuple[list[groups_lib.Group], list[dict
         mine, cfgs = transfer_groups(spec.library, family, run=spec.run, **spec.options)
         groups += mine
         configs.append(cfgs)
-    return groups_lib.merge_groups(groups), configs, families
+    return compiled.merge_groups(groups), configs, families
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
@@ -134,23 +133,22 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
     phases = lambda lib_tasks, mask: lambda cfg: make_train(cfg, env, lib_tasks, family, mask)
     configs = {a: dataclasses.replace(transfer_config(c, steps, "w", w_fit, w_lr, eval_every), **overrides)
                for a, c in library.configs.items()}
-    agents = {a: make_agent(c, env, library.tasks, n_tasks) for a, c in configs.items()}  # w's size, new skills
-    start = {a: {**p, "w": np.zeros((library.seeds, n_tasks, agents[a].d), np.float32)} for a, p in library.params.items()}
-    groups = groups_lib.groups_by_config(ids("gpi", configs), phases(library.tasks, gpi_mask), ids("gpi", start))
+    # the library's params with w' = 0, of the size the group's agent gives w
+    with_w = lambda a, phase: {**library.params[a.agent], "w": np.zeros((library.seeds, n_tasks, phase.agent.d), np.float32)}
+    groups = compiled.groups_by_config(ids("gpi", configs), phases(library.tasks, "gpi"), with_w)
     transferring = ids("gpi", configs)
 
     if scratch:
         scratch_cfg = dataclasses.replace(transfer_config(scratch_config(library), steps, "all", eval_every=eval_every),
                                           **overrides)
-        groups += groups_lib.groups_by_config({AgentId("representation", "scratch", run): scratch_cfg},
-                                              phases(family, identity_mask(n_tasks)))
+        groups += compiled.groups_by_config({AgentId("representation", "scratch", run): scratch_cfg},
+                                            phases(family, "own"))
         transferring[AgentId("representation", "scratch", run)] = scratch_cfg  # for the provenance; it stores nothing
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
-        ft_start = {a: agents[a].new_skills(p) for a, p in start.items()}  # the library's skill 0, copied per task
-        groups += groups_lib.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, gpi_mask),
-                                              ids("finetuned", ft_start))
+        new_skills = lambda a, phase: phase.agent.new_skills(with_w(a, phase))  # the library's skill 0, copied per task
+        groups += compiled.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, "gpi"), new_skills)
         transferring.update(ids("finetuned", ft_configs))
     return groups, transferring
 

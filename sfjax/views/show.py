@@ -10,6 +10,7 @@ draws the episodes a run's final evaluation traced (``train.Trace``), with no ro
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 
 import jax
@@ -24,7 +25,7 @@ from PIL import Image  # noqa: E402
 
 from sfjax import tasks as tasks_lib  # noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
-from sfjax.learning.agent import Agent, gpi_mask, identity_mask, make_agent  # noqa: E402
+from sfjax.learning.agent import Agent, make_agent, skill_mask  # noqa: E402
 from sfjax.loop import rollout, seeding  # noqa: E402
 from sfjax.storage import files  # noqa: E402
 from sfjax.storage.stored import Library, TransferAgents  # noqa: E402
@@ -46,23 +47,20 @@ class Episode:
     skill: np.ndarray | None  # (T,): the skill GPI acted by (index; >= num_skills: a new one), or None
 
 
+@functools.partial(jax.jit, static_argnums=0)
 def greedy_episodes(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, key: jax.Array):
     """One greedy episode for each task of ``family`` (params of one seed; params["w"] one row a
     task): obs (tasks, T + 1, obs_dim), reward, predicted and skill (tasks, T)."""
     env = agent.env
 
-    def episodes(params, skill_mask, family, key):
-        def one(task, key):
-            policy = agent.policy(params, skill_mask, task, 0.0)
-            obs, actions, next_obs = rollout.rollout(env, key, policy, env.episode_length)
-            reward = jax.vmap(lambda o: tasks_lib.reward(jax.tree.map(lambda x: x[task], family), o, env))(next_obs)
-            return (jnp.concatenate([obs, next_obs[-1:]]), reward,
-                    *agent.annotate(params, skill_mask, task, obs, actions, next_obs))
+    def one(task, key):
+        policy = agent.policy(params, skill_mask, task, 0.0)
+        obs, actions, next_obs = rollout.rollout(env, key, policy, env.episode_length)
+        reward = jax.vmap(lambda o: tasks_lib.reward(jax.tree.map(lambda x: x[task], family), o, env))(next_obs)
+        return (jnp.concatenate([obs, next_obs[-1:]]), reward, *agent.annotate(params, skill_mask, task, obs, actions, next_obs))
 
-        n = tasks_lib.num_tasks(family)
-        return jax.vmap(one)(jnp.arange(n), jax.random.split(key, n))
-
-    return jax.jit(episodes)(params, skill_mask, family, key)
+    n = tasks_lib.num_tasks(family)
+    return jax.vmap(one)(jnp.arange(n), jax.random.split(key, n))
 
 
 def episodes_of(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, names: list[str],
@@ -193,7 +191,7 @@ def show(stored: Library | TransferAgents, out: pathlib.Path, agents: list[str] 
     episodes = []
     for i, name in enumerate(agents):
         agent = make_agent(stored.configs[name], library.env, library.tasks, n)
-        mask = gpi_mask(agent) if transfer else identity_mask(n)
+        mask = skill_mask(agent, "gpi" if transfer else "own")
         params = jax.tree.map(lambda x: x[seed], stored.params[name])
         params = {**params, "w": pick(params["w"])}
         key = jax.random.fold_in(seeding.seed_keys(seeding.SHOW, stored.first_seed + seed, 1)[0], i)

@@ -1,52 +1,29 @@
-"""One program of several phases (``train.make_train``) stepping in lockstep: one chunk of every
-agent's training and evaluation, vmapped over (variant, seed).
+"""The compiled side of the loop: groups of agents (``Group``: one Phase, its agents on the vmapped
+variant axis, differing by their loss weights) and the one program that steps every group of a
+run in lockstep, a chunk of training and evaluation a call, vmapped over (variant, seed).
 
 Every step, all agents act, one batched env step moves them all, and all learn: the program pays
-the env's latency once per step however many groups of agents it holds. The evaluation's
-episodes step in lockstep too (``rollout.lockstep``).
+the env's latency once per step however many groups it holds; the evaluation's episodes step in
+lockstep too (``rollout.lockstep``). Phases are values, so jit's own cache serves a program built
+again from equal ones (``init``, ``chunk``); ``merge_groups`` joins groups that differ by their
+tasks alone, so that a program runs as few as it can.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sfjax import config
 from sfjax import tasks as tasks_lib
-from sfjax.learning.agent import Agent
+from sfjax.config import Config, LossWeights
 from sfjax.loop import rollout
 from sfjax.loop.phase import ChunkMetrics, Phase, Trace
-
-_JITTED: dict = {}  # program key -> its jitted function, for the process's lifetime
-
-
-def digest(tree) -> tuple:
-    """A pytree's arrays as hashable bytes: constants a program folds in (rewards, masks)."""
-    return tuple((np.shape(x), np.asarray(x).tobytes()) for x in jax.tree.leaves(tree))
-
-
-def agent_key(agent: Agent, mask: jax.Array) -> tuple:
-    """What a program built on ``agent`` acting by ``mask`` folds in: its config, env, skills (their
-    rewards where reward features read them, their shape otherwise), the mask, its tasks' count."""
-    skills = digest(agent.library) if agent.reads_library_rewards else tasks_lib.shape(agent.library)
-    return agent.cfg, agent.env, skills, digest(mask), agent.num_tasks
-
-
-def phase_key(phase: Phase) -> tuple:
-    """Phases of one key build the same program (their tasks are data of one shape)."""
-    return (*agent_key(phase.agent, phase.skill_mask), tasks_lib.shape(phase.family))
-
-
-def jitted(key: tuple, build: Callable[[], Callable], **jit_args) -> Callable:
-    """``jax.jit(build(), **jit_args)``, built once per key in a process: a program built again
-    from equal phases is the same function, so JAX's in-memory cache serves it instead of a new
-    trace, lowering and compile (or persistent-cache load)."""
-    key = (key, tuple(sorted(jit_args.items())))
-    if key not in _JITTED:
-        _JITTED[key] = jax.jit(build(), **jit_args)
-    return _JITTED[key]
 
 
 def over_agents(f: Callable, weighted: bool = False) -> Callable:
@@ -130,3 +107,65 @@ def _trace(phase: Phase, params: dict, obs, actions, last_obs, rewards, task) ->
     predicted, skill = per_episode(jax.tree.map(lambda x: x[:, 0], params), task, states[:, :, :-1], steps_last(actions),
                                    states[:, :, 1:])
     return Trace(states, steps_last(rewards), predicted, skill)
+
+
+def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
+    return jax.tree.map(lambda *xs: jnp.asarray(xs, jnp.float32), *weights)
+
+
+@dataclasses.dataclass
+class Group:
+    """Agents that share one Phase (a config, its tasks' shape and skills), on the vmapped variant
+    axis; they differ by their loss weights only."""
+
+    agents: list[config.AgentId]
+    phase: Phase
+    weights: LossWeights  # stacked: leading axis (variants,)
+    params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
+    families: tasks_lib.Task | None = None  # each variant's tasks (leading axis variants), or None: the phase's
+
+    def __post_init__(self):
+        if self.families is None:
+            self.families = jax.tree.map(lambda x: np.broadcast_to(x, (len(self.agents), *np.shape(x))), self.phase.family)
+
+
+def groups_by_config(configs: dict[config.AgentId, Config], make_phase: Callable[[Config], Phase],
+                     start: Callable[[config.AgentId, Phase], dict] | None = None) -> list[Group]:
+    """One Group per distinct program (``config.program_config``): configs maps agent -> config,
+    whose loss weights become the agent's variant; ``start``, if given, gives each agent's starting
+    params (leading seed axis) from its id and its group's phase (the agent built once, there)."""
+    by_cfg: dict[Config, list[config.AgentId]] = {}
+    for agent, cfg in configs.items():
+        by_cfg.setdefault(config.program_config(cfg), []).append(agent)
+    groups = []
+    for cfg, agents in by_cfg.items():
+        phase = make_phase(cfg)
+        params = None if start is None else stack_variants([start(a, phase) for a in agents])
+        groups.append(Group(agents, phase, stack_weights([config.loss_weights(configs[a]) for a in agents]), params))
+    return groups
+
+
+def merge_groups(groups: Sequence[Group]) -> list[Group]:
+    """Groups that differ by their tasks only (one config, the same skills, skill mask and start
+    kind; tasks of one shape) as one group: say, the goal and speed transfers of one library, or
+    their learners from scratch, whose "library" is their own family: learnt features use only
+    its size, reward features its rewards."""
+    by_key: dict = {}
+    for g in groups:
+        by_key.setdefault((g.phase, g.params is None), []).append(g)
+    cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
+    return [gs[0] if len(gs) == 1 else
+            Group([a for g in gs for a in g.agents], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
+                  cat([g.families for g in gs])) for gs in by_key.values()]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def init(phase: Phase, keys: jax.Array, params: dict | None, families: tasks_lib.Task):
+    """A group's states over (variant, seed): fresh parameters where ``params`` is None."""
+    return over_agents(phase.training.init, weighted=True)(keys, params, families)
+
+
+@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
+def chunk(phases: tuple[Phase, ...], states: tuple, weights: tuple):
+    """One chunk of every phase's group at once (``make_program``), its input states donated."""
+    return make_program(phases)(states, weights)

@@ -43,3 +43,26 @@ def test_readme_sweep_example_runs_as_written(tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().out.count("representation") >= 2
     folder = tmp_path / "runs" / "api" / "sweep-lambda_aux"
     assert (folder / "sweep.csv").read_text().count("\n") == 3 and (folder / "sweep_lambda_aux.png").is_file()
+
+
+def test_the_api_checks_as_the_command_line_does_before_anything_trains(tmp_path):
+    """The API's arguments meet the command line's checks (one line, a ValueError), before a
+    library loads or a program compiles; a library kept in memory cannot name a run folder."""
+    import dataclasses
+
+    from sfjax import api, tasks
+    from sfjax.api import inputs
+    from sfjax.storage import stored
+
+    library = stored.Library({}, {}, 1, "library", tasks.named_family("library").tasks)
+    with pytest.raises(inputs.UsageError, match="kept in memory has no run folder"):
+        api.transfer(library, "goal", out=tmp_path)
+    with pytest.raises(inputs.InputError, match="unknown task family 'reach'"):
+        api.transfer(library, "reach", out=None)
+    with pytest.raises(inputs.UsageError, match="--w-fit lstsq fits w' without it"):
+        api.transfer(library, "goal", w_fit="lstsq", w_lr=1e-3, out=None)
+    with pytest.raises(inputs.InputError, match="unknown agent walker"):
+        api.train_library(["walker"], out=tmp_path)
+    with pytest.raises(inputs.InputError, match="--set train: set it with the phase"):
+        api.train_library(out=tmp_path, train="w")
+    assert dataclasses.is_dataclass(library) and not any(tmp_path.iterdir())  # nothing claimed, nothing written

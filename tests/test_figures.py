@@ -72,7 +72,7 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     assert np.asarray(data["representation"]["task_vector"]).shape == (8,)
     # the drawn seed's distances are over the states its own key draws, as if rolled out alone
     library = stored.load_library(untrained_library / "library", reacher.ENV)
-    alone = rollout.random_transitions(reacher.ENV, figures.seed_keys(0, 2)[0][1], 4)
+    alone = rollout.random_transitions(reacher.ENV, figures.figure_keys(0, 2)[0][1], 4)
     seed_1 = jax.tree.map(lambda x: x[1:2], library.params["representation"])
     expected = figures.action_distances(AGENT, seed_1, alone.obs[None])
     for reading, dist in data["representation"]["action_distances"].items():

@@ -209,8 +209,8 @@ def test_transfer_overrides_refuse_what_a_transfer_may_not_set(fields, message):
 def test_first_seed_gives_the_seeds_of_a_larger_run():
     from sfjax.loop import driver
 
-    larger = jax.random.key_data(driver.seed_keys(5, 2))
-    assert np.array_equal(jax.random.key_data(driver.seed_keys(2, 2, first=3)), larger[:, 3:])
+    larger = jax.random.key_data(driver.train_keys(5, 2))
+    assert np.array_equal(jax.random.key_data(driver.train_keys(2, 2, first=3)), larger[:, 3:])
     # every other use of a seed too (the measurements, show, the figures), each from its own base key
     from sfjax.loop import seeding
     from sfjax.phases import figures
@@ -220,7 +220,7 @@ def test_first_seed_gives_the_seeds_of_a_larger_run():
     for purpose in purposes:
         larger = jax.random.key_data(seeding.seed_keys(purpose, 0, 5))
         assert np.array_equal(jax.random.key_data(seeding.seed_keys(purpose, 3, 2)), larger[3:])
-    for alone, within in zip(figures.seed_keys(3, 2), figures.seed_keys(0, 5)):
+    for alone, within in zip(figures.figure_keys(3, 2), figures.figure_keys(0, 5)):
         assert np.array_equal(jax.random.key_data(alone), jax.random.key_data(within)[3:])
     with pytest.raises(SystemExit) as stop:  # argparse's own exit for a bad flag value
         run.main(["library", "--first-seed", "-1"])

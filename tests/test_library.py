@@ -68,7 +68,7 @@ def test_missing_or_partial_library_is_named(tmp_path):
 def test_seed_in_vmapped_batch_equals_seed_run_alone():
     # the fixture's program again (a compilation-cache hit), then a batch of one seed
     groups = compiled.groups_by_config({AgentId("representation"): dataclasses.replace(CFG, steps=CFG.eval_every)}, MAKE_PHASE)
-    keys = driver.seed_keys(2, 1)
+    keys = driver.train_keys(2, 1)
     _, ((batched,),), _ = driver.run_phase(groups, [keys], progress=False)
     _, ((alone,),), _ = driver.run_phase(groups, [keys[:, 1:2]], progress=False)
     np.testing.assert_allclose(alone.episode_return[0], batched.episode_return[1], rtol=1e-5)
@@ -81,4 +81,4 @@ def test_no_prng_key_is_reused():
     with jax.debug_key_reuse(True):
         with pytest.raises(jax.errors.KeyReuseError):  # the checker is on: a reused key is caught
             jax.jit(lambda k: jax.random.uniform(k) + jax.random.uniform(k))(jax.random.key(0))
-        driver.run_phase(groups, [driver.seed_keys(2, 1)], progress=False)
+        driver.run_phase(groups, [driver.train_keys(2, 1)], progress=False)

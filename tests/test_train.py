@@ -18,7 +18,7 @@ from stubs import CFG, LIB, NUM_ACTIONS, OBS_DIM, STUB, T
 
 def test_one_chunk_on_a_stub_env_of_another_shape():
     groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
-    (state,), ((out,),), _ = driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=False)
+    (state,), ((out,),), _ = driver.run_phase(groups, [driver.train_keys(1, 1)], progress=False)
     data = jax.tree.map(lambda x: np.asarray(x[0, 0]), state.buffer.data)
     assert data.obs.shape == (50, OBS_DIM) and state.params["phi"]["params"]["MLP_0"]["Dense_2"]["bias"].shape == (1, 1, NUM_ACTIONS * CFG.d)
     assert set(data.action.tolist()) <= set(range(NUM_ACTIONS)) and len(set(data.action.tolist())) > 1
@@ -49,7 +49,7 @@ def test_groups_in_one_program_learn_as_each_group_alone():
     its group gives run alone: the same episodes, the same losses."""
     groups = three_agents_in_two_groups()
     assert [[a.name for a in g.agents] for g in groups] == [["representation", "no-aux"], ["reward"]]
-    keys = [driver.seed_keys(2, len(g.agents)) for g in groups]
+    keys = [driver.train_keys(2, len(g.agents)) for g in groups]
     _, together, _ = driver.run_phase(groups, keys, progress=False)
     for g, k, both in zip(groups, keys, together):
         _, (alone,), _ = driver.run_phase([g], [k], progress=False)
@@ -69,9 +69,9 @@ def test_groups_on_other_tasks_merge_into_one_and_learn_as_apart():
              for f, run in ((LIB, ""), (other, "other"))]
     (merged,) = compiled.merge_groups(apart)
     assert merged.agents == [AgentId("representation"), AgentId("representation", run="other")]
-    _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(2, 2)], progress=False)
+    _, (both,), _ = driver.run_phase([merged], [driver.train_keys(2, 2)], progress=False)
     for v, g in enumerate(apart):
-        _, ((alone,),), _ = driver.run_phase([g], [driver.seed_keys(2, 1)], progress=False)
+        _, ((alone,),), _ = driver.run_phase([g], [driver.train_keys(2, 1)], progress=False)
         np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
         np.testing.assert_array_equal(both[v].eval_return, alone.eval_return)
         np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
@@ -90,9 +90,9 @@ def test_phases_are_values_so_jits_own_cache_serves_one_built_again():
     assert build(reward) != build(reward, lib=other)  # reward features are the library's rewards
     assert build() == build(lib=other)  # learnt features read its size alone
     groups = lambda: compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: build(c))
-    driver.run_phase(groups(), [driver.seed_keys(1, 1)], progress=False)
+    driver.run_phase(groups(), [driver.train_keys(1, 1)], progress=False)
     sizes = compiled.chunk._cache_size(), compiled.init._cache_size()
-    driver.run_phase(groups(), [driver.seed_keys(1, 1)], progress=False)
+    driver.run_phase(groups(), [driver.train_keys(1, 1)], progress=False)
     assert (compiled.chunk._cache_size(), compiled.init._cache_size()) == sizes
 
 
@@ -106,9 +106,9 @@ def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewa
                          for lib, run in ((LIB, ""), (other, "other"))]
     assert len(compiled.merge_groups(apart(dataclasses.replace(CFG, features="reward")))) == 2
     (merged,) = compiled.merge_groups(apart(CFG))
-    _, (both,), _ = driver.run_phase([merged], [driver.seed_keys(1, 2)], progress=False)
+    _, (both,), _ = driver.run_phase([merged], [driver.train_keys(1, 2)], progress=False)
     for v, g in enumerate(apart(CFG)):
-        _, ((alone,),), _ = driver.run_phase([g], [driver.seed_keys(1, 1)], progress=False)
+        _, ((alone,),), _ = driver.run_phase([g], [driver.train_keys(1, 1)], progress=False)
         np.testing.assert_array_equal(both[v].episode_return, alone.episode_return)
         np.testing.assert_allclose(both[v].losses, alone.losses, rtol=1e-5)
 
@@ -121,7 +121,7 @@ def test_a_shared_progress_bar_advances_by_each_phase():
     groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     with tqdm(total=2 * CFG.steps, file=io.StringIO()) as bar:
         for _ in range(2):
-            driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
+            driver.run_phase(groups, [driver.train_keys(1, 1)], progress=bar)
         assert bar.n == 2 * CFG.steps
 
 
@@ -142,7 +142,7 @@ def test_a_stop_asked_for_in_the_last_chunk_is_not_ignored():
 
     groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     with Signalling(total=CFG.steps, file=io.StringIO()) as bar, pytest.raises(driver.Interrupted, match="SIGTERM at step 50"):
-        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
+        driver.run_phase(groups, [driver.train_keys(1, 1)], progress=bar)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the phase's handler is gone
 
 
@@ -151,7 +151,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     rate; no carriage returns."""
     cfg = dataclasses.replace(CFG, steps=2 * CFG.eval_every)
     groups = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
-    driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
+    driver.run_phase(groups, [driver.train_keys(1, 1)], desc="lib", progress="lines")
     err = capsys.readouterr().err
     assert "\r" not in err
     lines = [line for line in err.splitlines() if "compiling" not in line]  # a compile over 30 s adds some
@@ -159,7 +159,7 @@ def test_lines_progress_prints_one_line_an_evaluation_period(capsys):
     assert [line.split()[1] for line in lines] == ["0/100", "50/100", "100/100"]
     assert all("agent_steps_s=" in line and "eval=" in line for line in lines[1:])
     with pytest.raises(ValueError, match="progress must be one of bar, lines, off"):
-        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress="verbose")
+        driver.run_phase(groups, [driver.train_keys(1, 1)], progress="verbose")
 
 
 def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, capsys):
@@ -173,12 +173,12 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
     groups = compiled.groups_by_config({AgentId("representation"): CFG}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
     out = io.StringIO()
     with tqdm(total=CFG.steps, file=out) as bar:
-        driver.run_phase(groups, [driver.seed_keys(1, 1)], progress=bar)
+        driver.run_phase(groups, [driver.train_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
     chunk = compiled.chunk
     monkeypatch.setattr(compiled, "chunk", lambda *args: time.sleep(0.3) or chunk(*args))
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
-    driver.run_phase(groups, [driver.seed_keys(1, 1)], desc="lib", progress="lines")
+    driver.run_phase(groups, [driver.train_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err
 
 
@@ -206,7 +206,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
     cfg = dataclasses.replace(CFG, eval_episodes=1)
     gpi = np.ones((2, 2), bool)
     groups = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "gpi"))
-    (state,), ((out,),), (trace,) = driver.run_phase(groups, [driver.seed_keys(2, 1)], progress=False)
+    (state,), ((out,),), (trace,) = driver.run_phase(groups, [driver.train_keys(2, 1)], progress=False)
     obs, reward, predicted, skill = (np.asarray(x[0]) for x in trace)
     assert obs.shape == (2, T + 1, OBS_DIM) and reward.shape == predicted.shape == skill.shape == (2, T)
     np.testing.assert_allclose(reward.sum(-1), out.eval_return[0, -1], rtol=1e-5)
@@ -219,7 +219,7 @@ def test_the_trace_is_the_final_evaluations_greedy_episode_explained():
         phi = np.asarray(agent.features(params, obs[task, :-1]))[np.arange(T), actions[task]]
         np.testing.assert_allclose(predicted[task], phi @ np.asarray(params["w"][task]), rtol=1e-4, atol=1e-6)
     own = compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
-    _, _, (trace,) = driver.run_phase(own, [driver.seed_keys(1, 1)], progress=False)
+    _, _, (trace,) = driver.run_phase(own, [driver.train_keys(1, 1)], progress=False)
     assert np.all(np.asarray(trace.skill) == -1)
 
 

@@ -295,7 +295,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
     got = by_agent[AgentId("representation", "gpi")]
     assert got.skill_returns.shape == (1, 5, 8) and got.reward_prediction_nmse_on_policy.shape == (1, 8)
     np.testing.assert_array_equal(got.best_skill_return, got.skill_returns.max(1))
-    keys = measure.seed_keys(0, 1)
+    keys = measure.measure_keys(0, 1)
 
     skill, task, one = 2, 3, jax.tree.map(lambda x: x[0], params["representation"])
     agent = make_agent(configs["representation"], ENV, LIB, 5)

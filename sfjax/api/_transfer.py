@@ -79,6 +79,9 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
         result, = transfer_lib.train_transfers([transfer_lib.Spec("", library, task_set_.tasks, options)], progress,
                                                measured=baselines)
         return TransferResult(result.as_stored(library, task_set_), result.metrics)
+    if library.path is None:
+        raise inputs.UsageError("a library kept in memory has no run folder for its transfer to name: pass out=None, "
+                                "or a library loaded from its run folder")
     settings = {"library": str(library.path.parent), "library_digest": library.digest, "tasks": task_set_.name,
                 "steps": steps, "finetune": finetune, "w_fit": w_fit, "w_lr": w_lr, "overrides": fields,
                 "baselines": baselines}

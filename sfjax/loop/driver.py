@@ -30,7 +30,7 @@ from sfjax.storage import metrics as metrics_lib
 from sfjax.storage.checkpoints import RunCheckpoints
 
 
-def seed_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
+def train_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
     """Training keys of seeds first, ..., first + seeds - 1 (``sfjax.loop.seeding``); seed s of every
     variant gets the same key, so variants differ only by their weights."""
     keys = seeding.seed_keys(seeding.TRAIN, first, seeds)
@@ -209,7 +209,7 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
              "families": tasks_lib.to_json(g.families), "skills": tasks_lib.to_json(g.phase.agent.library)} for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
-        states, ms, traces = run_phase(groups, [seed_keys(seeds, len(g.agents), first_seed) for g in groups], desc=desc,
+        states, ms, traces = run_phase(groups, [train_keys(seeds, len(g.agents), first_seed) for g in groups], desc=desc,
                                        progress=progress, checkpoints=ckpt)
     finally:
         if ckpt is not None:

@@ -104,7 +104,7 @@ def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
     return rollout.rollout(agent.env, key, policy, agent.env.episode_length)
 
 
-def seed_keys(first: int, seeds: int) -> tuple[jax.Array, jax.Array]:
+def figure_keys(first: int, seeds: int) -> tuple[jax.Array, jax.Array]:
     """Each seed's two keys, for its random states and its greedy episode (``sfjax.loop.seeding``)."""
     return jax.vmap(lambda k: tuple(jax.random.split(k)))(seeding.seed_keys(seeding.FIGURES, first, seeds))
 
@@ -160,7 +160,7 @@ def make_figures(library: Library, run: layout.Run, seed: int = 0,
     env = library.env
     if env.obs_dim != len(SWEEP_RANGES):
         raise ValueError(f"Figure 5 sweeps {len(SWEEP_RANGES)} state variables; the library's env has {env.obs_dim}")
-    data_keys, traj_keys = seed_keys(library.first_seed, library.seeds)
+    data_keys, traj_keys = figure_keys(library.first_seed, library.seeds)
     batches = jax.device_get(rollout.random_transitions(env, data_keys, distance_episodes))
     pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf
     data, over_seeds = {}, {}

@@ -19,7 +19,7 @@ LIBRARY = tasks_lib.named_family("library")
 
 
 def library_phase(env: Env):
-    """config -> the library phase of that config in ``env`` (``train.make_train``): each library
+    """config -> the library phase of that config in ``env`` (``sfjax.loop.phase.make_train``): each library
     task by its own skill."""
     return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks, mask="own")
 

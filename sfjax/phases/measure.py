@@ -89,7 +89,7 @@ def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_families, s_params, s_families, keys):
     """The measurements of every errors and skills batch of these kinds, from their params and
-    families and the keys of ``seed_keys``: ([(NMSE held out, NMSE on policy), both (variants,
+    families and the keys of ``measure_keys``: ([(NMSE held out, NMSE on policy), both (variants,
     seeds, num_tasks)] per errors batch, [returns (variants, seeds, num_skills, num_tasks)] per
     skills batch). Every batch's agent acts in one env."""
     env = (list(errors) + list(skills))[0].agent.env
@@ -112,7 +112,7 @@ def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_fami
     return measured, returns
 
 
-def seed_keys(first_seed: int, seeds: int) -> dict:
+def measure_keys(first_seed: int, seeds: int) -> dict:
     """The program's keys: the held-out episodes' one key, the others split per seed (a seed's
     key does not depend on how many seeds run)."""
     return {"held_out": jax.random.key(seeding.HELD_OUT), "on_policy": seeding.seed_keys(seeding.ON_POLICY, first_seed, seeds),
@@ -122,7 +122,7 @@ def seed_keys(first_seed: int, seeds: int) -> dict:
 def error_batches(groups, stacked: Sequence[dict]) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``sfjax.loop.compiled.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with each group's trained
-    params as the program held them (``runner.Trained.stacked``)."""
+    params as the program held them (``sfjax.loop.driver.Trained.stacked``)."""
     return [Batch(g.agents, Kind(g.phase.agent, g.phase.mask), params, g.families)
             for g, params in zip(groups, stacked) if g.params is not None]
 
@@ -147,7 +147,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
 
 def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> tuple:
     return ([b.params for b in errors], [b.families for b in errors], [b.params for b in skills],
-            [b.families for b in skills], seed_keys(first_seed, seeds))
+            [b.families for b in skills], measure_keys(first_seed, seeds))
 
 
 def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> dict[config.AgentId, Measured]:

@@ -4,7 +4,7 @@
 the state, the task's reward, the prediction phi^T w and the skill GPI acted by;
 ``draw`` animates any number of them as panels (one per agent and task) with matplotlib, so it
 needs no OpenGL. ``python -m sfjax.run show`` is the command line of ``show``; ``draw_final``
-draws the episodes a run's final evaluation traced (``train.Trace``), with no rollout of its own.
+draws the episodes a run's final evaluation traced (``sfjax.loop.phase.Trace``), with no rollout of its own.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def _episodes(prefix: str, names: list[str], family: tasks_lib.Task, obs, reward
 
 def draw_final(traces: dict, family: tasks_lib.Task, names: list[str], num_skills: int, path: pathlib.Path, env: Env):
     """A run's final greedy policy as a GIF, from the episodes its last evaluation traced (seed 0
-    of each agent, ``runner.Trained.traces``): as many agents (rows) as fit MAX_PANELS, each on
+    of each agent, ``sfjax.loop.driver.Trained.traces``): as many agents (rows) as fit MAX_PANELS, each on
     its first tasks. Returns draw's summary, or None where the run traced none (say, a resumed run
     that had nothing left to train)."""
     if not traces:

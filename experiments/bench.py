@@ -35,7 +35,7 @@ from sfjax.loop.phase import make_train
 from sfjax.storage import metrics
 
 ENV = reacher.ENV
-LIB = tasks.family("library")
+LIB = tasks.family("library", reacher.ENV)
 NUM_SKILLS = tasks.num_tasks(LIB)
 
 

@@ -43,13 +43,13 @@ def library_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
                                   state_dir=layout.Run(out).state_of("libraries"))
     for run in STUDY:
         mine = trained.of_run(run)
-        write_library(out / f"library-{run}", configs[run], preset.seeds, mine.params, mine.metrics, sys.argv)
+        write_library(out / f"library-{run}", reacher.ENV, configs[run], preset.seeds, mine.params, mine.metrics, sys.argv)
 
 
 def transfer_phase(preset: config.Preset, out: pathlib.Path, shown) -> None:
     libraries = {run: stored.load_library((layout.Run(out) / f"library-{run}").library, reacher.ENV) for run in STUDY}
-    specs = [(Spec(f"{family}-{run}", library, tasks_lib.named_family(family).tasks,
-                   dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family), run)
+    specs = [(Spec(f"{family}-{run}", library, tasks_lib.named_family(family, reacher.ENV).tasks,
+                   dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family, reacher.ENV), run)
              for run, library in libraries.items() for family in FAMILIES]
     results = train_transfers([spec for spec, _, _ in specs], shown, layout.Run(out).state_of("transfers"), desc="transfers")
     for (spec, task_set, run), result in zip(specs, results):

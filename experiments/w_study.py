@@ -49,13 +49,13 @@ def cell_folder(family: str, d: int, fit: str) -> str:
 def train_library(library: stored.Library, out: pathlib.Path, args, shown) -> None:
     """Every family and fit of one library: one program, each cell written as a run folder."""
     cells = [(family, name, fit) for family in FAMILIES for name, fit in fits(args.w_lrs).items()]
-    specs = [Spec(f"d{library.d}-{family}-{name}", library, tasks_lib.named_family(family).tasks,
+    specs = [Spec(f"d{library.d}-{family}-{name}", library, tasks_lib.named_family(family, reacher.ENV).tasks,
                   dict(steps=args.steps, finetune=False, eval_every=args.eval_every, scratch=False,
                        overrides={"eval_episodes": args.eval_episodes}, **fit))
              for family, name, fit in cells]
     results = train_transfers(specs, shown, layout.Run(out).state_of(f"d{library.d}"), desc=f"w' study, d = {library.d}")
     for (family, name, _), result in zip(cells, results):
-        write_transfer(out / cell_folder(family, library.d, name), result, library, tasks_lib.named_family(family), sys.argv)
+        write_transfer(out / cell_folder(family, library.d, name), result, library, tasks_lib.named_family(family, reacher.ENV), sys.argv)
 
 
 def table(out: pathlib.Path) -> list[dict]:
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     if not cells:
         print(f"error: no cells under {out}: pass --library", file=sys.stderr)
         return 2
-    reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed").tasks, seeds=10)
+    reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed", reacher.ENV).tasks, seeds=10)
     rows = table(out)
     metrics.write_json(out / "w_study.json", {"rows": rows, "constant_action": reference})
     files.write_text(out / "W_STUDY.md", markdown(rows, reference))

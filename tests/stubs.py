@@ -25,4 +25,5 @@ def stub_step(state, action):
 
 STUB = Env(reset=lambda key: StubState(jax.random.uniform(key, (OBS_DIM,), minval=-0.1, maxval=0.1)),
            step=stub_step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=T,
-           fingertip=lambda obs: obs[..., :2], joint_velocity=lambda obs: obs[..., 4:6])
+           fingertip=lambda obs: obs[..., :2], joint_velocity=lambda obs: obs[..., 4:6],
+           goal_rings=(("library", 0.15, 5, 90.0), ("goal", 0.10, 8, 22.5)))  # the Reacher's, in its first 2 coordinates

@@ -15,7 +15,7 @@ from sfjax.learning import losses, networks
 from sfjax.learning.agent import make_agent
 from sfjax.learning.buffer import Transition
 
-LIB = tasks.family("library")
+LIB = tasks.family("library", reacher.ENV)
 D, K = 5, reacher.NUM_ACTIONS
 CFG = Config(d=8, hidden=16, aux_hidden=8)
 AGENT = make_agent(CFG, reacher.ENV, LIB, D)

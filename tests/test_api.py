@@ -52,9 +52,10 @@ def test_the_api_checks_as_the_command_line_does_before_anything_trains(tmp_path
 
     from sfjax import api, tasks
     from sfjax.api import inputs
+    from sfjax.envs import reacher
     from sfjax.storage import stored
 
-    library = stored.Library({}, {}, 1, "library", tasks.named_family("library").tasks)
+    library = stored.Library({}, {}, 1, "library", tasks.named_family("library", reacher.ENV).tasks, env=reacher.ENV)
     with pytest.raises(inputs.UsageError, match="kept in memory has no run folder"):
         api.transfer(library, "goal", out=tmp_path)
     with pytest.raises(inputs.InputError, match="unknown task family 'reach'"):

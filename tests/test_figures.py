@@ -15,7 +15,7 @@ from sfjax.storage import layout, stored
 from sfjax.phases import figures
 
 CFG = Config(d=8, hidden=16, aux_hidden=8)
-LIB = tasks.family("library")
+LIB = tasks.family("library", reacher.ENV)
 AGENT = make_agent(CFG, reacher.ENV, LIB, 5)
 
 
@@ -31,10 +31,10 @@ def untrained_library(tmp_path_factory):
 
 def test_sweep_holds_other_variables_at_s0():
     for var in range(4):
-        states = figures.sweep_states(var, 11)
+        states = figures.sweep_states(reacher.ENV, var, 11)
         others = np.delete(states, var, axis=1)
         np.testing.assert_array_equal(others, 0.0)
-        assert states[0, var] == figures.SWEEP_RANGES[var][0] and states[-1, var] == figures.SWEEP_RANGES[var][1]
+        assert states[0, var] == reacher.ENV.state_ranges[var][0] and states[-1, var] == reacher.ENV.state_ranges[var][1]
 
 
 def test_distance_matrices_are_symmetric_with_zero_diagonal():

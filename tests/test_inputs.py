@@ -172,7 +172,7 @@ def test_set_reaches_the_config_and_changes_the_parameter_shapes():
     overrides = inputs.config_overrides(["hidden=128", "batch_size=64", "learning_rate=1e-3"])
     assert overrides == {"hidden": 128, "batch_size": 64, "learning_rate": 1e-3}
     assert inputs.config_overrides(["forced=False"]) == {"forced": False}  # the unforced ablation
-    lib = tasks.named_family("library").tasks
+    lib = tasks.named_family("library", reacher.ENV).tasks
     shapes = lambda cfg: jax.tree.map(lambda x: x.shape, jax.eval_shape(make_agent(cfg, reacher.ENV, lib, 5).init_params,
                                                                          jax.random.key(0)))
     wide, narrow = shapes(config.Config(**overrides)), shapes(config.Config())

@@ -15,7 +15,7 @@ from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 from sfjax.storage import stored
 
-LIB = tasks.family("library")
+LIB = tasks.family("library", reacher.ENV)
 # 8K steps, learning from 1K: enough for greedy returns to pull clear of the random agent
 CFG = config.Config(steps=8_000, eval_every=1_000, learning_starts=1_000, target_period=500, buffer_size=8_000)
 MARGIN = 3.0  # greedy return above the random agent's, per episode of T = 100 (measured: 5 to 8)

@@ -26,7 +26,7 @@ def test_lstsq_fit_calls_no_lapack_on_the_cpu():
     """The vmapped lstsq fit lowers to no LAPACK custom call on the CPU (whose batched kernels can
     hang a program that runs as many of them at once as there are cores: sfjax/learning/linalg.py)."""
     cfg = Config(d=6, hidden=16, aux_hidden=8, train="w", w_fit="lstsq")
-    agent = make_agent(cfg, reacher.ENV, tasks.family("library"), 2)
+    agent = make_agent(cfg, reacher.ENV, tasks.family("library", reacher.ENV), 2)
     params = jax.vmap(agent.init_params)(jax.random.split(jax.random.key(0), 3))
     stats = jax.vmap(lambda _: agent.init_w_stats())(jnp.arange(3))
     transition = Transition(jnp.zeros((3, 4)), jnp.zeros(3, jnp.int32), jnp.zeros((3, 4)), jnp.zeros(3, jnp.int32),

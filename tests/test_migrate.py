@@ -60,7 +60,7 @@ def test_a_library_of_an_older_format_is_refused_then_migrated_as_it_was_trained
     """Format 1 stored one config for all agents, format 2 each agent's without its loss weights;
     both predate ``forced`` and were trained unforced: the migrated library loads so."""
     configs = config.agent_configs(CFG, ["no-aux", "representation"])
-    library = tasks.named_family("library")
+    library = tasks.named_family("library", reacher.ENV)
     agent = make_agent(configs["representation"], reacher.ENV, library.tasks, 5)
     params = {a: jax.tree.map(lambda x: np.stack([x, x]), agent.init_params(jax.random.key(i)))
               for i, a in enumerate(configs)}

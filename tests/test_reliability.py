@@ -237,9 +237,10 @@ def small_library(tmp_path_factory):
     from sfjax import config
     from sfjax.envs import reacher
     from sfjax.learning.agent import make_agent
-    from sfjax.phases.library import LIBRARY
+    from sfjax.phases.library import library_tasks
 
     cfg = config.agent_configs(config.Config(hidden=16, aux_hidden=8), ["representation"])
+    LIBRARY = library_tasks(reacher.ENV)
     params = make_agent(cfg["representation"], reacher.ENV, LIBRARY.tasks, len(LIBRARY.names)).init_params(
         jax.random.key(0))
     params = {"representation": jax.tree.map(lambda x: np.asarray(x)[None], params)}

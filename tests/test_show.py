@@ -35,7 +35,7 @@ def test_skill_labels_are_the_argmax_of_the_gpi_values(library):
     """A fine-tuned agent (5 library skills + one new skill per task) on the goal tasks with a
     random w': each step's label is the skill of the largest allowed Psi_j(s, a)^T w, computed
     here from the successor features at the action GPI took."""
-    goal = tasks.family("goal")
+    goal = tasks.family("goal", reacher.ENV)
     cfg = dataclasses.replace(library.configs["representation"], train="finetune")
     agent = make_agent(cfg, reacher.ENV, library.tasks, tasks.num_tasks(goal))
     params = agent.new_skills(jax.tree.map(lambda x: x[0], library.params["representation"]))

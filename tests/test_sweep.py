@@ -9,6 +9,7 @@ import jax
 import numpy as np
 import pytest
 
+from sfjax.envs import reacher
 from sfjax import api, run, tasks
 from sfjax.api import inputs
 from sfjax.config import AgentId
@@ -142,7 +143,7 @@ def test_every_committed_sweep_table_is_recomputed_from_its_cells_metrics(tmp_pa
     assert folders
     for folder in folders:
         settings = json.loads((folder / "run.json").read_text())["settings"]
-        family = settings["family"] and tasks.named_family(settings["family"])
+        family = settings["family"] and tasks.named_family(settings["family"], reacher.ENV)
         sweep.write_table(tmp_path / "sweep.csv", sweep.table(folder, settings["grid"], settings["agents"], family))
         assert (tmp_path / "sweep.csv").read_text() == (folder / "sweep.csv").read_text(), folder
 

@@ -42,16 +42,16 @@ def test_weighted_sum():
 def test_family_sizes_and_reach():
     sizes = {"library": 5, "goal": 8, "speed": 8}
     for name, n in sizes.items():
-        fam = tasks.family(name)
+        fam = tasks.family(name, reacher.ENV)
         assert tasks.num_tasks(fam) == n
     for name in ("library", "goal"):
-        goals = np.asarray(tasks.family(name).goal[:, 0])
+        goals = np.asarray(tasks.family(name, reacher.ENV).goal[:, 0])
         radii = np.linalg.norm(goals, axis=-1)
         assert np.all(radii <= reacher.REACH) and np.all(radii >= reacher.REACH_MIN)
-    lib_r = np.linalg.norm(np.asarray(tasks.family("library").goal[:, 0]), axis=-1)
-    goal_r = np.linalg.norm(np.asarray(tasks.family("goal").goal[:, 0]), axis=-1)
+    lib_r = np.linalg.norm(np.asarray(tasks.family("library", reacher.ENV).goal[:, 0]), axis=-1)
+    goal_r = np.linalg.norm(np.asarray(tasks.family("goal", reacher.ENV).goal[:, 0]), axis=-1)
     assert goal_r.max() < lib_r.min()  # transfer goals are closer to the centre
-    speeds = {tuple(m) for m in np.asarray(tasks.family("speed").speed).tolist()}
+    speeds = {tuple(m) for m in np.asarray(tasks.family("speed", reacher.ENV).speed).tolist()}
     assert len(speeds) == 8 and (0.0, 0.0) not in speeds
 
 
@@ -61,12 +61,12 @@ def test_every_goal_is_reached_by_some_arm_pose():
     obs = np.stack([t1.ravel(), t2.ravel(), 0 * t1.ravel(), 0 * t1.ravel()], -1)
     tips = np.asarray(reacher.fingertip_from_obs(obs))
     for name in ("library", "goal"):
-        for g in np.asarray(tasks.family(name).goal[:, 0]):
+        for g in np.asarray(tasks.family(name, reacher.ENV).goal[:, 0]):
             assert np.min(np.linalg.norm(tips - g, axis=-1)) < 5e-3
 
 
 def test_family_rewards_vmap():
-    fam = tasks.family("library")
+    fam = tasks.family("library", reacher.ENV)
     obs = obs_at(0.2, 0.4)
     r = jax.jit(tasks.rewards, static_argnums=2)(fam, obs, ENV)
     assert r.shape == (5,)
@@ -86,7 +86,7 @@ def test_stack_pads_goal_terms():
 @pytest.mark.parametrize(
     "make, message",
     [
-        (lambda: tasks.family("speeds"), "unknown task family"),
+        (lambda: tasks.family("speeds", reacher.ENV), "unknown task family"),
         (lambda: task_inputs.check_reach(tasks.goal_task(0.3, 0.0), ENV), "out of reach"),
         (lambda: task_inputs.check_reach(tasks.goal_task(0.0, 0.0), ENV), "out of reach"),
         (lambda: tasks.goal_task(float("nan"), 0.1), "finite"),
@@ -103,7 +103,7 @@ def test_bad_input_names_the_problem(make, message):
 def test_task_json_round_trip_keeps_every_shape(name):
     """A family stored in a checkpoint's JSON comes back with its shapes, also the speed family,
     whose goal terms are empty ((8, 0, 2) would come back (8, 0) from the bare list)."""
-    fam = tasks.family(name)
+    fam = tasks.family(name, reacher.ENV)
     back = tasks.from_json(json.loads(json.dumps(tasks.to_json(fam))))
     for a, b in zip(jax.tree.leaves(fam), jax.tree.leaves(back)):
         assert np.shape(a) == np.shape(b)
@@ -113,16 +113,30 @@ def test_task_json_round_trip_keeps_every_shape(name):
 def test_added_goal_terms_of_zero_weight_keep_every_reward_to_float32_rounding():
     obs = jax.random.uniform(jax.random.key(0), (256, 4), minval=-3.0, maxval=3.0)
     for name in ("goal", "speed", "library"):
-        family = tasks.family(name)
+        family = tasks.family(name, reacher.ENV)
         padded = tasks.with_goal_terms(family, family.num_goal_terms + 2)
         assert padded.num_goal_terms == family.num_goal_terms + 2
         rewards = lambda f: np.asarray(jax.vmap(lambda o: tasks.rewards(f, o, ENV))(obs))
         np.testing.assert_allclose(rewards(padded), rewards(family), rtol=3e-7, atol=1e-7)  # a few ulps
     with pytest.raises(ValueError, match="goal terms"):
-        tasks.with_goal_terms(tasks.family("goal"), 0)
+        tasks.with_goal_terms(tasks.family("goal", reacher.ENV), 0)
 
 
 def test_the_reach_check_passes_the_families_and_the_padding_of_zero_weight():
     """Padded goal terms sit at the base, out of reach, with weight 0: they reward nothing."""
-    for name in tasks.FAMILIES:
-        task_inputs.check_reach(tasks.with_goal_terms(tasks.family(name), 2), ENV)
+    for name in tasks.families(reacher.ENV):
+        task_inputs.check_reach(tasks.with_goal_terms(tasks.family(name, reacher.ENV), 2), ENV)
+
+
+def test_a_goal_family_is_the_envs_ring():
+    """The goal families are the env's facts (``Env.goal_rings``): another env names other rings,
+    whose goals lie where its rings say; a name it does not know is refused naming its own."""
+    import dataclasses
+
+    env = dataclasses.replace(reacher.ENV, goal_rings=(("near", 0.05, 3, 0.0),))
+    assert tasks.families(env) == ("near", "speed") and tasks.families(reacher.ENV) == ("library", "goal", "speed")
+    goals = np.asarray(tasks.family("near", env).goal)[:, 0]
+    np.testing.assert_allclose(np.linalg.norm(goals, axis=-1), 0.05, rtol=1e-6)
+    np.testing.assert_allclose(goals[0], [0.05, 0.0], atol=1e-7)
+    with pytest.raises(ValueError, match="unknown task family 'library'; choose one of near, speed"):
+        tasks.family("library", env)

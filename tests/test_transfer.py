@@ -18,7 +18,7 @@ from sfjax.phases import transfer
 from sfjax.storage import metrics, stored
 from sfjax.views import show
 
-LIB = tasks.family("library")
+LIB = tasks.family("library", reacher.ENV)
 ENV = reacher.ENV
 PAPER_LIBRARY = pathlib.Path(__file__).parents[1] / "results" / "protocol-paper" / "library-d8"  # the paper run's d = 8 library
 
@@ -96,11 +96,11 @@ def test_w_learning_rate_is_adams_step_of_w_alone():
 def test_w_fit_and_lr_reach_the_transfer_configs_and_bad_values_exit_2(capsys):
     library_dir = str(PAPER_LIBRARY)  # as the command line takes it
     lib = stored.load_library(PAPER_LIBRARY / "library", reacher.ENV)
-    groups, configs = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
+    groups, configs = transfer.transfer_groups(lib, tasks.family("speed", reacher.ENV), 2_000, finetune=True, w_fit="adam", w_lr=5e-3)
     by_name = {a.name: g.phase.agent.cfg for g in groups for a in g.agents}
     assert {by_name[a].w_learning_rate for a in ("representation", "no-aux fine-tuned")} == {5e-3}
     assert by_name["from scratch"].w_learning_rate is None and configs[AgentId("representation", "gpi")].w_fit == "adam"
-    groups, _ = transfer.transfer_groups(lib, tasks.family("speed"), 2_000, finetune=False, w_fit="lstsq")
+    groups, _ = transfer.transfer_groups(lib, tasks.family("speed", reacher.ENV), 2_000, finetune=False, w_fit="lstsq")
     assert {g.phase.agent.fits_w_by_lstsq for g in groups} == {True, False}  # GPI: lstsq; from scratch: Adam
     for bad in (["--w-lr", "-1"], ["--w-lr", "nan"], ["--w-fit", "ridge"]):
         with pytest.raises(SystemExit) as stop:
@@ -219,7 +219,7 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     from PIL import Image
     assert Image.open(tmp_path / "transfer-speed-d32-finetune" / "show.gif").n_frames == 100
     agents = transfer.load_transferred(tmp_path / "transfer-speed-d32-finetune", reacher.ENV)
-    assert agents.task_names == tasks.named_family("speed").names and agents.tasks.speed.shape == (8, 2)
+    assert agents.task_names == tasks.named_family("speed", reacher.ENV).names and agents.tasks.speed.shape == (8, 2)
     assert set(agents.agents) == {"representation", "representation fine-tuned"}
     assert agents.library.path == (library / "library").absolute() and agents.library.env is reacher.ENV
     # each entry names its agent and role, which the readers key on (never the display name)
@@ -285,7 +285,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
         p = {**agent.init_params(jax.random.key(3 + i)), "w": jax.random.normal(jax.random.key(9 + i), (5, agent.d))}
         params[name] = jax.tree.map(lambda x: np.asarray(x)[None], p)  # one seed
     lib = stored.Library(params, configs, 1, "library", LIB, env=ENV)
-    speed = tasks.family("speed")
+    speed = tasks.family("speed", reacher.ENV)
     groups, _ = transfer.transfer_groups(lib, speed, steps=1_000, finetune=False, scratch=False)
     stacked = [{**g.params, "w": np.asarray(jax.random.normal(jax.random.key(i), (len(g.agents), 1, 8, g.phase.agent.d)))}
                for i, g in enumerate(groups)]  # (variants, seeds, ...), as a program holds them
@@ -322,7 +322,7 @@ def test_measure_matches_each_agent_rolled_out_alone():
 def test_set_reaches_every_transfer_config_and_bad_fields_exit_2(capsys):
     library_dir = str(PAPER_LIBRARY)  # as the command line takes it
     lib = stored.load_library(PAPER_LIBRARY / "library", reacher.ENV)
-    groups, _ = transfer.transfer_groups(lib, tasks.family("goal"), 2_000, finetune=True,
+    groups, _ = transfer.transfer_groups(lib, tasks.family("goal", reacher.ENV), 2_000, finetune=True,
                                          overrides={"batch_size": 64, "epsilon": 0.05})
     assert {(g.phase.agent.cfg.batch_size, g.phase.agent.cfg.epsilon) for g in groups} == {(64, 0.05)}
     for bad, message in ((["--set", "hidden=128"], "set it with the library"), (["--set", "batch_size=0"], "batch_size"),
@@ -369,7 +369,7 @@ def test_the_learner_from_scratch_is_forced_whatever_the_librarys_first_agent():
     unforced = dataclasses.replace(lib, configs={"reward": reward, "representation": dataclasses.replace(
         lib.configs["representation"], forced=False)}, params={"reward": {}, "representation": {}})
     assert transfer.scratch_config(unforced).forced is False
-    _, configs = transfer.transfer_groups(alone, tasks.family("speed"), 2_000, finetune=False)
+    _, configs = transfer.transfer_groups(alone, tasks.family("speed", reacher.ENV), 2_000, finetune=False)
     assert configs[AgentId("representation", "scratch")].forced is True
 
 

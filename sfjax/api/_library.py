@@ -9,7 +9,7 @@ from sfjax.api._folders import DEFAULT_OUT, claimed
 from sfjax.api._views import final_video
 from sfjax.envs import reacher
 from sfjax.envs.base import Env
-from sfjax.phases.library import LIBRARY, library_settings, run_library
+from sfjax.phases.library import library_settings, library_tasks, run_library
 from sfjax.storage import layout, stored
 from sfjax.storage.stored import Library
 
@@ -44,5 +44,5 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
                               any_code=resume_any_code)
         if video:
-            final_video(trained.traces, run_dir, LIBRARY, env, lambda: load_library(run_dir, env))
+            final_video(trained.traces, run_dir, library_tasks(env), env, lambda: load_library(run_dir, env))
     return load_library(run_dir, env)

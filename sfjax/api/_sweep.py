@@ -31,7 +31,7 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
     if transfer is not None:
         if transfer not in ("goal", "speed"):
             raise inputs.InputError(f"a sweep transfers to goal or speed, got {transfer!r}")
-        family = tasks_lib.named_family(transfer)
+        family = tasks_lib.named_family(transfer, env)
     try:
         sweep_lib.cell_configs(base, names, grid)
     except ValueError as err:

@@ -39,7 +39,7 @@ def task_set(tasks: str | tasks_lib.TaskSet | tasks_lib.Task, env: Env) -> tasks
     so that other tasks make a run folder of their own."""
     if isinstance(tasks, str):
         try:
-            return tasks_lib.named_family(tasks)
+            return tasks_lib.named_family(tasks, env)
         except ValueError as err:
             raise inputs.InputError(str(err)) from None
     if isinstance(tasks, tasks_lib.Task):

@@ -11,7 +11,7 @@ import jax
 from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
 from sfjax.envs.base import Env
-from sfjax.phases.library import LIBRARY
+from sfjax.phases.library import library_tasks
 from sfjax.storage import layout, rundir
 from sfjax.storage.stored import Library, LibraryError, TransferAgents
 from sfjax.views import show as show_lib
@@ -29,7 +29,7 @@ def final_video(traces: dict, run_dir: pathlib.Path, task_set: tasks_lib.TaskSet
     0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
     none, and its GIF comes from fresh greedy episodes of its stored agents (``stored()``) instead."""
     gif = layout.Run(run_dir).show_gif
-    if show_lib.draw_final(traces, task_set.tasks, task_set.names, len(LIBRARY.names), gif, env):
+    if show_lib.draw_final(traces, task_set.tasks, task_set.names, len(library_tasks(env).names), gif, env):
         return
     drawn = stored()
     n = tasks_lib.num_tasks(drawn.tasks)

@@ -31,7 +31,7 @@ def transfer_tasks(args) -> tasks_lib.TaskSet:
         return tasks_lib.TaskSet(f"custom-{tasks_lib.digest(family)}", family, [name for _, name in custom])
     if not args.family:
         raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
-    return tasks_lib.named_family(args.family)
+    return tasks_lib.named_family(args.family, reacher.ENV)
 
 
 def _runs(args) -> dict:

@@ -27,3 +27,8 @@ class Env:
     link_lengths: tuple[float, ...] = ()  # for drawing the arm
     reach: tuple[float, float] = (0.0, math.inf)  # the fingertip's distances from the base: where goals may lie
     actions: tuple[tuple[float, ...], ...] = ()  # each discrete action's controls, for labels
+    # the goal families, each (name, radius m, goals, first goal's angle in degrees): a ring of goals
+    # around the base (``sfjax.tasks.family``); "library" is the skill library's
+    goal_rings: tuple[tuple[str, float, int, float], ...] = ()
+    state_names: tuple[str, ...] = ()  # each observation variable's name, for plots
+    state_ranges: tuple[tuple[float, float], ...] = ()  # each observation variable's range, for plots that sweep it

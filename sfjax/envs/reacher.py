@@ -144,6 +144,16 @@ def mjx_step(state: State, action: jax.Array, model: mjx.Model | None = None) ->
     return State(qpos=data.qpos, qvel=data.qvel, obs=observe(data.qpos, data.qvel))
 
 
+# Goal coordinates (the paper shows its goals only in its Figure 3): the library goals sit on a
+# ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace (reach
+# 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a ring of radius
+# 0.1 m, rotated by 22.5 degrees so that none coincides with a library direction. Both rings lie
+# well inside the reachable annulus [0.018, 0.21] m.
+GOAL_RINGS = (("library", 0.15, 5, 90.0), ("goal", 0.10, 8, 22.5))
+STATE_NAMES = ("theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10")
+STATE_RANGES = ((-math.pi, math.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0))  # angles wrapped; velocities / 10
+
 ENV = Env(reset=reset, step=step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
           fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS,
-          reach=(REACH_MIN, REACH), actions=tuple(tuple(float(c) for c in a) for a in ACTIONS))
+          reach=(REACH_MIN, REACH), actions=tuple(tuple(float(c) for c in a) for a in ACTIONS), goal_rings=GOAL_RINGS,
+          state_names=STATE_NAMES, state_ranges=STATE_RANGES)

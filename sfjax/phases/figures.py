@@ -26,23 +26,21 @@ import numpy as np
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
+from sfjax.envs.base import Env
 from sfjax.learning.agent import Agent, make_agent
 from sfjax.loop import rollout, seeding
 from sfjax.storage import layout, metrics
 from sfjax.storage.stored import Library
 from sfjax.views.figures import AGENTS, plot_figure5, plot_figure6
 
-STATE_NAMES = ["theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10"]
-SWEEP_RANGES = [(-np.pi, np.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0)]
-S0 = np.zeros(len(SWEEP_RANGES), np.float32)
 DISTANCE_EPISODES = 100  # 100 episodes x T = 10K states, as in the paper
 SPEED_TASK = (1.0, 1.0)
 
 
-def sweep_states(var: int, n: int = 101) -> np.ndarray:
-    """States equal to S0 except variable ``var``, swept over its range: (n, 4)."""
-    states = np.tile(S0, (n, 1))
-    states[:, var] = np.linspace(*SWEEP_RANGES[var], n)
+def sweep_states(env: Env, var: int, n: int = 101) -> np.ndarray:
+    """States s0 = 0 but for variable ``var``, swept over its range (``Env.state_ranges``): (n, obs_dim)."""
+    states = np.zeros((n, env.obs_dim), np.float32)
+    states[:, var] = np.linspace(*env.state_ranges[var], n)
     return states
 
 
@@ -53,9 +51,10 @@ def _features(agent: Agent, params: dict, states: jax.Array) -> jax.Array:
 
 def feature_sweep(agent: Agent, params: dict, n: int = 101) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each state variable: (swept values, phi averaged over actions (n, d))."""
-    states = np.stack([sweep_states(var, n) for var in range(len(S0))])  # one call for all four sweeps
+    env = agent.env
+    states = np.stack([sweep_states(env, var, n) for var in range(env.obs_dim)])  # one call for every sweep
     phi = np.asarray(_features(agent, params, jnp.asarray(states)).mean(axis=-2))
-    return [(states[var, :, var], phi[var]) for var in range(len(S0))]
+    return [(states[var, :, var], phi[var]) for var in range(env.obs_dim)]
 
 
 # Three readings of Section 5.5's "average difference between action features over 10K states",
@@ -120,7 +119,7 @@ def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distance
     dist = distances[MAIN_READING]
     pair = most_distant_pair(dist)
     return {
-        "sweep": [{"variable": STATE_NAMES[v], "values": x, "phi_mean_over_actions": f}
+        "sweep": [{"variable": agent.env.state_names[v], "values": x, "phi_mean_over_actions": f}
                   for v, (x, f) in enumerate(feature_sweep(agent, params))],
         "speed_task": list(SPEED_TASK),
         "task_vector": w,
@@ -131,7 +130,7 @@ def figure_data(agent: Agent, params: dict, traj_key: jax.Array, batch, distance
         "most_distant_pair": pair,
         "action_distances": distances,
         "most_distant_pairs": {name: most_distant_pair(m) for name, m in distances.items()},
-        "phi_s0_of_pair": np.asarray(_features(agent, params, jnp.asarray(S0)))[list(pair)],
+        "phi_s0_of_pair": np.asarray(_features(agent, params, jnp.zeros(agent.env.obs_dim)))[list(pair)],
     }
 
 
@@ -158,8 +157,9 @@ def make_figures(library: Library, run: layout.Run, seed: int = 0,
     from one program, shared by the agents; seed s's are those it draws rolled out alone. The
     sweeps of Figure 5 are the Reacher's four state variables."""
     env = library.env
-    if env.obs_dim != len(SWEEP_RANGES):
-        raise ValueError(f"Figure 5 sweeps {len(SWEEP_RANGES)} state variables; the library's env has {env.obs_dim}")
+    if not len(env.state_names) == len(env.state_ranges) == env.obs_dim:
+        raise ValueError(f"Figure 5 sweeps each of the env's {env.obs_dim} state variables: its env value needs "
+                         "state_names and state_ranges, one a variable")
     data_keys, traj_keys = figure_keys(library.first_seed, library.seeds)
     batches = jax.device_get(rollout.random_transitions(env, data_keys, distance_episodes))
     pick = lambda tree: jax.tree.map(lambda x: np.asarray(x)[seed], tree)  # in numpy: no op compiled per leaf

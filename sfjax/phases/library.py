@@ -15,13 +15,19 @@ from sfjax.loop.phase import make_train
 from sfjax.storage import layout, locks, metrics, stored
 from sfjax.views import plots
 
-LIBRARY = tasks_lib.named_family("library")
+LIBRARY = "library"  # the family of the skills: the env's (``Env.goal_rings``)
+
+
+def library_tasks(env: Env) -> tasks_lib.TaskSet:
+    """The skill library's tasks in ``env``."""
+    return tasks_lib.named_family(LIBRARY, env)
 
 
 def library_phase(env: Env):
     """config -> the library phase of that config in ``env`` (``sfjax.loop.phase.make_train``): each library
     task by its own skill."""
-    return functools.partial(make_train, env=env, library=LIBRARY.tasks, family=LIBRARY.tasks, mask="own")
+    family = library_tasks(env).tasks
+    return functools.partial(make_train, env=env, library=family, family=family, mask="own")
 
 
 def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "") -> tuple[dict, list[compiled.Group]]:
@@ -36,18 +42,18 @@ def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_se
     return {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds, "first_seed": first_seed}
 
 
-def write_library(run_dir: pathlib.Path, configs: dict, seeds: int, params: dict, by_agent: dict,
+def write_library(run_dir: pathlib.Path, env: Env, configs: dict, seeds: int, params: dict, by_agent: dict,
                   command: list[str] | None = None, first_seed: int = 0) -> None:
     """The library folder: orbax checkpoint, metrics.json, eval.csv, final_returns.csv (the NMSE
     columns nan: a library measures none) and library.png; params and by_agent by
     ``config.AgentId``, configs by agent name."""
     locks.writing(run_dir)
-    run = layout.Run(run_dir)
-    stored.save(run.library, stored.Library({a.name: p for a, p in params.items()}, configs, seeds, LIBRARY.name,
-                                                    LIBRARY.tasks, first_seed=first_seed))
+    run, skills = layout.Run(run_dir), library_tasks(env)
+    stored.save(run.library, stored.Library({a.name: p for a, p in params.items()}, configs, seeds, skills.name,
+                                            skills.tasks, first_seed=first_seed))
     metrics.write_metrics(run.metrics, by_agent, {"provenance": metrics.provenance(command, configs)})
-    metrics.write_eval_csv(run.eval_csv, by_agent, LIBRARY.names)
-    metrics.write_final_table(run.final_returns, by_agent, LIBRARY.names)
+    metrics.write_eval_csv(run.eval_csv, by_agent, skills.names)
+    metrics.write_final_table(run.final_returns, by_agent, skills.names)
     d = next(iter(configs.values())).d
     plots.plot_curves(by_agent, f"Skill library (d = {d})", run.plot("library"))
 
@@ -62,5 +68,5 @@ def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: path
     configs, groups = library_groups(cfg, agents, env)
     trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=layout.Run(run_dir).state,
                                   first_seed=first_seed, any_code=any_code).of_run()
-    write_library(run_dir, configs, seeds, trained.params, trained.metrics, command, first_seed)
+    write_library(run_dir, env, configs, seeds, trained.params, trained.metrics, command, first_seed)
     return trained

@@ -74,7 +74,7 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
         mine = trained.of_run(f"d{d}")
         ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
-        write_library(out / layout.library_name(d), configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics),
+        write_library(out / layout.library_name(d), env, configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics),
                       args)
         folders.append([d, "library", layout.library_name(d)])
         commands.append(_command(args))
@@ -84,8 +84,8 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
 def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list[tuple[Spec, tasks_lib.TaskSet]]:
     """The transfers phase: goal and speed transfer with fine-tuning from each library, each the
     program's run "<family>-d<d>" (the two families of a library share their groups)."""
-    return [(Spec(f"{family}-d{d}", library, tasks_lib.named_family(family).tasks,
-                  dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family))
+    return [(Spec(f"{family}-d{d}", library, tasks_lib.named_family(family, library.env).tasks,
+                  dict(steps=preset.transfer_steps, finetune=True)), tasks_lib.named_family(family, library.env))
             for d, library in libraries.items() for family in FAMILIES]
 
 

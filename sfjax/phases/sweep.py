@@ -52,7 +52,7 @@ def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: path
                                   any_code=any_code)
     for run in dict.fromkeys(a.run for a in configs):
         mine = trained.of_run(run)
-        write_library(run_dir / run, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
+        write_library(run_dir / run, env, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
                       mine.params, mine.metrics, command)
 
 

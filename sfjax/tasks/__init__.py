@@ -6,13 +6,9 @@ A Task is a weighted sum of goal-reaching terms plus one speed term:
 
 where tip and dtheta / 10 are read from s' by the env value (``Env.fingertip`` and
 ``Env.joint_velocity``), so a reward needs the env it is computed in, and whether a goal can be
-reached is the env's question (``Env.reach``, checked by ``sfjax.api.task_inputs.check_reach``). The families below are the Reacher's workspace.
-
-Goal coordinates (the paper shows its goals only in its Figure 3): the library goals sit on a
-ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace
-(reach 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a
-ring of radius 0.1 m, rotated by 22.5 degrees so that none coincides with a library
-direction. Both rings lie well inside the Reacher's reachable annulus [0.018, 0.21] m.
+reached is the env's question (``Env.reach``, checked by ``sfjax.api.task_inputs.check_reach``).
+A family of goal tasks is the env's too (``Env.goal_rings``: where its goals lie); the speed
+family is every speed vector of -1, 0 and 1 per joint but (0, 0).
 """
 
 from __future__ import annotations
@@ -30,7 +26,6 @@ from flax import struct
 
 from sfjax.envs.base import Env
 
-LIBRARY_RADIUS, GOAL_RADIUS = 0.15, 0.10
 
 
 @struct.dataclass
@@ -99,17 +94,21 @@ def _ring(radius: float, n: int, offset_deg: float) -> list[Task]:
 
 
 SPEED_VECTORS = [(m1, m2) for m1 in (-1, 0, 1) for m2 in (-1, 0, 1) if (m1, m2) != (0, 0)]
-FAMILIES = ("library", "goal", "speed")
 
 
-def family(name: str) -> Task:
-    if name == "library":
-        return stack(_ring(LIBRARY_RADIUS, 5, 90.0))
-    if name == "goal":
-        return stack(_ring(GOAL_RADIUS, 8, 22.5))
+def families(env: Env) -> tuple[str, ...]:
+    """The families of ``env``: its goal rings' ("library", "goal" for the Reacher), then "speed"."""
+    return (*(name for name, *_ in env.goal_rings), "speed")
+
+
+def family(name: str, env: Env) -> Task:
+    """The family ``name`` of ``env`` (``families``)."""
+    rings = {ring: geometry for ring, *geometry in env.goal_rings}
+    if name in rings:
+        return stack(_ring(*rings[name]))
     if name == "speed":
         return stack([speed_task(*m) for m in SPEED_VECTORS])
-    raise ValueError(f"unknown task family {name!r}; choose one of {', '.join(FAMILIES)}")
+    raise ValueError(f"unknown task family {name!r}; choose one of {', '.join(families(env))}")
 
 
 class TaskSet(NamedTuple):
@@ -120,8 +119,8 @@ class TaskSet(NamedTuple):
     names: list[str]
 
 
-def named_family(name: str) -> TaskSet:
-    fam = family(name)
+def named_family(name: str, env: Env) -> TaskSet:
+    fam = family(name, env)
     return TaskSet(name, fam, [f"{name}{i}" for i in range(num_tasks(fam))])
 
 

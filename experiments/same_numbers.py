@@ -5,9 +5,10 @@ they wrote; a second call compares two such records.
 Usage:
     python experiments/same_numbers.py run TREE OUT      # TREE's sfjax (on PYTHONPATH), outputs in OUT
     python experiments/same_numbers.py compare OUT_A OUT_B
+    python experiments/same_numbers.py record OUT        # record OUT's files again (numbers.json)
 
 Recorded: every array of every metrics.json (curves, losses, measurements; timings and
-provenance left out), every CSV the runs wrote, and the API example's returns. Only the standard
+provenance left out) and figures.json, every CSV the runs wrote, and the API example's returns. Only the standard
 library and numpy are used, so a file format that changes between the trees shows as a
 difference rather than a crash.
 """
@@ -66,7 +67,7 @@ def record(out: pathlib.Path) -> dict:
         rel = str(path.relative_to(out))
         if "/state" in f"/{rel}" or path.name.startswith("."):
             continue
-        if path.name == "metrics.json" or path.name == "api.json":
+        if path.name in ("metrics.json", "figures.json", "api.json"):
             found[rel] = _numbers(json.loads(path.read_text()))
         elif path.suffix == ".csv":
             found[rel] = _csv_cells(path)
@@ -110,6 +111,14 @@ def compare(a: pathlib.Path, b: pathlib.Path) -> int:
     return 1 if bad else 0
 
 
+def rerecord(out: pathlib.Path) -> int:
+    saved = json.loads((out / "numbers.json").read_text())
+    (out / "numbers.json").write_text(json.dumps({**saved, "numbers": record(out)}))
+    return 0
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "record":
+        sys.exit(rerecord(pathlib.Path(sys.argv[2])))
     command, first, second = sys.argv[1], pathlib.Path(sys.argv[2]), pathlib.Path(sys.argv[3])
     sys.exit({"run": run, "compare": compare}[command](first, second))

@@ -67,3 +67,24 @@ def test_the_api_checks_as_the_command_line_does_before_anything_trains(tmp_path
     with pytest.raises(inputs.InputError, match="--set train: set it with the phase"):
         api.train_library(out=tmp_path, train="w")
     assert dataclasses.is_dataclass(library) and not any(tmp_path.iterdir())  # nothing claimed, nothing written
+
+
+def test_the_api_is_pythonic_about_keywords_and_tasks(tmp_path):
+    """A keyword that is neither an argument nor a Config field is a TypeError, as Python's own; a
+    list of tasks, or one task, is a family; anything else is refused in one line."""
+    from sfjax import api, tasks
+    from sfjax.api import inputs
+    from sfjax.envs import reacher
+
+    with pytest.raises(TypeError, match="train_library\\(\\) got an unexpected keyword argument 'seed'"):
+        api.train_library(["representation"], seed=3, out=tmp_path)
+    goal, speed = tasks.goal_task(0.1, 0.05), tasks.speed_task(1.0, -1.0)
+    listed = api.task_set([goal, speed], reacher.ENV)
+    assert tasks.num_tasks(listed.tasks) == 2 and listed.name == f"custom-{tasks.digest(tasks.stack([goal, speed]))}"
+    assert tasks.num_tasks(api.task_set(goal, reacher.ENV).tasks) == 1
+    for bad in ([], [goal, "speed"], {"goal": [0.1, 0.05]}):
+        with pytest.raises(inputs.InputError, match="tasks: a family's name"):
+            api.task_set(bad, reacher.ENV)
+    with pytest.raises(inputs.InputError, match="out of reach"):
+        api.task_set([tasks.goal_task(0.5, 0.0)], reacher.ENV)
+    assert not any(tmp_path.iterdir())

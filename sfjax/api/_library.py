@@ -34,7 +34,7 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     code only with ``resume_any_code``) or ``force`` (start again). ``video``: show.gif of the
     final greedy policy in the run folder. ``command``: the command line recorded in metrics.json."""
     names = inputs.agent_names(agents)
-    inputs.check_fields(fields)
+    inputs.check_fields("train_library", fields)
     cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     first_seed = inputs.count("first-seed", first_seed)

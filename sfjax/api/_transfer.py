@@ -33,15 +33,23 @@ class TransferResult:
         return {a.name: m.final_return.mean(0) for a, m in self.metrics.items()}
 
 
-def task_set(tasks: str | tasks_lib.TaskSet | tasks_lib.Task, env: Env) -> tasks_lib.TaskSet:
-    """A family's name ("goal", "speed"), a named TaskSet, or a stacked Task (``sfjax.tasks.stack``),
-    as a TaskSet whose goals the env's arm reaches; tasks of one's own are named after their digest,
-    so that other tasks make a run folder of their own."""
+def task_set(tasks, env: Env) -> tasks_lib.TaskSet:
+    """A family's name ("goal", "speed"), a named TaskSet, a family (a stacked Task:
+    ``sfjax.tasks.stack``), one Task or a list of them, as a TaskSet whose goals the env's arm
+    reaches; tasks of one's own are named after their digest, so that other tasks make a run
+    folder of their own. An InputError for anything else."""
     if isinstance(tasks, str):
         try:
             return tasks_lib.named_family(tasks, env)
         except ValueError as err:
             raise inputs.InputError(str(err)) from None
+    if isinstance(tasks, (list, tuple)) and tasks and all(isinstance(t, tasks_lib.Task) for t in tasks):
+        tasks = tasks_lib.stack(list(tasks))
+    if isinstance(tasks, tasks_lib.Task) and np.ndim(tasks.speed) == 1:  # one task, not a family
+        tasks = tasks_lib.stack([tasks])
+    if not isinstance(tasks, (tasks_lib.Task, tasks_lib.TaskSet)) or np.ndim(getattr(tasks, "tasks", tasks).speed) != 2:
+        raise inputs.InputError(f"tasks: a family's name (goal, speed), sfjax.tasks.stack([...]) of tasks, one task or a "
+                                f"list of them, got {type(tasks).__name__}")
     if isinstance(tasks, tasks_lib.Task):
         tasks = tasks_lib.TaskSet(f"custom-{tasks_lib.digest(tasks)}", tasks,
                                   [f"custom{i}" for i in range(tasks_lib.num_tasks(tasks))])
@@ -73,6 +81,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
     if w_fit not in (None, "adam", "lstsq"):
         raise inputs.InputError(f"w_fit must be adam or lstsq, got {w_fit!r}")
     w_fit = w_fit or ("adam" if w_lr is not None else config.TRANSFER_W_FIT)
+    inputs.check_fields("transfer", fields, inputs.TRANSFER_NOT_SETTABLE)
     inputs.transfer_overrides(library.configs.values(), fields)
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=fields, scratch=baselines)
     if out is None:

@@ -92,10 +92,15 @@ def settable(name: str, not_settable: dict = NOT_SETTABLE, where: str = "--set "
     return name
 
 
-def check_fields(fields: dict, not_settable: dict = NOT_SETTABLE) -> dict:
-    """Config fields passed by name (the API's keywords, the command line's --set): each one that
-    may be set; Config then checks their values."""
+def check_fields(function: str, fields: dict, not_settable: dict = NOT_SETTABLE) -> dict:
+    """Config fields passed to the API's ``function`` as keywords: a TypeError for a keyword that
+    is no Config field (as Python's own for an unknown keyword), an InputError for one that may not
+    be set there; Config then checks their values."""
+    known = {f.name for f in dataclasses.fields(config.Config)}
     for name in fields:
+        if name not in known:
+            raise TypeError(f"{function}() got an unexpected keyword argument {name!r} (neither one of its "
+                            f"arguments nor a Config field)")
         settable(name, not_settable)
     return fields
 

@@ -98,8 +98,7 @@ def fit_task_vector(agent: Agent, params: dict, task: tasks_lib.Task, batch) -> 
 @functools.partial(jax.jit, static_argnums=0)
 def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
     """(obs, action, next_obs) of one greedy GPI episode over every library skill for task vector w."""
-    mask = jnp.ones(agent.num_skills, bool)
-    policy = lambda obs, k: agent.gpi_action(params, obs, w, mask, k, 0.0)
+    policy = agent.policy({**params, "w": w[None]}, jnp.ones((1, agent.num_skills), bool), 0, 0.0)
     return rollout.rollout(agent.env, key, policy, agent.env.episode_length)
 
 

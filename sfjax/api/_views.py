@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import pathlib
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 
@@ -86,10 +86,22 @@ def show(run, out: str | pathlib.Path | None = None, agents: list[str] | None = 
     return {**drawn, "path": out}
 
 
-def figures(library: Library, seed: int = 0) -> dict:
-    """Figures 5 and 6 of a library with and without auxiliary tasks (the paper's has d = 8), in
-    its run folder's figures/; returns figures.json's data by agent."""
+class Figures(NamedTuple):
+    path: pathlib.Path  # the library's figures/ folder: figure5.png, figure6.png, figures.json
+    data: dict  # figures.json's data by agent
+
+
+def figures(library: Library | str | pathlib.Path, seed: int = 0) -> Figures:
+    """Figures 5 and 6 of a library with and without auxiliary tasks (the paper's has d = 8; a
+    Library, or its run folder, loaded in the Reacher), in its run folder's figures/."""
+    from sfjax.api._library import load_library
     from sfjax.phases.figures import make_figures
+
+    if not isinstance(library, Library):
+        try:
+            library = load_library(library)
+        except LibraryError as err:
+            raise UsageError(f"{err}; the figures need a library of learnt features: {FIGURES_LIBRARY}") from None
 
     missing = [a for a in FIGURE_AGENTS if a not in library.params]
     if missing:
@@ -99,7 +111,6 @@ def figures(library: Library, seed: int = 0) -> dict:
         raise UsageError(f"--seed must lie in [0, {library.seeds - 1}] for {library.path.parent}, got {seed}")
     run = layout.Run(library.path.parent)
     check_output_file(run.figure(5))
-    return make_figures(library, run, seed=seed)
+    return Figures(run.figures, make_figures(library, run, seed=seed))
 
 
-__all__ = ["FIGURES_LIBRARY", "LibraryError", "check_output_file", "figures", "final_video", "show"]

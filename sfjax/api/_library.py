@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 
-from sfjax.api import inputs
+import sfjax.api.inputs as inputs
 from sfjax.api._folders import DEFAULT_OUT, claimed
 from sfjax.api._views import final_video
 from sfjax.envs import reacher

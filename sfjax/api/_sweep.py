@@ -6,7 +6,7 @@ import dataclasses
 import pathlib
 
 from sfjax import tasks as tasks_lib
-from sfjax.api import inputs
+import sfjax.api.inputs as inputs
 from sfjax.api._folders import DEFAULT_OUT, claimed
 from sfjax.envs import reacher
 from sfjax.envs.base import Env

@@ -9,7 +9,8 @@ import numpy as np
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
-from sfjax.api import inputs, task_inputs
+import sfjax.api.inputs as inputs
+import sfjax.api.task_inputs as task_inputs
 from sfjax.api._folders import DEFAULT_OUT, claimed
 from sfjax.api._library import load_library
 from sfjax.api._views import final_video

@@ -6,32 +6,10 @@ from __future__ import annotations
 import time
 
 from sfjax import api
-from sfjax import tasks as tasks_lib
-from sfjax.api import inputs, task_inputs
+import sfjax.api.inputs as inputs
 from sfjax.api.inputs import UsageError
-from sfjax.envs import reacher
+from sfjax.cli.parser import transfer_tasks
 from sfjax.storage import layout
-
-
-def transfer_tasks(args) -> tasks_lib.TaskSet:
-    """The tasks of --family, or of --goal, --speed and --tasks (named after them)."""
-    try:
-        custom = [(task_inputs.task_from_spec({"goal": [x, y]}, reacher.ENV, "--goal"), f"goal({x:g},{y:g})")
-                  for x, y in args.goal]
-        custom += [(task_inputs.task_from_spec({"speed": [m1, m2]}, reacher.ENV, "--speed"), f"speed({m1:g},{m2:g})")
-                   for m1, m2 in args.speed]
-        if args.tasks is not None:
-            custom += task_inputs.tasks_from_file(args.tasks, reacher.ENV)
-    except ValueError as err:
-        raise UsageError(str(err))
-    if custom and args.family:
-        raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
-    if custom:  # named after its tasks, so a corrected task file starts a run of its own
-        family = tasks_lib.stack([t for t, _ in custom])
-        return tasks_lib.TaskSet(f"custom-{tasks_lib.digest(family)}", family, [name for _, name in custom])
-    if not args.family:
-        raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
-    return tasks_lib.named_family(args.family, reacher.ENV)
 
 
 def _runs(args) -> dict:

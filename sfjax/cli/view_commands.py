@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from sfjax import api
 from sfjax.api.inputs import UsageError
-from sfjax.cli.commands import transfer_tasks
+from sfjax.cli.parser import transfer_tasks
 from sfjax.storage import layout
 
 

@@ -88,3 +88,18 @@ def test_the_api_is_pythonic_about_keywords_and_tasks(tmp_path):
     with pytest.raises(inputs.InputError, match="out of reach"):
         api.task_set([tasks.goal_task(0.5, 0.0)], reacher.ENV)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_run_that_would_learn_nothing_says_so(tmp_path, monkeypatch, capsys):
+    """Steps at or below learning_starts leave every step to random acting: the library says so in
+    one warning line before it trains, and says nothing of a run that learns."""
+    from sfjax import api
+    from sfjax.api import _library
+
+    monkeypatch.setattr(_library, "run_library", lambda *a, **k: None)
+    monkeypatch.setattr(_library, "load_library", lambda path, env: path)
+    api.train_library(["representation"], seeds=1, steps=2_000, out=tmp_path, video=False)  # quick: learning at 2K
+    err = capsys.readouterr().err
+    assert "warning: 2000 steps are not above learning_starts (2000)" in err and len(err.strip().splitlines()) == 1
+    api.train_library(["representation"], seeds=1, steps=4_000, out=tmp_path, video=False, force=True)
+    assert "warning" not in capsys.readouterr().err

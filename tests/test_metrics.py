@@ -32,3 +32,15 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
         for field in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy", "skill_returns"):
             mine, theirs = getattr(m.measured, field), getattr(got.measured, field)
             assert (mine is None and theirs is None) or np.array_equal(mine, theirs)
+
+
+def test_eval_csv_labels_each_seed_by_its_number(tmp_path):
+    """A run of seeds 2 and 3 (--first-seed 2) labels its rows 2 and 3, as a run from 0 labels
+    those seeds, so that the shards of one study never clash."""
+    import csv
+
+    metrics.write_eval_csv(tmp_path / "eval.csv", {AgentId("representation"): some_metrics(0, False)}, ["a", "b", "c"],
+                           first_seed=2)
+    with (tmp_path / "eval.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted({int(r["seed"]) for r in rows}) == [2, 3] and len(rows) == 2 * 4 * 3

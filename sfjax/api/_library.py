@@ -38,6 +38,7 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     first_seed = inputs.count("first-seed", first_seed)
+    inputs.warn_if_nothing_learns([cfg])
     run_dir = pathlib.Path(out) / layout.library_name(d)
     with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
                  command, finished=layout.LIBRARY):

@@ -33,7 +33,7 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
             raise inputs.InputError(f"a sweep transfers to goal or speed, got {transfer!r}")
         family = tasks_lib.named_family(transfer, env)
     try:
-        sweep_lib.cell_configs(base, names, grid)
+        inputs.warn_if_nothing_learns(sweep_lib.cell_configs(base, names, grid).values())
     except ValueError as err:
         raise inputs.InputError(f"a cell of the grid: {err}") from None
     settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}

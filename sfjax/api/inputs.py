@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 
 from sfjax import config
 
@@ -68,6 +69,15 @@ def library_config(preset: str, d: int, steps: int | None, fields: dict, episode
         return config.Config(**{**fields, "d": count("d", d), "steps": steps, "eval_every": eval_every})
     except ValueError as err:
         raise InputError(str(err))
+
+
+def warn_if_nothing_learns(configs) -> None:
+    """A warning line for configs whose every step comes before learning starts: the agents act at
+    random and learn nothing, though the run ends with returns like any other."""
+    idle = sorted({(c.steps, c.learning_starts) for c in configs if c.steps <= c.learning_starts})
+    for steps, starts in idle:
+        print(f"sfjax: warning: {steps} steps are not above learning_starts ({starts}): the agents act at random and "
+              f"learn nothing; pass more --steps (or --set learning_starts=N)", file=sys.stderr, flush=True)
 
 
 TRANSFER_RANDOM_STEPS = 1_000  # a transfer's buffer fills with this many random steps first

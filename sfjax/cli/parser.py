@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     def common(p, what, rule):
         p.add_argument("--preset", choices=list(config.PRESETS), default="quick", help=PRESET_HELP)
         p.add_argument("--steps", type=_count("steps"),
-                       help=f"environment steps of the {what} phase, {rule} (default: the preset's)")
+                       help=f"environment steps of the {what} phase, {rule} (default: the preset's; steps at or "
+                            "below learning_starts learn nothing, and a warning says so)")
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
         run_flags(p, "delete the command's existing run folder (nothing else) and start again",
                   "continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")

@@ -52,7 +52,7 @@ def write_library(run_dir: pathlib.Path, env: Env, configs: dict, seeds: int, pa
     stored.save(run.library, stored.Library({a.name: p for a, p in params.items()}, configs, seeds, skills.name,
                                             skills.tasks, first_seed=first_seed))
     metrics.write_metrics(run.metrics, by_agent, {"provenance": metrics.provenance(command, configs)})
-    metrics.write_eval_csv(run.eval_csv, by_agent, skills.names)
+    metrics.write_eval_csv(run.eval_csv, by_agent, skills.names, first_seed)
     metrics.write_final_table(run.final_returns, by_agent, skills.names)
     d = next(iter(configs.values())).d
     plots.plot_curves(by_agent, f"Skill library (d = {d})", run.plot("library"))

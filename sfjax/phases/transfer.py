@@ -164,7 +164,7 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
     header = {"provenance": metrics.provenance(command, {a.name: c for a, c in result.configs.items()}),
               "library": str(library.path), "library_digest": library.digest, "tasks": tasks.names}
     metrics.write_metrics(run.metrics, by_agent, header)
-    metrics.write_eval_csv(run.eval_csv, by_agent, tasks.names)
+    metrics.write_eval_csv(run.eval_csv, by_agent, tasks.names, library.first_seed)
     metrics.write_final_table(run.final_returns, by_agent, tasks.names)
     plots.plot_curves(by_agent, f"Transfer to the {tasks.name} tasks (library d = {library.d})",
                       run.plot(f"transfer_{tasks.name}"))

@@ -202,8 +202,10 @@ def write_json(path: pathlib.Path, data: dict) -> None:
     files.write_json(path, to_jsonable(data))
 
 
-def write_eval_csv(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str]) -> None:
-    """One row per agent, seed, evaluation step and task: greedy and random-agent returns."""
+def write_eval_csv(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str],
+                   first_seed: int = 0) -> None:
+    """One row per agent, seed (its number: first_seed, first_seed + 1, ...), evaluation step and task:
+    greedy and random-agent returns."""
     with files.replaced(path) as tmp, tmp.open("w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["agent", "seed", "step", "task", "greedy_return", "random_return"])
@@ -212,7 +214,8 @@ def write_eval_csv(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], ta
             for seed in range(greedy.shape[0]):
                 for e, step in enumerate(m.eval_steps):
                     for t, name in enumerate(task_names):
-                        out.writerow([agent.name, seed, int(step), name, f"{greedy[seed, e, t]:.4f}", f"{rand[seed, e, t]:.4f}"])
+                        out.writerow([agent.name, first_seed + seed, int(step), name, f"{greedy[seed, e, t]:.4f}",
+                                      f"{rand[seed, e, t]:.4f}"])
 
 
 def write_final_table(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], task_names: list[str]) -> None:

@@ -62,6 +62,14 @@ class AgentId(NamedTuple):
         return f"{self.run}: {self.name}" if self.run else self.name
 
 
+def paper_first(name: str) -> tuple:
+    """A display name's place in every default listing (GIF rows, summaries): the paper's method
+    first, then the other agents as AGENTS lists them, each agent's fine-tuned run after the plain
+    ones, the learner from scratch last."""
+    agent = name.removesuffix(FINETUNED)
+    return (name == SCRATCH, name.endswith(FINETUNED), list(AGENTS).index(agent) if agent in AGENTS else len(AGENTS))
+
+
 @struct.dataclass
 class LossWeights:
     """A config's loss weights as the program reads them, stacked over the variant axis."""

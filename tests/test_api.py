@@ -103,3 +103,25 @@ def test_a_run_that_would_learn_nothing_says_so(tmp_path, monkeypatch, capsys):
     assert "warning: 2000 steps are not above learning_starts (2000)" in err and len(err.strip().splitlines()) == 1
     api.train_library(["representation"], seeds=1, steps=4_000, out=tmp_path, video=False, force=True)
     assert "warning" not in capsys.readouterr().err
+
+
+def test_the_newest_library_is_the_one_written_last_whatever_looked_at_it_since(tmp_path):
+    """The default --library is the library stored last: drawing a GIF into an older run folder
+    (which changes that folder's time) does not make it the newest."""
+    import os
+
+    from sfjax import api
+
+    for i, d in enumerate((8, 32)):
+        (tmp_path / f"library-d{d}" / "library").mkdir(parents=True)
+        os.utime(tmp_path / f"library-d{d}" / "library", (1_000 + i, 1_000 + i))
+    (tmp_path / "library-d8" / "show-seed0.gif").write_bytes(b"GIF")  # the older run, looked at now
+    assert api.latest_library(tmp_path) == tmp_path / "library-d32"
+
+
+def test_the_papers_method_comes_first_in_every_default_listing():
+    from sfjax import config
+
+    names = ["no-aux fine-tuned", "from scratch", "attached", "reward", "representation fine-tuned", "representation"]
+    assert sorted(names, key=config.paper_first) == ["representation", "reward", "attached", "representation fine-tuned",
+                                                     "no-aux fine-tuned", "from scratch"]

@@ -39,9 +39,11 @@ def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, res
 
 
 def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
-    """The newest library run folder under ``out``."""
+    """The library run folder under ``out`` whose library was written last: the time of its stored
+    library, which looking at the run (show, figures) leaves as it was."""
     out = pathlib.Path(out)
-    found = sorted(out.glob(layout.library_name("*")), key=lambda p: p.stat().st_mtime) if out.is_dir() else []
+    written = lambda run: (layout.Run(run).library if layout.Run(run).library.exists() else run).stat().st_mtime
+    found = sorted(out.glob(layout.library_name("*")), key=written)
     if not found:
         raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
     return found[-1]

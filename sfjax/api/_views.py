@@ -10,6 +10,7 @@ import jax
 
 from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
+from sfjax.config import paper_first
 from sfjax.envs.base import Env
 from sfjax.phases.library import library_tasks
 from sfjax.storage import layout, rundir
@@ -33,7 +34,7 @@ def final_video(traces: dict, run_dir: pathlib.Path, task_set: tasks_lib.TaskSet
         return
     drawn = stored()
     n = tasks_lib.num_tasks(drawn.tasks)
-    agents = drawn.agents[: max(1, show_lib.MAX_PANELS // n)]
+    agents = sorted(drawn.agents, key=paper_first)[: max(1, show_lib.MAX_PANELS // n)]
     show_lib.show(drawn, gif, agents, 0, list(range(min(n, show_lib.MAX_PANELS))), task_set.names)
 
 

@@ -24,6 +24,7 @@ from matplotlib import animation  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from sfjax import tasks as tasks_lib  # noqa: E402
+from sfjax.config import paper_first  # noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
 from sfjax.learning.agent import Agent, make_agent, skill_mask  # noqa: E402
 from sfjax.loop import rollout, seeding  # noqa: E402
@@ -87,7 +88,8 @@ def draw_final(traces: dict, family: tasks_lib.Task, names: list[str], num_skill
         return None
     tasks = min(len(names), MAX_PANELS)
     episodes = []
-    for agent, trace in list(traces.items())[: max(1, MAX_PANELS // tasks)]:
+    shown = sorted(traces.items(), key=lambda item: paper_first(item[0].name))[: max(1, MAX_PANELS // tasks)]
+    for agent, trace in shown:
         obs, reward, predicted, skill = (np.asarray(x)[:tasks] for x in trace)
         episodes += _episodes(f"{agent.name}: ", names[:tasks], family, obs, reward, predicted, skill)
     return draw(episodes, env, path, num_skills, columns=tasks)

@@ -27,7 +27,7 @@ JOBS = {
     "library": ["library", "--no-video", "--progress", "off"],
     "protocol": ["protocol", "--preset", "tiny", "--progress", "off"],
     "sweep": ["sweep", "--preset", "tiny", "--set", "lambda_aux=0,0.1", "--then", "transfer", "--family", "speed",
-              "--progress", "off", "--no-video"],
+              "--progress", "off"],
 }
 API = """
 import inspect, json, sys

@@ -12,7 +12,7 @@ OUT=${1:?output folder}; shift
 SWEEP=$OUT/sweep-lambda_aux-d-then-speed
 resume() { [ -d "$1" ] && echo --resume || true; }
 [ -f "$SWEEP/sweep.csv" ] || python -m sfjax.run sweep --agents representation --set lambda_aux=0,0.1,1 --set d=8,32 \
-    --preset paper --then transfer --family speed --out "$OUT" --no-video "$@" $(resume "$SWEEP")
+    --preset paper --then transfer --family speed --out "$OUT" "$@" $(resume "$SWEEP")
 [ -f "$OUT/library-d32/metrics.json" ] || python -m sfjax.run library --agents reward --preset paper --out "$OUT" \
     --no-video "$@" $(resume "$OUT/library-d32")
 [ -f "$OUT/transfer-speed-d32/metrics.json" ] || python -m sfjax.run transfer --family speed --library "$OUT/library-d32" \

@@ -4,7 +4,7 @@
 # sweep gets an empty one of its own. Usage: experiments/time_sweep.sh WORK_DIR > times.txt
 set -uo pipefail
 WORK=${1:?work folder}; rm -rf "$WORK"; mkdir -p "$WORK"
-COMMON="--agents representation --preset quick --seeds 3 --steps 10000 --no-progress --no-video"
+COMMON="--agents representation --preset quick --seeds 3 --steps 10000 --no-progress"
 export JAX_COMPILATION_CACHE_DIR=$WORK/cache-separate
 s0=$(date +%s.%N)
 for d in 8 32; do for l in 0 0.1; do

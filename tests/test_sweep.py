@@ -174,6 +174,6 @@ def test_resume_any_code_reaches_the_sweeps_checkpoints(tmp_path, monkeypatch):
     monkeypatch.setattr(driver, "train_groups", stop_at_training)
     for flags in ([], ["--resume", "--resume-any-code"]):
         with pytest.raises(Stop):
-            run.main(["sweep", "--preset", "tiny", "--set", "lambda_aux=0,0.1", "--out", str(tmp_path), "--no-video",
+            run.main(["sweep", "--preset", "tiny", "--set", "lambda_aux=0,0.1", "--out", str(tmp_path),
                       "--progress", "off", *flags])
     assert seen == [False, True]

@@ -16,7 +16,8 @@ from sfjax import config
 
 RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
 # Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
-NOT_SETTABLE = {"d": "--d", "steps": "--steps", "train": "the phase", **dict.fromkeys(config.AGENTS["reward"], "--agents")}
+NOT_SETTABLE = {"d": "--d", "steps": "--steps", "train": "the phase",
+                **dict.fromkeys(config.AGENTS["reward"], "--agents, each agent its own (sweep --set varies it)")}
 # a transfer keeps its library's networks, and sets w's fit with its own flags
 TRANSFER_NOT_SETTABLE = {**NOT_SETTABLE, "d": "the library", "hidden": "the library", "aux_hidden": "the library",
                          "w_fit": "--w-fit", "w_learning_rate": "--w-lr"}

@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sfjax {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    def common(p, what, rule):
+    def common(p, what, rule, video=True):
         p.add_argument("--preset", choices=list(config.PRESETS), default="quick", help=PRESET_HELP)
         p.add_argument("--steps", type=_count("steps"),
                        help=f"environment steps of the {what} phase, {rule} (default: the preset's; steps at or "
@@ -120,8 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help="output folder (default: runs)")
         run_flags(p, "delete the command's existing run folder (nothing else) and start again",
                   "continue a killed or interrupted run from its last checkpoint (saved every evaluation period)")
-        p.add_argument("--no-video", action="store_true",
-                       help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
+        if video:  # a sweep draws none
+            p.add_argument("--no-video", action="store_true",
+                           help="no show.gif of the final greedy policy (default: one, as `show` draws it)")
 
     lib = sub.add_parser("library", help="train the skill library of each agent and seed")
     lib.add_argument("--agents", default="all",
@@ -146,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seeds", type=_count("seeds"), help=f"number of seeds in {_range('seeds')} (default: the preset's)")
     sw.add_argument("--then", choices=["transfer"], help="then transfer every cell's library (with --family)")
     sw.add_argument("--family", choices=["goal", "speed"], help="the tasks --then transfer learns")
-    common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)")
+    common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)", video=False)
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
     tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")

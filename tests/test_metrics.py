@@ -20,7 +20,9 @@ def test_what_the_writer_writes_the_reader_reads_back(tmp_path):
                 some_metrics(1, True), AgentId("representation", "scratch"): some_metrics(2, False)}
     metrics.write_metrics(tmp_path / "metrics.json", by_agent, {"provenance": {"commit": "x"}, "tasks": ["a", "b", "c"]})
     on_disk = files.read_json(tmp_path / "metrics.json")
-    assert list(on_disk) == ["provenance", "tasks", "representation", "representation fine-tuned", "from scratch"]
+    assert list(on_disk) == ["provenance", "tasks", "loss_columns", "representation", "representation fine-tuned",
+                             "from scratch"]
+    assert on_disk["loss_columns"] == ["L_r", "L_aux", "L_SF"]  # what the losses' three columns are
     assert "reward_prediction_nmse" not in on_disk["from scratch"]  # not measured: left out, not null
     back = metrics.read_metrics(tmp_path / "metrics.json")
     assert list(back) == list(by_agent)

@@ -35,7 +35,7 @@ def test_a_metrics_file_without_roles_is_refused_then_migrated_with_each_agents_
                 AgentId("representation", "scratch"): some_metrics(2)}
     metrics.write_metrics(folder / "metrics.json", by_agent, {"provenance": {"commit": "x"}})
     entries = files.read_json(folder / "metrics.json")
-    for entry in entries.values():
+    for entry in (e for e in entries.values() if isinstance(e, dict)):
         for key in ("agent", "role"):
             entry.pop(key, None)
     files.write_json(folder / "metrics.json", entries)

@@ -15,7 +15,7 @@ from sfjax.learning import networks
 from sfjax.learning.agent import make_agent
 from sfjax.learning.buffer import Transition
 from sfjax.phases import transfer
-from sfjax.storage import metrics, stored
+from sfjax.storage import files, metrics, stored
 from sfjax.views import show
 
 LIB = tasks.family("library", reacher.ENV)
@@ -222,6 +222,9 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     assert agents.task_names == tasks.named_family("speed", reacher.ENV).names and agents.tasks.speed.shape == (8, 2)
     assert set(agents.agents) == {"representation", "representation fine-tuned"}
     assert agents.library.path == (library / "library").absolute() and agents.library.env is reacher.ENV
+    header = files.read_json(tmp_path / "transfer-speed-d32-finetune" / "metrics.json")
+    assert header["loss_columns"] == ["L_r", "L_aux", "L_SF"]  # what each losses array's columns are
+    np.testing.assert_array_equal(header["task_vectors"]["speed"], np.asarray(tasks.family("speed", reacher.ENV).speed))
     # each entry names its agent and role, which the readers key on (never the display name)
     assert metrics.read_metrics(tmp_path / "transfer-speed-d32-finetune" / "metrics.json").keys() == {
         AgentId("representation", "gpi"), AgentId("representation", "finetuned"), AgentId("representation", "scratch")}

@@ -23,6 +23,7 @@ from sfjax.storage import files
 
 
 PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
+LOSSES = ("L_r", "L_aux", "L_SF")  # the columns of every losses array, as metrics.json names them
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,9 +90,9 @@ def from_json(data: dict) -> tuple[AgentId, AgentMetrics]:
 
 
 def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], header: dict) -> None:
-    """metrics.json: ``header`` (provenance and what the run was), then one entry per agent by its
-    display name."""
-    write_json(path, {**header, **{a.name: as_json(a, m) for a, m in by_agent.items()}})
+    """metrics.json: ``header`` (provenance and what the run was) with the losses' column names, then
+    one entry per agent by its display name."""
+    write_json(path, {**header, "loss_columns": list(LOSSES), **{a.name: as_json(a, m) for a, m in by_agent.items()}})
 
 
 def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:

@@ -42,7 +42,10 @@ def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
     """The library run folder under ``out`` whose library was written last: the time of its stored
     library, which looking at the run (show, figures) leaves as it was."""
     out = pathlib.Path(out)
-    written = lambda run: (layout.Run(run).library if layout.Run(run).library.exists() else run).stat().st_mtime
+    def written(folder: pathlib.Path) -> float:  # an unfinished library: its folder's time
+        library = layout.Run(folder).library
+        return (library if library.exists() else folder).stat().st_mtime
+
     found = sorted(out.glob(layout.library_name("*")), key=written)
     if not found:
         raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")

@@ -45,5 +45,6 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
                               any_code=resume_any_code)
         if video:
-            final_video(trained.traces, run_dir, library_tasks(env), env, lambda: load_library(run_dir, env))
+            skills = library_tasks(env)
+            final_video(trained.traces, run_dir, skills, len(skills.names), env, lambda: load_library(run_dir, env))
     return load_library(run_dir, env)

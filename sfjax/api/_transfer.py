@@ -52,8 +52,7 @@ def task_set(tasks, env: Env) -> tasks_lib.TaskSet:
         raise inputs.InputError(f"tasks: a family's name (goal, speed), sfjax.tasks.stack([...]) of tasks, one task or a "
                                 f"list of them, got {type(tasks).__name__}")
     if isinstance(tasks, tasks_lib.Task):
-        tasks = tasks_lib.TaskSet(f"custom-{tasks_lib.digest(tasks)}", tasks,
-                                  [f"custom{i}" for i in range(tasks_lib.num_tasks(tasks))])
+        tasks = tasks_lib.custom(tasks, [f"custom{i}" for i in range(tasks_lib.num_tasks(tasks))])
     task_inputs.check_reach(tasks.tasks, env, "tasks")
     return tasks
 
@@ -101,7 +100,8 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
         result = transfer_lib.run_transfer(library, task_set_, run_dir, options, progress=progress, command=command,
                                            measured=baselines, any_code=resume_any_code)
         if video:
-            final_video(result.traces, run_dir, task_set_, library.env, lambda: load_transfer(run_dir, library.env, library.path.parent))
+            final_video(result.traces, run_dir, task_set_, tasks_lib.num_tasks(library.tasks), library.env,
+                        lambda: load_transfer(run_dir, library.env, library.path.parent))
     return TransferResult(result.as_stored(library, task_set_), result.metrics, run_dir)
 
 

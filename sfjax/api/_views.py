@@ -12,7 +12,6 @@ from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
 from sfjax.config import paper_first
 from sfjax.envs.base import Env
-from sfjax.phases.library import library_tasks
 from sfjax.storage import layout, rundir
 from sfjax.storage.stored import Library, LibraryError, TransferAgents
 from sfjax.views import show as show_lib
@@ -24,13 +23,14 @@ FIGURES_LIBRARY = ("`python -m sfjax.run library --agents representation,no-aux 
                    "about 6 minutes on a 2-core CPU)")
 
 
-def final_video(traces: dict, run_dir: pathlib.Path, task_set: tasks_lib.TaskSet, env: Env,
+def final_video(traces: dict, run_dir: pathlib.Path, task_set: tasks_lib.TaskSet, num_skills: int, env: Env,
                 stored: Callable[[], Library | TransferAgents]) -> None:
     """show.gif of a run just finished, drawn from the episodes its final evaluation traced (seed
-    0, as many agents as fit show.MAX_PANELS); a run resumed with nothing left to train traced
-    none, and its GIF comes from fresh greedy episodes of its stored agents (``stored()``) instead."""
+    0, as many agents as fit show.MAX_PANELS; ``num_skills``: the library's, for the labels); a run
+    resumed with nothing left to train traced none, and its GIF comes from fresh greedy episodes of
+    its stored agents (``stored()``) instead."""
     gif = layout.Run(run_dir).show_gif
-    if show_lib.draw_final(traces, task_set.tasks, task_set.names, len(library_tasks(env).names), gif, env):
+    if show_lib.draw_final(traces, task_set.tasks, task_set.names, num_skills, gif, env):
         return
     drawn = stored()
     n = tasks_lib.num_tasks(drawn.tasks)

@@ -224,9 +224,8 @@ def transfer_tasks(args) -> tasks_lib.TaskSet:
         raise UsageError(str(err))
     if custom and args.family:
         raise UsageError("give either --family or tasks of your own (--goal, --speed, --tasks), not both")
-    if custom:  # named after its tasks, so a corrected task file starts a run of its own
-        family = tasks_lib.stack([t for t, _ in custom])
-        return tasks_lib.TaskSet(f"custom-{tasks_lib.digest(family)}", family, [name for _, name in custom])
+    if custom:
+        return tasks_lib.custom(tasks_lib.stack([t for t, _ in custom]), [name for _, name in custom])
     if not args.family:
         raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
     return tasks_lib.named_family(args.family, reacher.ENV)

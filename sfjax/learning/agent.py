@@ -13,6 +13,7 @@ The env is a value (``sfjax.envs.base.Env``): the agent reads its sizes, never s
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable
 
 import jax
@@ -49,7 +50,7 @@ class Agent:
     optimizer: optax.GradientTransformation
     fits_w_by_lstsq: bool = False  # cfg.w_fit == "lstsq": w from running sums, not the optimiser
 
-    @property
+    @functools.cached_property  # computed once: jit hashes its static arguments on every call
     def value(self) -> tuple:
         """What the agent is, all the rest derived from it: its config, env and number of tasks, and
         its skills' tasks (their rewards where reward features read them, their shape otherwise).

@@ -153,8 +153,8 @@ def make_figures(library: Library, run: layout.Run, seed: int = 0,
                  distance_episodes: int = DISTANCE_EPISODES) -> dict:
     """Figures 5 and 6 for the agents of AGENTS found in the library; writes PNG and JSON (with
     every distance reading over all seeds under "over_seeds"). Every seed's random states come
-    from one program, shared by the agents; seed s's are those it draws rolled out alone. The
-    sweeps of Figure 5 are the Reacher's four state variables."""
+    from one program, shared by the agents; seed s's are those it draws rolled out alone. Figure 5
+    sweeps each of the env's state variables over its range (``Env.state_ranges``)."""
     env = library.env
     if not len(env.state_names) == len(env.state_ranges) == env.obs_dim:
         raise ValueError(f"Figure 5 sweeps each of the env's {env.obs_dim} state variables: its env value needs "
@@ -177,5 +177,5 @@ def make_figures(library: Library, run: layout.Run, seed: int = 0,
     plot_figure5(data, run.figure(5), library.d)
     plot_figure6(data, over_seeds, run.figure(6), env.actions, library.d, MAIN_READING)
     metrics.write_json(run.figures_json, {"seed": seed, "library_d": library.d, "main_reading": MAIN_READING,
-                                                  **data, "over_seeds": over_seeds})
+                                          **data, "over_seeds": over_seeds})
     return data

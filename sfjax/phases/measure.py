@@ -59,7 +59,7 @@ def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch: 
     return jnp.mean((pred - true) ** 2, 0) / jnp.maximum(jnp.var(true, 0), 1e-8)
 
 
-def _own_episodes(b: Batch, params: dict, keys: jax.Array):
+def _own_episodes(b: Kind, params: dict, keys: jax.Array):
     """Greedy episodes of each agent's policy for each of its tasks: (episode keys (variants,
     seeds, tasks, episodes), policy, record), the keys as transfer measured them alone."""
     per_task = jax.vmap(lambda k: jax.vmap(lambda k: jax.random.split(k, ON_POLICY_EPISODES))(
@@ -72,7 +72,7 @@ def _own_episodes(b: Batch, params: dict, keys: jax.Array):
             rollout.step_transition)
 
 
-def _skill_episodes(b: Batch, params: dict, families: tasks_lib.Task, keys: jax.Array):
+def _skill_episodes(b: Kind, params: dict, families: tasks_lib.Task, keys: jax.Array):
     """Greedy episodes of each library skill for its own library task, recording the rewards of
     every task of the variant's family: (episode keys (variants, seeds, skills, episodes), policy, record)."""
     n = b.agent.num_skills

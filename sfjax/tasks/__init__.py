@@ -119,6 +119,12 @@ class TaskSet(NamedTuple):
     names: list[str]
 
 
+def custom(family: Task, names: list[str]) -> TaskSet:
+    """A family of one's own, named after its tasks' digest: other tasks (a corrected task file,
+    say) make a run folder of their own."""
+    return TaskSet(f"custom-{digest(family)}", family, names)
+
+
 def named_family(name: str, env: Env) -> TaskSet:
     fam = family(name, env)
     return TaskSet(name, fam, [f"{name}{i}" for i in range(num_tasks(fam))])

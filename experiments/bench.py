@@ -96,7 +96,8 @@ def chunk_timing(groups: Sequence[compiled.Group], seeds: int) -> tuple[float, f
     program: one chunk and its greedy evaluation, timed on its second run; lowering (tracing
     included) and the XLA compile timed apart."""
     phases = tuple(g.phase for g in groups)
-    state = tuple(compiled.init(g.phase, driver.train_keys(seeds, len(g.agents)), None, g.families) for g in groups)
+    state = compiled.init(tuple(g.phase for g in groups), tuple(driver.train_keys(seeds, len(g.agents)) for g in groups),
+                          (None,) * len(groups), tuple(g.families for g in groups))
     weights = tuple(g.weights for g in groups)
     t0 = time.perf_counter()
     lowered = compiled.chunk.lower(phases, state, weights)

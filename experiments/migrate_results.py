@@ -9,7 +9,9 @@ Under each FOLDER:
   is that agent's "finetuned" role, "from scratch" the learner from scratch, a plain name a
   library's agent in a library folder and a GPI agent in a transfer's);
 - a protocol.json phase without its device and commit takes those of its run folder's provenance,
-  and one without the folders it wrote gets those the protocol always wrote there;
+  and one without the folders it wrote gets those the protocol always wrote there; its
+  "compile_s", once the first chunk's wall time, is renamed "first_chunk_s" (the compile alone
+  was not measured then);
 - a library or transfer checkpoint of format 1 to 3 (before ``Config.forced``: trained unforced;
   2 stored no loss weights, 1 one config for all agents: the agent's name gives the rest), or of
   format 4 without its digests, is saved again in today's format, as it was trained.
@@ -71,6 +73,8 @@ def migrate_json(path: pathlib.Path) -> bool:
                 entry.update(agent_of(name, plain_role))
     if path.name == "protocol.json":
         for name, phase in data.get("phases", {}).items():
+            if "first_chunk_s" not in phase and "compile_s" in phase:  # it held the first chunk's wall time
+                phase["first_chunk_s"] = phase.pop("compile_s")
             if "folders" not in phase:
                 phase["folders"] = [entry for entry in WROTE.get(name, []) if (path.parent / entry[2]).is_dir()]
             if "device" not in phase:

@@ -81,14 +81,17 @@ def test_a_library_of_an_older_format_is_refused_then_migrated_as_it_was_trained
 def test_a_protocol_phase_without_its_device_takes_its_run_folders(tmp_path):
     """Phases logged before the log kept device, commit and folders report those of their run
     folder's provenance once migrated (a phase without a run folder of its own: "not recorded"),
-    and the folders the protocol always wrote that are there."""
+    and the folders the protocol always wrote that are there; a first chunk's time logged as
+    compile_s is named first_chunk_s."""
     (tmp_path / "library-d32").mkdir()
     files.write_json(tmp_path / "library-d32" / "metrics.json", {"provenance": {"device": "H100", "commit": "abc"}})
     (tmp_path / "protocol.json").write_text(json.dumps({"preset": "tiny", "phases": {
-        "libraries": {"wall_s": 1.0}, "figures": {"wall_s": 2.0}, "transfers": {"device": "cpu", "commit": "def"}}}))
+        "libraries": {"wall_s": 1.0}, "figures": {"wall_s": 2.0},
+        "transfers": {"device": "cpu", "commit": "def", "compile_s": 3.0}}}))
     assert MIGRATE["main"]([str(tmp_path)]) == 0
     phases = files.read_json(tmp_path / "protocol.json")["phases"]
     assert phases["libraries"] == {"wall_s": 1.0, "device": "H100", "commit": "abc",
                                    "folders": [[32, "library", "library-d32"]]}  # the folders there, as it wrote them
     assert phases["figures"] == {"wall_s": 2.0, "device": "not recorded", "commit": "not recorded", "folders": []}
-    assert phases["transfers"] == {"device": "cpu", "commit": "def", "folders": []}
+    # the compile_s of older logs was the first chunk's wall time
+    assert phases["transfers"] == {"device": "cpu", "commit": "def", "first_chunk_s": 3.0, "folders": []}

@@ -123,8 +123,11 @@ def test_every_preset_drives_its_phases_and_reports(preset, tmp_path, monkeypatc
     assert [name for name, _ in ran] == ["libraries", "figures", "transfers"]
     assert all(p is config.PRESETS[preset] for _, p in ran)
     assert protocol.phase_steps(config.PRESETS[preset])["libraries"] > 0
-    assert set(json.loads((tmp_path / "protocol.json").read_text())["phases"]) == set(protocol.PHASES)
+    logged = json.loads((tmp_path / "protocol.json").read_text())["phases"]
+    assert set(logged) == set(protocol.PHASES)
+    assert all({"compile_s", "compiles", "first_chunk_s"} <= set(phase) for phase in logged.values())
     report_md = (tmp_path / "REPORT.md").read_text()
+    assert "| compile | first chunk |" in report_md
     assert f"preset {preset}" in report_md
     assert ("numbers mean nothing" in report_md.split("## Phases")[0]) == (preset == "tiny")
 

@@ -96,6 +96,26 @@ def test_phases_are_values_so_jits_own_cache_serves_one_built_again():
     assert (compiled.chunk._cache_size(), compiled.init._cache_size()) == sizes
 
 
+def test_a_phase_times_its_compile_apart_from_its_chunks():
+    """compile_s is the phase's time tracing, lowering and compiling its programs, named in
+    ``compiles``; a second run, whose programs jit's cache serves, compiles neither again."""
+    cfg = dataclasses.replace(CFG, batch_size=12)  # a program no other test compiles
+    groups = lambda: compiled.groups_by_config({AgentId("representation"): cfg}, lambda c: make_train(c, STUB, LIB, LIB, "own"))
+    _, ((first,),), _ = driver.run_phase(groups(), [driver.train_keys(1, 1)], progress=False)
+    assert {"init", "chunk"} <= set(first.timing.compiles)
+    assert 0 < first.timing.compiles["chunk"] < first.timing.compile_s
+    _, ((again,),), _ = driver.run_phase(groups(), [driver.train_keys(1, 1)], progress=False)
+    assert not {"init", "chunk"} & set(again.timing.compiles)
+    assert again.timing.compile_s < first.timing.compile_s
+
+
+def test_compile_time_counts_nested_spans_once():
+    from sfjax.loop import compile_time
+
+    spans = compile_time.CompileTime(spans=[(0.0, 2.0), (1.0, 1.5), (1.5, 3.0), (5.0, 6.0)])
+    assert spans.seconds == 4.0
+
+
 def test_groups_merge_across_libraries_only_where_the_features_ignore_their_rewards():
     """Learnt features use a library's size alone, so learners of two libraries of one shape (say
     the learners from scratch of two families) merge; reward features are those rewards, so

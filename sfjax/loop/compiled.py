@@ -23,6 +23,7 @@ from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config, LossWeights
 from sfjax.loop import rollout
+from sfjax.loop.compile_time import RUN_ONCE
 from sfjax.loop.phase import ChunkMetrics, Phase, Trace
 
 
@@ -159,10 +160,11 @@ def merge_groups(groups: Sequence[Group]) -> list[Group]:
                   cat([g.families for g in gs])) for gs in by_key.values()]
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def init(phase: Phase, keys: jax.Array, params: dict | None, families: tasks_lib.Task):
-    """A group's states over (variant, seed): fresh parameters where ``params`` is None."""
-    return over_agents(phase.training.init, weighted=True)(keys, params, families)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
+def init(phases: tuple[Phase, ...], keys: tuple, params: tuple, families: tuple) -> tuple:
+    """Every group's states over (variant, seed), in one program: fresh parameters where a group's
+    ``params`` is None."""
+    return tuple(over_agents(p.training.init, weighted=True)(k, ps, f) for p, k, ps, f in zip(phases, keys, params, families))
 
 
 @functools.partial(jax.jit, static_argnums=0, donate_argnums=1)

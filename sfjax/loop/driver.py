@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from sfjax import tasks as tasks_lib
 from sfjax.config import AgentId
-from sfjax.loop import device, seeding
+from sfjax.loop import compile_time, device, seeding
 from sfjax.loop import progress as progress_lib
 from sfjax.loop import compiled
 from sfjax.loop.compiled import Group
@@ -72,8 +72,14 @@ def run_phase(
     latest one. ``progress``: a display of its own (a mode of sfjax.loop.progress: "bar" or True,
     "lines", "off" or False), or a caller's display that this phase advances by its steps.
     Returns the final states, each group's metrics (``metrics.AgentMetrics`` of each variant), and
-    each group's Trace of its final evaluation (None where this call ran no chunk).
+    each group's Trace of its final evaluation (None where this call ran no chunk). The timing's
+    compile_s is this process's time compiling (or loading from the cache) the phase's programs.
     """
+    with compile_time.measured() as compiling:  # this process's compiles, from the init on
+        return _run_phase(groups, keys, desc, progress, checkpoints, compiling)
+
+
+def _run_phase(groups, keys, desc, progress, checkpoints, compiling: compile_time.CompileTime):
     shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
     if not shared:
         progress_lib.mode(progress)  # a bad mode fails before anything compiles
@@ -85,7 +91,7 @@ def run_phase(
     sharding = device.seed_sharding(seeds)
     starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
     phases = tuple(g.phase for g in groups)
-    state = tuple(compiled.init(g.phase, k, p, g.families) for g, (k, p) in zip(groups, starts))
+    state = compiled.init(phases, *zip(*starts), tuple(g.families for g in groups))
     weights = tuple(g.weights for g in groups)
     chunk = functools.partial(compiled.chunk, phases)
     n_chunks = cfg.steps // cfg.eval_every
@@ -109,7 +115,8 @@ def run_phase(
     def so_far(done: int) -> dict:  # the run's timing after step ``done``, this process's rate
         elapsed = time.perf_counter() - start
         return {"wall_s": before.get("wall_s", 0.0) + elapsed, "first_chunk_s": compile_s,
-                "agent_steps_per_s": agents * (done - first * cfg.eval_every) / max(elapsed, 1e-9), "resumed": resumed}
+                "agent_steps_per_s": agents * (done - first * cfg.eval_every) / max(elapsed, 1e-9), "resumed": resumed,
+                **compiling.as_json()}
     traces = [None] * len(groups)  # the final evaluation's, if this call runs it
     with signals.chunk_loop() as stop:
         if first:

@@ -19,6 +19,7 @@ import numpy as np
 from sfjax.envs.base import Env
 from sfjax.learning.agent import Policy
 from sfjax.learning.buffer import Transition
+from sfjax.loop.compile_time import RUN_ONCE
 
 
 
@@ -106,7 +107,7 @@ def transitions(env: Env, key: jax.Array, policy: Policy, episodes: int) -> Tran
     return as_transitions(*records[0])
 
 
-@functools.partial(jax.jit, static_argnums=(0, 2))
+@functools.partial(jax.jit, static_argnums=(0, 2), compiler_options=RUN_ONCE)
 def random_transitions(env: Env, key: jax.Array, episodes: int) -> Transition:
     """Transitions of a uniformly random policy from each key: leaves (*key.shape, episodes * T, ...)."""
     return transitions(env, key, random_policy(env), episodes)

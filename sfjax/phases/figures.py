@@ -29,6 +29,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.envs.base import Env
 from sfjax.learning.agent import Agent, make_agent
 from sfjax.loop import rollout, seeding
+from sfjax.loop.compile_time import RUN_ONCE
 from sfjax.storage import layout, metrics
 from sfjax.storage.stored import Library
 from sfjax.views.figures import AGENTS, plot_figure5, plot_figure6
@@ -44,7 +45,7 @@ def sweep_states(env: Env, var: int, n: int = 101) -> np.ndarray:
     return states
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
 def _features(agent: Agent, params: dict, states: jax.Array) -> jax.Array:
     return agent.features(params, states)
 
@@ -73,7 +74,7 @@ def readings(phi: jax.Array) -> dict[str, jax.Array]:
     return {name: reading(diff) for name, reading in READINGS.items()}
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
 def action_distances(agent: Agent, params: dict, states: jax.Array) -> dict[str, jax.Array]:
     """Every reading for each seed: params and states (seeds, n, obs) with a leading seed axis."""
     return jax.vmap(lambda p, s: readings(agent.features(p, s)))(params, states)
@@ -84,7 +85,7 @@ def most_distant_pair(dist: np.ndarray) -> tuple[int, int]:
     return int(i), int(j)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
 def _regression_data(agent: Agent, params: dict, task: tasks_lib.Task, batch):
     """phi(s, a) of each transition and the task's true reward at s'."""
     return agent.transition_features(params, batch), jax.vmap(lambda o: tasks_lib.reward(task, o, agent.env))(batch.next_obs)
@@ -95,7 +96,7 @@ def fit_task_vector(agent: Agent, params: dict, task: tasks_lib.Task, batch) -> 
     return np.linalg.lstsq(phi, r, rcond=None)[0].astype(np.float32)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
 def greedy_episode(agent: Agent, params: dict, w: jax.Array, key: jax.Array):
     """(obs, action, next_obs) of one greedy GPI episode over every library skill for task vector w."""
     policy = agent.policy({**params, "w": w[None]}, jnp.ones((1, agent.num_skills), bool), 0, 0.0)

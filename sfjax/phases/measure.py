@@ -22,6 +22,7 @@ from sfjax.learning.agent import Agent, make_agent, skill_mask
 from sfjax.learning.buffer import Transition
 from sfjax.loop import rollout, seeding
 from sfjax.loop.compiled import over_agents, stack_variants
+from sfjax.loop.compile_time import RUN_ONCE
 from sfjax.storage.metrics import Measured
 from sfjax.storage.stored import Library
 
@@ -86,7 +87,7 @@ def _skill_episodes(b: Kind, params: dict, families: tasks_lib.Task, keys: jax.A
             lambda obs, action, next_obs: jax.vmap(rewards)(families, next_obs))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
+@functools.partial(jax.jit, static_argnums=(0, 1), compiler_options=RUN_ONCE)
 def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_families, s_params, s_families, keys):
     """The measurements of every errors and skills batch of these kinds, from their params and
     families and the keys of ``measure_keys``: ([(NMSE held out, NMSE on policy), both (variants,
@@ -145,7 +146,7 @@ def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> l
     return batches
 
 
-def _inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> tuple:
+def program_inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> tuple:
     return ([b.params for b in errors], [b.families for b in errors], [b.params for b in skills],
             [b.families for b in skills], measure_keys(first_seed, seeds))
 
@@ -155,7 +156,7 @@ def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, s
     every skills batch's agents' skill returns (seeds, num_skills, num_tasks) with the best skill's
     return on each task (seeds, num_tasks); by agent."""
     kinds = lambda batches: tuple(b.kind for b in batches)
-    measured, returns = jax.device_get(program(kinds(errors), kinds(skills), *_inputs(errors, skills, first_seed, seeds)))
+    measured, returns = jax.device_get(program(kinds(errors), kinds(skills), *program_inputs(errors, skills, first_seed, seeds)))
     fields: dict = {}
     for b, (off, on) in zip(errors, measured):
         for v, agent in enumerate(b.agents):
@@ -177,8 +178,8 @@ def constant_action_returns(env, family: tasks_lib.Task, seeds: int, episodes: i
         _, _, next_obs = rollout.rollout(env, key, lambda obs, k: action, env.episode_length)
         return jax.vmap(lambda o: tasks_lib.rewards(family, o, env))(next_obs).sum(0)
 
-    per_action = jax.jit(jax.vmap(lambda a: jax.vmap(lambda k: episode_return(a, k))(keys).mean(0)))(
-        jnp.arange(env.num_actions))
+    per_action = jax.jit(jax.vmap(lambda a: jax.vmap(lambda k: episode_return(a, k))(keys).mean(0)),
+                         compiler_options=RUN_ONCE)(jnp.arange(env.num_actions))
     per_action = jax.device_get(per_action)
     best = per_action.max(0)
     return {"per_action": per_action.tolist(), "best_action": per_action.argmax(0).tolist(), "best": best.tolist(),

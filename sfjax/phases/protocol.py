@@ -23,7 +23,7 @@ from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Preset
 from sfjax.envs.base import Env
-from sfjax.loop import driver
+from sfjax.loop import compile_time, driver
 from sfjax.loop import compiled
 from sfjax.loop import progress as progress_lib
 from sfjax.phases.library import library_groups, write_library
@@ -163,10 +163,12 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
-        ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, which the phases advance silently
+        with compile_time.measured() as compiling:  # every program of the phase: its training, measures, figures
+            ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, advanced silently
         wall_s, where = time.perf_counter() - start + ran.earlier_s, metrics.provenance(None, {})
         log["phases"][name] = {"folders": ran.folders, "commands": ran.commands, "wall_s": wall_s,
-                               "compile_s": ran.first_chunk_s, "device": where["device"], "commit": where["commit"]}
+                               "first_chunk_s": ran.first_chunk_s, **compiling.as_json(), "device": where["device"],
+                               "commit": where["commit"]}
         files.write_json(log_path, log)
     bar.close()
     prov = metrics.provenance(command, {})

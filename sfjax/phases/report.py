@@ -163,14 +163,16 @@ def write_summary(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
 def write_report(root: pathlib.Path, phase_log: dict, header: str) -> str:
     """REPORT.md (the header, the phases' commands and timings, the claims), summary.json, Figure 4."""
     rows = write_summary(root)
-    timing = ["| phase | command equivalent | wall time | compile and first chunk | device | commit |",
-              "| --- | --- | --- | --- | --- | --- |"]
+    timing = ["| phase | command equivalent | wall time | compile | first chunk | device | commit |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, p in phase_log.items():
         commands = "<br>".join(f"`{c}`" for c in p["commands"])
-        timing.append(f"| {name} | {commands} | {p['wall_s']:.0f} s | {p['compile_s']:.0f} s | {p.get('device', '')} | "
-                      f"{p.get('commit', '')} |")
-    timing.append("\nCompile and first chunk: the wall time of a phase's first chunk (its program's compile, or its "
-                  "load from JAX's compilation cache, and one chunk of steps).")
+        seconds = lambda key: f"{p[key]:.0f} s" if key in p else "not measured"
+        timing.append(f"| {name} | {commands} | {seconds('wall_s')} | {seconds('compile_s')} | {seconds('first_chunk_s')} "
+                      f"| {p.get('device', '')} | {p.get('commit', '')} |")
+    timing.append("\nCompile: the phase's time tracing, lowering and compiling its programs, or loading them from JAX's "
+                  "compilation cache (protocol.json names each program's). First chunk: the wall time of the "
+                  "training program's first chunk, its compile included.")
     text = f"{header}\n\n## Phases\n\n" + "\n".join(timing) + "\n\n## Claims against measurements\n\n" + claims_table(rows) + "\n"
     files.write_text(layout.Run(root).report, text)
     return text

@@ -29,12 +29,15 @@ LOSSES = ("L_r", "L_aux", "L_SF")  # the columns of every losses array, as metri
 @dataclasses.dataclass(frozen=True)
 class Timing:
     """A program's wall time, its first chunk's (the compile or its cache load, and one chunk), its
-    rate, and where it resumed from (None: it started fresh). Every agent of a program shares it."""
+    rate, where it resumed from (None: it started fresh), and this process's time compiling its
+    programs ({program: XLA's seconds} beside the total). Every agent of a program shares it."""
 
     wall_s: float
     first_chunk_s: float
     agent_steps_per_s: float
     resumed: dict | None = None
+    compile_s: float | None = None
+    compiles: dict | None = None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,6 +28,7 @@ from sfjax.config import paper_first  # noqa: E402
 from sfjax.envs.base import Env  # noqa: E402
 from sfjax.learning.agent import Agent, make_agent, skill_mask  # noqa: E402
 from sfjax.loop import rollout, seeding  # noqa: E402
+from sfjax.loop.compile_time import RUN_ONCE  # noqa: E402
 from sfjax.storage import files  # noqa: E402
 from sfjax.storage.stored import Library, TransferAgents  # noqa: E402
 
@@ -48,7 +49,7 @@ class Episode:
     skill: np.ndarray | None  # (T,): the skill GPI acted by (index; >= num_skills: a new one), or None
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
 def greedy_episodes(agent: Agent, params: dict, skill_mask: jax.Array, family: tasks_lib.Task, key: jax.Array):
     """One greedy episode for each task of ``family`` (params of one seed; params["w"] one row a
     task): obs (tasks, T + 1, obs_dim), reward, predicted and skill (tasks, T)."""

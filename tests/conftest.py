@@ -72,3 +72,17 @@ def killed_once(child_env):
         child.wait()
 
     return run
+
+
+@pytest.fixture(scope="session")
+def event_scalars():
+    """event_scalars(folder) -> {tag: [(step, value), ...]}: a folder's TensorBoard event files, read
+    with tensorboard's own reader."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def read(folder):
+        events = EventAccumulator(str(folder))
+        events.Reload()
+        return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+    return read

@@ -189,7 +189,8 @@ def test_reward_features_cannot_fit_a_speed_reward_but_velocity_features_can():
 
 
 @pytest.mark.slow
-def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch, library_reference):
+def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, monkeypatch, library_reference,
+                                                                   event_scalars):
     """The test session's shared library run (the representation agent; reward features' transfer and
     fine-tuning run in the tiny protocol's tests) restored by the transfer command."""
     out, library = str(tmp_path), library_reference / "library-d32"
@@ -204,9 +205,13 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
         "representation", "finetuned")
     for agent in ("representation", "representation fine-tuned"):
         assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
-    for key in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):
+    live = event_scalars(tmp_path / "transfer-speed-d32-finetune" / "tensorboard" / "representation_fine-tuned")
+    for key, tag in (("reward_prediction_nmse", "held_out"), ("reward_prediction_nmse_on_policy", "on_policy")):
         nmse = np.asarray(result["representation fine-tuned"][key])
         assert nmse.shape == (2, 8) and np.all(np.isfinite(nmse)), key
+        # the live curves end with the measurement, at the transfer's last step
+        (step, value), = live[f"reward_prediction_nmse/{tag}"]
+        assert step == 2000 and value == pytest.approx(float(nmse.astype(np.float32).mean()), rel=1e-5)
     provenance = result["provenance"]
     assert provenance["command"].startswith("python -m sfjax.run transfer --family speed")
     assert provenance["versions"]["mujoco-mjx"] != "unknown" and provenance["device"]

@@ -24,17 +24,19 @@ def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
 def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | None = None, steps: int | None = None,
                   first_seed: int = 0, preset: str = "quick", out: str | pathlib.Path = DEFAULT_OUT, force: bool = False,
                   resume: bool = False, resume_any_code: bool = False, video: bool = True,
-                  progress: bool | str = True, env: Env = reacher.ENV, command: list[str] | None = None,
-                  **fields) -> Library:
+                  progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+                  command: list[str] | None = None, **fields) -> Library:
     """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
     ``out/library-d<d>`` and return it loaded. ``seeds`` and ``steps`` default to the ``preset``'s
     (``sfjax.config.PRESETS``); the seeds are first_seed, first_seed + 1, ... (those a larger run
     from 0 gives them); ``fields``: any other Config field, say hidden=128. An existing run folder
     needs ``resume`` (continue a killed run with the same arguments; checkpoints written by other
     code only with ``resume_any_code``) or ``force`` (start again). ``video``: show.gif of the
-    final greedy policy in the run folder. ``command``: the command line recorded in metrics.json."""
+    final greedy policy in the run folder; ``log``: the live curves, "tensorboard" (event files in
+    the run folder), "wandb" or "none". ``command``: the command line recorded in metrics.json."""
     names = inputs.agent_names(agents)
     inputs.check_fields("train_library", fields)
+    inputs.log_kind(log)
     cfg = inputs.library_config(preset, d, steps, fields, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     first_seed = inputs.count("first-seed", first_seed)
@@ -43,7 +45,7 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
                  command, finished=layout.LIBRARY):
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
-                              any_code=resume_any_code)
+                              any_code=resume_any_code, log=log)
         if video:
             skills = library_tasks(env)
             final_video(trained.traces, run_dir, skills, len(skills.names), env, lambda: load_library(run_dir, env))

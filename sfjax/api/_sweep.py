@@ -18,13 +18,15 @@ from sfjax.storage import layout
 def sweep(grid: dict[str, list], agents: str | list[str] = "representation,reward", *, seeds: int | None = None,
           steps: int | None = None, transfer: str | None = None, preset: str = "quick",
           out: str | pathlib.Path = DEFAULT_OUT, force: bool = False, resume: bool = False, resume_any_code: bool = False,
-          progress: bool | str = True, env: Env = reacher.ENV, command: list[str] | None = None) -> list[dict]:
+          progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+          command: list[str] | None = None) -> list[dict]:
     """Every cell of ``grid`` ({Config field: [values]}, every combination) for every agent and
     seed, in one program, into ``out/sweep-<fields>``; with ``transfer`` ("goal" or "speed") each
     cell's library then transfers to that family, for the preset's transfer steps. Returns
     sweep.csv's rows: each cell's values, agent, final returns with 95% CIs and per seed."""
     names = inputs.agent_names(agents)
     grid = inputs.check_grid(grid)
+    inputs.log_kind(log)
     base = inputs.library_config(preset, 32, steps, {}, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     family = None
@@ -40,22 +42,23 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
     run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer)
     with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command):
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, inputs.preset(preset).transfer_steps,
-                                   progress=progress, command=command, any_code=resume_any_code)
+                                   progress=progress, command=command, any_code=resume_any_code, log=log)
 
 
 def protocol(preset: str = "quick", *, out: str | pathlib.Path | None = None, until: str | None = None,
              force: bool = False, resume: bool = False, resume_any_code: bool = False, progress: bool | str = True,
-             env: Env = reacher.ENV, command: list[str] | None = None) -> pathlib.Path:
+             log: str = "tensorboard", env: Env = reacher.ENV, command: list[str] | None = None) -> pathlib.Path:
     """The paper's protocol at ``preset`` (libraries, figures, transfers, then REPORT.md) into
     ``out`` (runs/protocol-<preset> unless given), each phase one program; ``until`` stops after a
     phase ("libraries", "figures" or "transfers"), and ``resume`` runs the rest. Returns the
     folder."""
     inputs.preset(preset)
+    inputs.log_kind(log)
     if until is not None and until not in protocol_lib.PHASES:
         raise inputs.InputError(f"no protocol phase {until!r}; the phases are {', '.join(protocol_lib.PHASES)}")
     out = pathlib.Path(out) if out is not None else DEFAULT_OUT / f"protocol-{preset}"
     with claimed(out, "protocol", {"preset": preset}, force, resume, resume_any_code, command,
                  owned=protocol_lib.OUTPUTS):
         protocol_lib.run_protocol(preset, out, env, progress=progress, command=command, until=until,
-                                  any_code=resume_any_code)
+                                  any_code=resume_any_code, log=log)
     return out

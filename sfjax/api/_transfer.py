@@ -61,16 +61,16 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
              steps: int | None = None, preset: str = "quick", finetune: bool = False, w_fit: str | None = None,
              w_lr: float | None = None, baselines: bool = True, out: str | pathlib.Path | None = DEFAULT_OUT,
              force: bool = False, resume: bool = False, resume_any_code: bool = False, video: bool = True,
-             progress: bool | str = True, env: Env = reacher.ENV, command: list[str] | None = None,
-             **fields) -> TransferResult:
+             progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+             command: list[str] | None = None, **fields) -> TransferResult:
     """GPI transfer of every agent of ``library`` (a Library, or its run folder, loaded in ``env``)
     to ``tasks`` (see ``task_set``), only w' learnt (and, with ``finetune``, one new skill per
     task), for ``steps`` (the preset's unless given). ``w_fit``: "lstsq" (the default,
     ``config.TRANSFER_W_FIT``) or "adam" (the default with ``w_lr``, Adam's rate). ``baselines``:
     the learner from scratch, both reward-prediction errors and the best single skill's returns.
     ``out``: the run folder ``out/transfer-<tasks>-d<d>...`` is claimed, checkpointed and written
-    as ``train_library``'s is (``force``, ``resume``, ``video`` alike); None keeps the result in
-    memory alone. ``fields``: Config fields of every transferring agent, say batch_size=64."""
+    as ``train_library``'s is (``force``, ``resume``, ``video``, ``log`` alike); None keeps the
+    result in memory alone, with no live curves. ``fields``: Config fields of every transferring agent, say batch_size=64."""
     if not isinstance(library, Library):
         library = load_library(library, env)
     task_set_ = task_set(tasks, library.env)
@@ -82,6 +82,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
         raise inputs.InputError(f"w_fit must be adam or lstsq, got {w_fit!r}")
     w_fit = w_fit or ("adam" if w_lr is not None else config.TRANSFER_W_FIT)
     inputs.check_fields("transfer", fields, inputs.TRANSFER_NOT_SETTABLE)
+    inputs.log_kind(log)
     inputs.transfer_overrides(library.configs.values(), fields)
     options = dict(steps=steps, finetune=finetune, w_fit=w_fit, w_lr=w_lr, overrides=fields, scratch=baselines)
     if out is None:
@@ -98,7 +99,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
     run_dir = pathlib.Path(out) / layout.transfer_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields)
     with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=layout.PARAMS):
         result = transfer_lib.run_transfer(library, task_set_, run_dir, options, progress=progress, command=command,
-                                           measured=baselines, any_code=resume_any_code)
+                                           measured=baselines, any_code=resume_any_code, log=log)
         if video:
             final_video(result.traces, run_dir, task_set_, tasks_lib.num_tasks(library.tasks), library.env,
                         lambda: load_transfer(run_dir, library.env, library.path.parent))

@@ -13,6 +13,7 @@ import math
 import sys
 
 from sfjax import config
+from sfjax.storage import live_curves
 
 RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
 # Config fields --set may not change: each has a flag of its own, or is set by the agent or phase
@@ -36,6 +37,14 @@ def preset(name: str) -> config.Preset:
     if name not in config.PRESETS:
         raise InputError(f"unknown preset {name!r}; choose from {', '.join(config.PRESETS)}")
     return config.PRESETS[name]
+
+
+def log_kind(log: str) -> str:
+    """Where live curves go (``storage.live_curves.LOGS``)."""
+    try:
+        return live_curves.check_log(log)
+    except ValueError as err:
+        raise InputError(str(err)) from None
 
 
 def count(name: str, value) -> int:

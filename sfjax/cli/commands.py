@@ -15,7 +15,7 @@ from sfjax.storage import layout
 def _runs(args) -> dict:
     """The arguments every command that writes a run passes on as its flags give them."""
     return dict(force=args.force, resume=args.resume, resume_any_code=args.resume_any_code, progress=args.progress,
-                command=args.argv)
+                log=args.log, command=args.argv)
 
 
 def _final_returns(by_agent: dict) -> str:

@@ -13,6 +13,7 @@ from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
 from sfjax.envs import reacher
 from sfjax.loop import progress
+from sfjax.storage.live_curves import LOGS
 
 DEFAULT_OUT = pathlib.Path("runs")
 DESCRIPTION = ("Successor features and GPI on the Reacher: train skill libraries (library), transfer them (transfer), "
@@ -105,6 +106,9 @@ def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
                         help="with --resume, continue checkpoints written by other code (the result then equals an "
                              "uninterrupted run of neither; metrics.json records both)")
     progress.add_flags(parser)
+    parser.add_argument("--log", choices=LOGS, default="tensorboard",
+                        help="live curves as the run trains: tensorboard (event files in the run folder's tensorboard/, "
+                             "the default: `tensorboard --logdir runs`), wandb (W&B; offline unless logged in), or none")
 
 
 def build_parser() -> argparse.ArgumentParser:

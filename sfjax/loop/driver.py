@@ -28,6 +28,7 @@ from sfjax.loop.phase import ChunkMetrics, Trace, TrainState
 from sfjax.storage import signals
 from sfjax.storage import metrics as metrics_lib
 from sfjax.storage.checkpoints import RunCheckpoints
+from sfjax.storage.live_curves import LiveCurves, period_values
 
 
 def train_keys(seeds: int, variants: int, first: int = 0) -> jax.Array:
@@ -64,6 +65,7 @@ def run_phase(
     desc: str = "train",
     progress: bool | str | tqdm = True,
     checkpoints: RunCheckpoints | None = None,
+    curves: LiveCurves | None = None,
 ) -> tuple[tuple[TrainState, ...], list[dict]]:
     """Run the groups' cfg.steps steps in one program, group g with typed PRNG keys keys[g] of
     shape (variants, seeds) (every group the same seeds).
@@ -71,15 +73,16 @@ def run_phase(
     With ``checkpoints`` the whole state is saved after every chunk and a run resumes from the
     latest one. ``progress``: a display of its own (a mode of sfjax.loop.progress: "bar" or True,
     "lines", "off" or False), or a caller's display that this phase advances by its steps.
+    ``curves``: where each evaluation period's returns and losses go as the run trains.
     Returns the final states, each group's metrics (``metrics.AgentMetrics`` of each variant), and
     each group's Trace of its final evaluation (None where this call ran no chunk). The timing's
     compile_s is this process's time compiling (or loading from the cache) the phase's programs.
     """
     with compile_time.measured() as compiling:  # this process's compiles, from the init on
-        return _run_phase(groups, keys, desc, progress, checkpoints, compiling)
+        return _run_phase(groups, keys, desc, progress, checkpoints, curves, compiling)
 
 
-def _run_phase(groups, keys, desc, progress, checkpoints, compiling: compile_time.CompileTime):
+def _run_phase(groups, keys, desc, progress, checkpoints, curves, compiling: compile_time.CompileTime):
     shared = progress_lib.is_shared(progress)  # a caller's display over several phases (the protocol's)
     if not shared:
         progress_lib.mode(progress)  # a bad mode fails before anything compiles
@@ -104,6 +107,8 @@ def _run_phase(groups, keys, desc, progress, checkpoints, compiling: compile_tim
         resumed = _resumed(first * cfg.eval_every, written)
         before = written.get("timing", {})  # the wall time of the chunks trained before, by earlier runs
         resumed["earlier_s"] = before.get("wall_s", 0.0)
+        if curves is not None:
+            curves.resumed_at = first * cfg.eval_every
     agents = sum(len(g.agents) for g in groups) * seeds
     bar = progress if shared else progress_lib.display(progress, total=cfg.steps, initial=first * cfg.eval_every,
                                                        desc=desc, unit="step")
@@ -134,6 +139,8 @@ def _run_phase(groups, keys, desc, progress, checkpoints, compiling: compile_tim
             for g, ts, m in zip(groups, state, metrics):
                 check_finite(m, ts.params, done, g.agents)
             jax.tree.map(lambda store, new: store.__setitem__(i, new), history, metrics)
+            if curves is not None:
+                curves.write(done, {k: v for g, m in zip(groups, metrics) for k, v in period_values(g.agents, m).items()})
             last = so_far(done)
             if checkpoints is not None:
                 checkpoints.save(i + 1, state, history, last)
@@ -200,13 +207,14 @@ class Trained(NamedTuple):
 
 
 def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: bool | str | tqdm = True,
-                 state_dir: pathlib.Path | None = None, first_seed: int = 0, any_code: bool = False) -> Trained:
+                 state_dir: pathlib.Path | None = None, first_seed: int = 0, any_code: bool = False,
+                 curves: LiveCurves | None = None) -> Trained:
     """Train every group in one compiled program, seed s of every agent from the same key; the
     seeds are first_seed, ..., first_seed + seeds - 1.
 
     With ``state_dir``, the program's whole training state is checkpointed there after every
     chunk, and a run that finds checkpoints there resumes from them (written by other code only
-    with ``any_code``).
+    with ``any_code``); ``curves`` (``storage.live_curves``) get every evaluation period's numbers.
     Returns the params, metrics (the timings shared) and traces by agent.
     """
     ckpt = None
@@ -217,7 +225,7 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
         ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
         states, ms, traces = run_phase(groups, [train_keys(seeds, len(g.agents), first_seed) for g in groups], desc=desc,
-                                       progress=progress, checkpoints=ckpt)
+                                       progress=progress, checkpoints=ckpt, curves=curves)
     finally:
         if ckpt is not None:
             ckpt.close()

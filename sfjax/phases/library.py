@@ -13,6 +13,7 @@ from sfjax.loop import driver
 from sfjax.loop import compiled
 from sfjax.loop.phase import make_train
 from sfjax.storage import layout, locks, metrics, stored
+from sfjax.storage.live_curves import LiveCurves
 from sfjax.views import plots
 
 LIBRARY = "library"  # the family of the skills: the env's (``Env.goal_rings``)
@@ -60,13 +61,15 @@ def write_library(run_dir: pathlib.Path, env: Env, configs: dict, seeds: int, pa
 
 def run_library(cfg: config.Config, agents: list[str], seeds: int, run_dir: pathlib.Path, env: Env,
                 progress: bool | str = True, command: list[str] | None = None, first_seed: int = 0,
-                any_code: bool = False) -> driver.Trained:
+                any_code: bool = False, log: str = "tensorboard") -> driver.Trained:
     """Seeds first_seed, ..., first_seed + seeds - 1 (the seeds a larger run gives them). Resumes
     from run_dir/state when a killed run left checkpoints there. ``command``: the command-line
-    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code.
+    arguments, recorded in metrics.json; ``any_code``: resume checkpoints written by other code;
+    ``log``: where the live curves go (``storage.live_curves``).
     Returns what the program trained (params, metrics and traces by agent)."""
     configs, groups = library_groups(cfg, agents, env)
-    trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=layout.Run(run_dir).state,
-                                  first_seed=first_seed, any_code=any_code).of_run()
+    with LiveCurves(log, {"": run_dir}, first_seed) as curves:
+        trained = driver.train_groups(groups, seeds, desc="library", progress=progress, state_dir=layout.Run(run_dir).state,
+                                      first_seed=first_seed, any_code=any_code, curves=curves).of_run()
     write_library(run_dir, env, configs, seeds, trained.params, trained.metrics, command, first_seed)
     return trained

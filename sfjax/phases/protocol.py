@@ -29,6 +29,7 @@ from sfjax.loop import progress as progress_lib
 from sfjax.phases.library import library_groups, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import checkpoints, files, layout, metrics, stored
+from sfjax.storage.live_curves import LiveCurves
 from sfjax.phases import report
 
 
@@ -65,10 +66,12 @@ def _ran(folders: list[list], commands: list[str], by_agent: dict) -> Ran:
     return Ran(folders, commands, float(timing.first_chunk_s), float((timing.resumed or {}).get("earlier_s", 0.0)))
 
 
-def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False,
+                    log: str = "tensorboard") -> Ran:
     configs, groups = libraries_program(preset.library, env)
-    trained = driver.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
-                                  state_dir=layout.Run(out).state_of("libraries"), any_code=any_code)
+    with LiveCurves(log, {f"d{d}": out / layout.library_name(d) for d in LIBRARIES}) as curves:
+        trained = driver.train_groups(groups, preset.seeds, desc="libraries", progress=progress,
+                                      state_dir=layout.Run(out).state_of("libraries"), any_code=any_code, curves=curves)
     folders, commands = [], []
     for d, agents in LIBRARIES.items():
         args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
@@ -89,15 +92,18 @@ def transfer_specs(preset: Preset, libraries: dict[int, stored.Library]) -> list
             for d, library in libraries.items() for family in FAMILIES]
 
 
-def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+def transfers_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False,
+                    log: str = "tensorboard") -> Ran:
     libraries = {d: stored.load_library((layout.Run(out) / layout.library_name(d)).library, env) for d in LIBRARIES}
     specs = transfer_specs(preset, libraries)
-    results = train_transfers([spec for spec, _ in specs], progress, layout.Run(out).state_of("transfers"),
-                              desc="transfers", any_code=any_code)
+    names = {spec.run: layout.transfer_name(spec.library.d, task_set.name, finetune=True) for spec, task_set in specs}
+    with LiveCurves(log, {run: out / name for run, name in names.items()}) as curves:
+        results = train_transfers([spec for spec, _ in specs], progress, layout.Run(out).state_of("transfers"),
+                                  desc="transfers", any_code=any_code, curves=curves)
     folders, commands = [], []
     for (spec, task_set), result in zip(specs, results):
         args = transfer_args(preset, out, task_set.name, spec.library.d)
-        name = layout.transfer_name(spec.library.d, task_set.name, finetune=True)
+        name = names[spec.run]
         write_transfer(out / name, result, spec.library, task_set, args)
         folders.append([spec.library.d, task_set.name, name])
         commands.append(_command(args))
@@ -110,7 +116,8 @@ def transfer_args(preset: Preset, out: pathlib.Path, family: str, d: int) -> lis
             *_preset_args(preset)]
 
 
-def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False) -> Ran:
+def figures_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, env: Env, any_code: bool = False,
+                  log: str = "tensorboard") -> Ran:
     from sfjax.phases.figures import make_figures
 
     runs = {d: layout.Run(out) / layout.library_name(d) for d in LIBRARIES}
@@ -139,7 +146,7 @@ def _command(args: list[str]) -> str:
 
 
 def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool | str = True, command: list[str] | None = None,
-                 until: str | None = None, any_code: bool = False) -> str:
+                 until: str | None = None, any_code: bool = False, log: str = "tensorboard") -> str:
     """Run every phase not yet finished under ``out`` in ``env`` (up to the phase ``until``, if given: the
     rest can resume elsewhere), then write out/REPORT.md of the finished ones; returns its text."""
     if until is not None and until not in PHASES:
@@ -149,27 +156,27 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
     preset = config.PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     log_path = layout.Run(out).protocol_log
-    log = files.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
-    if log["preset"] != preset_name:
-        raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {log['preset']}, not {preset_name}")
+    done = files.read_json(log_path) if log_path.exists() else {"preset": preset_name, "phases": {}}
+    if done["preset"] != preset_name:
+        raise checkpoints.CheckpointError(f"{out} holds a protocol of preset {done['preset']}, not {preset_name}")
     steps = phase_steps(preset)
     shown = progress_lib.mode(progress)
     bar = progress_lib.display(shown, total=sum(steps[name] for name in names), desc="protocol", unit="step",
-                               initial=sum(steps[name] for name in log["phases"] if name in names))
+                               initial=sum(steps[name] for name in done["phases"] if name in names))
     for i, (name, run) in enumerate(PHASES.items()):
-        if name in log["phases"] or name not in names:
+        if name in done["phases"] or name not in names:
             continue
         bar.set_description(f"protocol [{i + 1}/{len(PHASES)}] {name}")
         if shown == "off":
             print(f"protocol [{i + 1}/{len(PHASES)}] {name}", flush=True)
         start = time.perf_counter()
         with compile_time.measured() as compiling:  # every program of the phase: its training, measures, figures
-            ran = run(preset, out, bar, env=env, any_code=any_code)  # off: a disabled bar, advanced silently
+            ran = run(preset, out, bar, env=env, any_code=any_code, log=log)  # off: a disabled bar, advanced silently
         wall_s, where = time.perf_counter() - start + ran.earlier_s, metrics.provenance(None, {})
-        log["phases"][name] = {"folders": ran.folders, "commands": ran.commands, "wall_s": wall_s,
+        done["phases"][name] = {"folders": ran.folders, "commands": ran.commands, "wall_s": wall_s,
                                "first_chunk_s": ran.first_chunk_s, **compiling.as_json(), "device": where["device"],
                                "commit": where["commit"]}
-        files.write_json(log_path, log)
+        files.write_json(log_path, done)
     bar.close()
     prov = metrics.provenance(command, {})
     smoke = ("**The tiny preset checks that every phase runs: its numbers mean nothing about the paper's claims** "
@@ -178,5 +185,5 @@ def run_protocol(preset_name: str, out: pathlib.Path, env: Env, progress: bool |
               f"Written by `{prov['command']}` at commit `{prov['commit']}` on {prov['device']} "
               f"(matmul precision {prov['matmul_precision']}); "
               f"versions {', '.join(f'{k} {v}' for k, v in prov['versions'].items())}. "
-              f"Total wall time of the phases: {sum(p['wall_s'] for p in log['phases'].values()):.0f} s.")
-    return report.write_report(out, log["phases"], header)
+              f"Total wall time of the phases: {sum(p['wall_s'] for p in done['phases'].values()):.0f} s.")
+    return report.write_report(out, done["phases"], header)

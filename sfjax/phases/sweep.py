@@ -27,6 +27,7 @@ from sfjax.loop import compiled
 from sfjax.phases.library import library_phase, write_library
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer
 from sfjax.storage import files, layout, metrics, rundir, stored
+from sfjax.storage.live_curves import LiveCurves
 from sfjax.views import plots
 
 
@@ -45,11 +46,12 @@ def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) 
 
 
 def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,
-                command: list[str] | None = None, any_code: bool = False) -> None:
+                command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> None:
     """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
     groups = compiled.groups_by_config(configs, library_phase(env))
-    trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress, state_dir=layout.Run(run_dir).state_of("library"),
-                                  any_code=any_code)
+    with LiveCurves(log, {a.run: run_dir / a.run for a in configs}) as curves:
+        trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress,
+                                      state_dir=layout.Run(run_dir).state_of("library"), any_code=any_code, curves=curves)
     for run in dict.fromkeys(a.run for a in configs):
         mine = trained.of_run(run)
         write_library(run_dir / run, env, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
@@ -57,15 +59,17 @@ def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: path
 
 
 def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path, env: Env,
-                   progress=True, command: list[str] | None = None, any_code: bool = False) -> None:
+                   progress=True, command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> None:
     """Every cell's library transferred to ``family`` in one program, GPI and the learner from scratch,
     each written to run_dir/<cell>/transfer-<family>."""
     libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in runs}
     specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
-    results = train_transfers(specs, progress, layout.Run(run_dir).state_of("transfer"), desc=f"sweep {family.name} transfer",
-                              any_code=any_code)
+    folders = {run: run_dir / run / layout.cell_transfer_name(family.name) for run in runs}
+    with LiveCurves(log, folders) as curves:
+        results = train_transfers(specs, progress, layout.Run(run_dir).state_of("transfer"),
+                                  desc=f"sweep {family.name} transfer", any_code=any_code, curves=curves)
     for spec, result in zip(specs, results):
-        write_transfer(run_dir / spec.run / layout.cell_transfer_name(family.name), result, spec.library, family, command)
+        write_transfer(folders[spec.run], result, spec.library, family, command)
 
 
 def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str]:
@@ -90,7 +94,7 @@ def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str
 
 def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], seeds: int, run_dir: pathlib.Path,
               env: Env, family: tasks_lib.TaskSet | None = None, transfer_steps: int = 0, progress=True,
-              command: list[str] | None = None, any_code: bool = False) -> list[dict]:
+              command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> list[dict]:
     """Train (and transfer) every cell, resuming what a killed run left (its checkpoints written by
     other code only with ``any_code``); write sweep.csv and the plots. Returns sweep.csv's rows."""
     configs = cell_configs(base, agents, grid)
@@ -101,11 +105,11 @@ def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], see
     if "library" in done and family is not None and "transfer" not in done and _damaged_cells(runs, run_dir, env):
         done.remove("library")  # the cells' libraries are written again from the phase's final checkpoint
     if "library" not in done:
-        train_cells(configs, seeds, run_dir, env, progress, command, any_code)
+        train_cells(configs, seeds, run_dir, env, progress, command, any_code, log)
         done.append("library")
         files.write_json(log_path, {"done": done})
     if family is not None and "transfer" not in done:
-        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code)
+        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code, log)
         done.append("transfer")
         files.write_json(log_path, {"done": done})
     rows = table(run_dir, grid, agents, family)

@@ -24,6 +24,7 @@ from sfjax.loop import compiled
 from sfjax.loop.phase import make_train, Trace
 from sfjax.phases import measure
 from sfjax.storage import files, layout, locks, metrics, stored
+from sfjax.storage.live_curves import LiveCurves, measured_values
 from sfjax.storage.stored import Library
 from sfjax.views import plots
 
@@ -85,22 +86,25 @@ def program_groups(specs: list[Spec]) -> tuple[list[compiled.Group], list[dict],
 
 
 def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | None = None,
-                    desc: str = "transfer", measured: bool = True, any_code: bool = False) -> list[Transferred]:
+                    desc: str = "transfer", measured: bool = True, any_code: bool = False,
+                    curves: LiveCurves | None = None) -> list[Transferred]:
     """Train every spec's transfer in one compiled program, then, unless not ``measured``, measure
     both reward-prediction errors of its GPI and fine-tuned agents and the best single skill's
     return on each task in one more (``sfjax.phases.measure``); one Transferred per spec. Every library
-    must hold the same seeds."""
+    must hold the same seeds. ``curves`` get every evaluation period's numbers, then the NMSEs."""
     first = specs[0].library
     if any((s.library.seeds, s.library.first_seed) != (first.seeds, first.first_seed) for s in specs):
         raise ValueError("transfers in one program need libraries of the same seeds")
     groups, configs, families = program_groups(specs)
     trained = driver.train_groups(groups, first.seeds, desc=desc, progress=progress, state_dir=state_dir,
-                                  first_seed=first.first_seed, any_code=any_code)
+                                  first_seed=first.first_seed, any_code=any_code, curves=curves)
     by_agent = trained.metrics
     if measured:
         skills = measure.skill_batches([(spec.run, spec.library, family) for spec, family in zip(specs, families)])
         found = measure.measure(measure.error_batches(groups, trained.stacked), skills, first.first_seed, first.seeds)
         by_agent = {a: dataclasses.replace(m, measured=found.get(a, m.measured)) for a, m in by_agent.items()}
+        if curves is not None:
+            curves.write(groups[0].phase.agent.cfg.steps, measured_values(found))
     results = []
     for spec, cfgs in zip(specs, configs):
         mine = trained.of_run(spec.run)
@@ -173,11 +177,12 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
 
 def run_transfer(library: Library, tasks: tasks_lib.TaskSet, run_dir: pathlib.Path, options: dict,
                  progress: bool | str = True, command: list[str] | None = None, measured: bool = True,
-                 any_code: bool = False) -> Transferred:
+                 any_code: bool = False, log: str = "tensorboard") -> Transferred:
     """Train (``options``: transfer_groups' keywords), measure unless not ``measured``, write the
     run folder; returns what trained."""
-    result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, layout.Run(run_dir).state,
-                              desc=f"{tasks.name} transfer", measured=measured, any_code=any_code)
+    with LiveCurves(log, {"": run_dir}, library.first_seed) as curves:
+        result, = train_transfers([Spec("", library, tasks.tasks, options)], progress, layout.Run(run_dir).state,
+                                  desc=f"{tasks.name} transfer", measured=measured, any_code=any_code, curves=curves)
     write_transfer(run_dir, result, library, tasks, command)
     return result
 

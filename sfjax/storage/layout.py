@@ -3,7 +3,7 @@
 A library's run folder holds ``library/`` (its orbax checkpoint) and, once drawn, ``figures/``; a
 transfer's ``params/`` (its agents' checkpoint); both ``state/`` (the training state, saved every
 chunk), ``metrics.json``, ``eval.csv``, ``final_returns.csv``, a plot of the curves, ``show.gif``,
-``run.json`` and the lock. A protocol's folder holds its phases' run folders and ``protocol.json``
+``run.json``, the lock and ``tensorboard/`` (the live curves). A protocol's folder holds its phases' run folders and ``protocol.json``
 (which records them), ``REPORT.md``, ``summary.json`` and Figure 4; a sweep's, a folder per cell
 (with its transfer's folder inside), ``sweep-phases.json``, ``sweep.csv`` and its plots.
 """
@@ -19,6 +19,7 @@ LIBRARY = "library"  # a library's orbax checkpoint
 PARAMS = "params"  # a transfer's orbax checkpoint of its GPI and fine-tuned agents
 METRICS = "metrics.json"
 FIGURES = "figures"
+TENSORBOARD = "tensorboard"  # the live curves' event files, a folder per agent (``storage.live_curves``)
 PROTOCOL_LOG = "protocol.json"  # a protocol's finished phases, with their folders and timings
 SWEEP_LOG = "sweep-phases.json"  # a sweep's finished phases
 
@@ -70,6 +71,7 @@ class Run:
     marker = property(lambda self: self.path / MARKER)
     show_gif = property(lambda self: self.path / "show.gif")
     figures = property(lambda self: self.path / FIGURES)
+    tensorboard = property(lambda self: self.path / TENSORBOARD)
     figures_json = property(lambda self: self.path / FIGURES / "figures.json")
     protocol_log = property(lambda self: self.path / PROTOCOL_LOG)
     report = property(lambda self: self.path / "REPORT.md")

@@ -85,7 +85,7 @@ def test_none_writes_nothing_and_wandb_logs_each_agents_tags_offline(tmp_path, m
     assert logs[0][2]["reward/return/greedy"] == 2.0 and logs[1][2]["reward/seed0/loss/L_SF"] == 2.0
 
 
-def test_log_reaches_the_api_from_every_command_that_trains(monkeypatch):
+def test_log_and_drop_state_reach_the_api_from_every_command_that_trains(monkeypatch):
     seen = {}
 
     class Called(Exception):
@@ -93,7 +93,7 @@ def test_log_reaches_the_api_from_every_command_that_trains(monkeypatch):
 
     def capture(name):
         def call(*args, **kwargs):
-            seen[name] = kwargs["log"]
+            seen[name] = kwargs["log"], kwargs["drop_state"]
             raise Called
 
         return call
@@ -105,9 +105,9 @@ def test_log_reaches_the_api_from_every_command_that_trains(monkeypatch):
                "sweep": commands.sweep_command, "protocol": commands.protocol_command}
     for argv in (["library"], ["transfer", "--family", "goal", "--library", "x"], ["sweep", "--set", "lambda_aux=0,1"],
                  ["protocol"]):
-        args = parser.parse_args(argv + ["--log", "none"])
+        args = parser.parse_args(argv + ["--log", "none", "--drop-state"])
         args.argv = argv
         with pytest.raises(Called):
             command[argv[0]](args)
-    assert seen == dict.fromkeys(("train_library", "transfer", "sweep", "protocol"), "none")
-    assert parser.parse_args(["library"]).log == "tensorboard"
+    assert seen == dict.fromkeys(("train_library", "transfer", "sweep", "protocol"), ("none", True))
+    assert parser.parse_args(["library"]).log == "tensorboard" and not parser.parse_args(["library"]).drop_state

@@ -46,3 +46,20 @@ def test_eval_csv_labels_each_seed_by_its_number(tmp_path):
     with (tmp_path / "eval.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert sorted({int(r["seed"]) for r in rows}) == [2, 3] and len(rows) == 2 * 4 * 3
+
+
+def test_a_commands_summary_gives_cis_the_paper_first_the_random_agent_and_the_ceiling():
+    from sfjax import tasks
+    from sfjax.cli import commands
+    from sfjax.envs import reacher
+
+    by_agent = {AgentId("reward"): some_metrics(3, False), AgentId("representation"): some_metrics(4, False),
+                AgentId("representation", "scratch"): some_metrics(5, False)}
+    goals = tasks.named_family("library", reacher.ENV).tasks
+    line = commands.summary(by_agent, goals, reacher.ENV.episode_length)
+    mean, half = metrics.mean_ci(by_agent[AgentId("representation")].final_return.mean(-1))
+    assert f"representation {mean:.1f} ± {half:.1f}, reward " in line and line.index("reward") < line.index("from scratch")
+    random_return = np.mean([m.random_return.mean() for m in by_agent.values()])
+    assert line.endswith(f"random agent {random_return:.1f}; at most 100")  # 1 a step at most, T = 100
+    speeds = tasks.named_family("speed", reacher.ENV).tasks
+    assert "at most" not in commands.summary(by_agent, speeds, reacher.ENV.episode_length)  # no ceiling to give

@@ -80,8 +80,11 @@ def test_library_resume_with_another_config_names_the_field_before_compiling(tmp
     by_agent = {AgentId("representation"): metrics.AgentMetrics(zeros, zeros, zeros, zeros, zeros, np.ones(1),
                                                                 metrics.Timing(1.0, 1.0, 1.0))}
     monkeypatch.setattr(_library, "run_library", lambda *a, **k: trained.append(k))
+    from sfjax import tasks
+    from sfjax.envs import reacher
+
     monkeypatch.setattr(_library, "load_library", lambda path, env: types.SimpleNamespace(
-        metrics=by_agent, seeds=1, path=path / "library"))
+        metrics=by_agent, seeds=1, path=path / "library", tasks=tasks.named_family("library", env).tasks, env=reacher.ENV))
     flags = ["library", "--agents", "representation", "--out", str(tmp_path), "--no-video"]
     assert run.main(flags + ["--set", "hidden=64"]) == 0
     (tmp_path / "library-d32" / "metrics.json").write_text("finished")
@@ -176,3 +179,25 @@ def test_the_api_takes_force_and_resume_as_the_command_line_does(tmp_path, monke
         api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, resume=True, video=False)
     api.train_library(["representation"], seeds=1, steps=200, out=tmp_path, resume=True, video=False)
     api.train_library(["representation"], seeds=2, steps=200, out=tmp_path, force=True, video=False)
+
+
+def test_drop_state_removes_a_finished_runs_state_and_the_summary_names_a_kept_one(tmp_path, monkeypatch):
+    from sfjax import api
+    from sfjax.api import _library
+    from sfjax.cli import commands
+
+    def trained(cfg, names, seeds, run_dir, env, **kwargs):  # what a run leaves: its state and its library
+        (run_dir / layout.STATE / "1").mkdir(parents=True)
+        (run_dir / layout.STATE / "1" / "x").write_bytes(b"0" * 2**20)
+        (run_dir / layout.LIBRARY).mkdir()
+
+    monkeypatch.setattr(_library, "run_library", trained)
+    monkeypatch.setattr(_library, "load_library", lambda path, env: path)
+    kept = api.train_library(["representation"], seeds=1, steps=200, out=tmp_path / "a", video=False)
+    assert rundir.state_bytes(kept) == 2**20 and "its state/ (1 MiB) is kept for --resume" in commands.state_note(kept)
+    dropped = api.train_library(["representation"], seeds=1, steps=200, out=tmp_path / "b", video=False, drop_state=True)
+    assert not (dropped / layout.STATE).exists() and (dropped / layout.LIBRARY).is_dir()
+    assert commands.state_note(dropped) == ""
+    # a finished run without its state stands as it is: a resume would train it again from zero
+    with pytest.raises(ValueError, match="no checkpoint in state/"):
+        api.train_library(["representation"], seeds=1, steps=200, out=tmp_path / "b", video=False, resume=True)

@@ -14,10 +14,11 @@ DEFAULT_OUT = pathlib.Path("runs")
 
 @contextlib.contextmanager
 def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, resume: bool, resume_any_code: bool,
-            started_by: list[str] | None, owned: list[str] | None = None, finished: str | None = None):
+            started_by: list[str] | None, owned: list[str] | None = None, finished: str | None = None,
+            drop_state: bool = False):
     """``folder`` claimed for ``command`` (``rundir.claim``: its lock, --force and --resume checked
     against its run.json) for the body, released after; ``started_by``: the command line's arguments
-    (None: the Python API), recorded."""
+    (None: the Python API), recorded. ``drop_state``: once the body succeeded, its state/ goes."""
     if resume_any_code and not resume:
         raise UsageError("--resume-any-code (resume_any_code) goes with --resume (resume)")
     try:
@@ -34,6 +35,8 @@ def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, res
         print(f"sfjax: --force removed from {folder}: {what}", file=sys.stderr, flush=True)
     try:
         yield folder
+        if drop_state:
+            rundir.drop_state(folder)
     finally:
         locks.unlock(folder)
 

@@ -23,7 +23,7 @@ def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
 
 def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | None = None, steps: int | None = None,
                   first_seed: int = 0, preset: str = "quick", out: str | pathlib.Path = DEFAULT_OUT, force: bool = False,
-                  resume: bool = False, resume_any_code: bool = False, video: bool = True,
+                  resume: bool = False, resume_any_code: bool = False, video: bool = True, drop_state: bool = False,
                   progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
                   command: list[str] | None = None, **fields) -> Library:
     """Train the library of ``agents`` (names of sfjax.config.AGENTS, or "all") into
@@ -32,7 +32,8 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     from 0 gives them); ``fields``: any other Config field, say hidden=128. An existing run folder
     needs ``resume`` (continue a killed run with the same arguments; checkpoints written by other
     code only with ``resume_any_code``) or ``force`` (start again). ``video``: show.gif of the
-    final greedy policy in the run folder; ``log``: the live curves, "tensorboard" (event files in
+    final greedy policy in the run folder; ``drop_state``: the training state (state/, which
+    --resume needs) removed once the run succeeded; ``log``: the live curves, "tensorboard" (event files in
     the run folder), "wandb" or "none". ``command``: the command line recorded in metrics.json."""
     names = inputs.agent_names(agents)
     inputs.check_fields("train_library", fields)
@@ -43,7 +44,7 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     inputs.warn_if_nothing_learns([cfg])
     run_dir = pathlib.Path(out) / layout.library_name(d)
     with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
-                 command, finished=layout.LIBRARY):
+                 command, finished=layout.LIBRARY, drop_state=drop_state):
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
                               any_code=resume_any_code, log=log)
         if video:

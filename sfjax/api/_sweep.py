@@ -18,11 +18,12 @@ from sfjax.storage import layout
 def sweep(grid: dict[str, list], agents: str | list[str] = "representation,reward", *, seeds: int | None = None,
           steps: int | None = None, transfer: str | None = None, preset: str = "quick",
           out: str | pathlib.Path = DEFAULT_OUT, force: bool = False, resume: bool = False, resume_any_code: bool = False,
-          progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+          drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
           command: list[str] | None = None) -> list[dict]:
     """Every cell of ``grid`` ({Config field: [values]}, every combination) for every agent and
     seed, in one program, into ``out/sweep-<fields>``; with ``transfer`` ("goal" or "speed") each
-    cell's library then transfers to that family, for the preset's transfer steps. Returns
+    cell's library then transfers to that family, for the preset's transfer steps (``drop_state``,
+    ``log`` and the rest as ``train_library``'s). Returns
     sweep.csv's rows: each cell's values, agent, final returns with 95% CIs and per seed."""
     names = inputs.agent_names(agents)
     grid = inputs.check_grid(grid)
@@ -40,25 +41,25 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
         raise inputs.InputError(f"a cell of the grid: {err}") from None
     settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}
     run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer)
-    with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command):
+    with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command, drop_state=drop_state):
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, inputs.preset(preset).transfer_steps,
                                    progress=progress, command=command, any_code=resume_any_code, log=log)
 
 
 def protocol(preset: str = "quick", *, out: str | pathlib.Path | None = None, until: str | None = None,
-             force: bool = False, resume: bool = False, resume_any_code: bool = False, progress: bool | str = True,
-             log: str = "tensorboard", env: Env = reacher.ENV, command: list[str] | None = None) -> pathlib.Path:
+             force: bool = False, resume: bool = False, resume_any_code: bool = False, drop_state: bool = False,
+             progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV, command: list[str] | None = None) -> pathlib.Path:
     """The paper's protocol at ``preset`` (libraries, figures, transfers, then REPORT.md) into
     ``out`` (runs/protocol-<preset> unless given), each phase one program; ``until`` stops after a
-    phase ("libraries", "figures" or "transfers"), and ``resume`` runs the rest. Returns the
-    folder."""
+    phase ("libraries", "figures" or "transfers"), and ``resume`` runs the rest; ``drop_state``
+    removes the training state once every phase is done. Returns the folder."""
     inputs.preset(preset)
     inputs.log_kind(log)
     if until is not None and until not in protocol_lib.PHASES:
         raise inputs.InputError(f"no protocol phase {until!r}; the phases are {', '.join(protocol_lib.PHASES)}")
     out = pathlib.Path(out) if out is not None else DEFAULT_OUT / f"protocol-{preset}"
     with claimed(out, "protocol", {"preset": preset}, force, resume, resume_any_code, command,
-                 owned=protocol_lib.OUTPUTS):
+                 owned=protocol_lib.OUTPUTS, drop_state=drop_state and until is None):
         protocol_lib.run_protocol(preset, out, env, progress=progress, command=command, until=until,
                                   any_code=resume_any_code, log=log)
     return out

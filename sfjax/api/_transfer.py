@@ -61,7 +61,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
              steps: int | None = None, preset: str = "quick", finetune: bool = False, w_fit: str | None = None,
              w_lr: float | None = None, baselines: bool = True, out: str | pathlib.Path | None = DEFAULT_OUT,
              force: bool = False, resume: bool = False, resume_any_code: bool = False, video: bool = True,
-             progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+             drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
              command: list[str] | None = None, **fields) -> TransferResult:
     """GPI transfer of every agent of ``library`` (a Library, or its run folder, loaded in ``env``)
     to ``tasks`` (see ``task_set``), only w' learnt (and, with ``finetune``, one new skill per
@@ -69,7 +69,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
     ``config.TRANSFER_W_FIT``) or "adam" (the default with ``w_lr``, Adam's rate). ``baselines``:
     the learner from scratch, both reward-prediction errors and the best single skill's returns.
     ``out``: the run folder ``out/transfer-<tasks>-d<d>...`` is claimed, checkpointed and written
-    as ``train_library``'s is (``force``, ``resume``, ``video``, ``log`` alike); None keeps the
+    as ``train_library``'s is (``force``, ``resume``, ``video``, ``drop_state``, ``log`` alike); None keeps the
     result in memory alone, with no live curves. ``fields``: Config fields of every transferring agent, say batch_size=64."""
     if not isinstance(library, Library):
         library = load_library(library, env)
@@ -97,7 +97,8 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
                 "baselines": baselines}
     named_fit = None if w_fit == config.TRANSFER_W_FIT else w_fit  # folders name a fit other than the default
     run_dir = pathlib.Path(out) / layout.transfer_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields)
-    with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=layout.PARAMS):
+    with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=layout.PARAMS,
+                 drop_state=drop_state):
         result = transfer_lib.run_transfer(library, task_set_, run_dir, options, progress=progress, command=command,
                                            measured=baselines, any_code=resume_any_code, log=log)
         if video:

@@ -5,22 +5,37 @@ from __future__ import annotations
 
 import time
 
-from sfjax import api
+import numpy as np
+
+from sfjax import api, config
 import sfjax.api.inputs as inputs
 from sfjax.api.inputs import UsageError
 from sfjax.cli.parser import transfer_tasks
-from sfjax.storage import layout
+from sfjax.storage import layout, metrics, rundir
 
 
 def _runs(args) -> dict:
     """The arguments every command that writes a run passes on as its flags give them."""
-    return dict(force=args.force, resume=args.resume, resume_any_code=args.resume_any_code, progress=args.progress,
-                log=args.log, command=args.argv)
+    return dict(force=args.force, resume=args.resume, resume_any_code=args.resume_any_code, drop_state=args.drop_state,
+                progress=args.progress, log=args.log, command=args.argv)
 
 
-def _final_returns(by_agent: dict) -> str:
-    """The last greedy evaluation of each agent, averaged over seeds and tasks."""
-    return ", ".join(f"{a.name} {m.final_return.mean():.1f}" for a, m in by_agent.items())
+def state_note(folder) -> str:
+    """What a finished run's state/ is, and its size, where the run kept it."""
+    size = rundir.state_bytes(folder)
+    return f"; its state/ ({size / 2**20:,.0f} MiB) is kept for --resume (--drop-state deletes it)" if size else ""
+
+
+def summary(by_agent: dict, tasks, episode_length: int) -> str:
+    """Each agent's last greedy evaluation averaged over tasks, mean ± 95% CI over seeds, the
+    paper's method first; then the random agent's, and the ceiling where the tasks have one (goal
+    rewards alone: at most 1 a step)."""
+    ordered = sorted(by_agent.items(), key=lambda item: config.paper_first(item[0].name))
+    returns = ", ".join("{} {:.1f} ± {:.1f}".format(a.name, *metrics.mean_ci(m.final_return.mean(-1))) for a, m in ordered)
+    random_return = np.mean([m.random_return.mean() for m in by_agent.values()])
+    goals_alone = not np.any(np.asarray(tasks.speed))
+    ceiling = f"; at most {episode_length * float(np.max(np.sum(tasks.goal_weight, -1))):g}" if goals_alone else ""
+    return (f"final greedy return (mean ± 95% CI over seeds) {returns}; random agent {random_return:.1f}{ceiling}")
 
 
 def library_command(args) -> None:
@@ -30,9 +45,9 @@ def library_command(args) -> None:
                                 **inputs.config_overrides(args.set))
     by_agent = library.metrics
     steps = next(iter(by_agent.values())).eval_steps[-1]
-    random_ref = next(iter(by_agent.values())).random_return.mean()
     print(f"library: {len(by_agent)} agents x {library.seeds} seeds x {steps} steps in {time.perf_counter() - start:.0f} s; "
-          f"final greedy return {_final_returns(by_agent)}; random agent {random_ref:.1f}; written to {library.path.parent}")
+          f"{summary(by_agent, library.tasks, library.env.episode_length)}; written to {library.path.parent}"
+          f"{state_note(library.path.parent)}")
 
 
 def transfer_command(args) -> None:
@@ -44,7 +59,8 @@ def transfer_command(args) -> None:
                           **inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE))
     by_agent, steps = result.metrics, next(iter(result.metrics.values())).eval_steps[-1]
     print(f"transfer {task_set.name}: {len(by_agent)} agents x {result.stored.seeds} seeds x {steps} steps in "
-          f"{time.perf_counter() - start:.0f} s; final greedy return {_final_returns(by_agent)}; written to {result.path}")
+          f"{time.perf_counter() - start:.0f} s; {summary(by_agent, task_set.tasks, result.stored.env.episode_length)}; "
+          f"written to {result.path}{state_note(result.path)}")
 
 
 def sweep_command(args) -> None:
@@ -57,11 +73,12 @@ def sweep_command(args) -> None:
     cells, agents = len({tuple(r[f] for f in grid) for r in rows}), len({r["agent"] for r in rows})
     print(f"sweep: {cells} cells x {agents} agents x {len(rows[0]['library_per_seed'])} seeds in "
           f"{time.perf_counter() - start:.0f} s; written to {args.out / layout.sweep_name(list(grid), args.family)} "
-          f"(sweep.csv: {len(rows)} rows)")
+          f"(sweep.csv: {len(rows)} rows){state_note(args.out / layout.sweep_name(list(grid), args.family))}")
 
 
 def protocol_command(args) -> None:
     start = time.perf_counter()
     out = api.protocol(args.preset, out=args.out, until=args.until, **_runs(args))
     done = f"stopped after {args.until} (--resume runs the rest)" if args.until else "done"
-    print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}")
+    print(f"protocol {args.preset}: {done} in {time.perf_counter() - start:.0f} s; report in {out / 'REPORT.md'}"
+          f"{state_note(out) if not args.until else ''}")

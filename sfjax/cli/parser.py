@@ -102,6 +102,9 @@ def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
     """--force, --resume, --resume-any-code and the progress flags of a command that writes a run."""
     parser.add_argument("--force", action="store_true", help=force)
     parser.add_argument("--resume", action="store_true", help=resume)
+    parser.add_argument("--drop-state", action="store_true",
+                        help="once the run succeeded, delete its state/ (the training state, which only --resume "
+                             "reads; the run's summary line gives its size)")
     parser.add_argument("--resume-any-code", action="store_true",
                         help="with --resume, continue checkpoints written by other code (the result then equals an "
                              "uninterrupted run of neither; metrics.json records both)")

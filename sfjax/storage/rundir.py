@@ -11,7 +11,7 @@ import pathlib
 
 from sfjax.storage.files import _remove, read_json, write_json
 from sfjax.storage.layout import MARKER, STATE
-from sfjax.storage.locks import LOCK, RunDirError, lock, unlock
+from sfjax.storage.locks import LOCK, RunDirError, check_held, lock, unlock
 
 def _flat(tree, path: str = "") -> dict:
     if isinstance(tree, dict):
@@ -93,6 +93,17 @@ def claim(folder: pathlib.Path, command: str, settings: dict, force: bool, resum
     write_json(folder / MARKER, {"command": command, "settings": settings,
                                  **({"started_by": started_by} if started_by else {})})
     return removed
+
+
+def drop_state(folder: pathlib.Path) -> None:
+    """A finished run's training state removed: a resume would then refuse to train it again."""
+    check_held(folder)
+    _remove(pathlib.Path(folder) / STATE)
+
+
+def state_bytes(folder: pathlib.Path) -> int:
+    """The size of a run folder's training state (0 where it has none)."""
+    return sum(p.stat().st_size for p in (pathlib.Path(folder) / STATE).rglob("*") if p.is_file())
 
 
 def has_checkpoint(state: pathlib.Path) -> bool:

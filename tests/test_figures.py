@@ -88,6 +88,22 @@ def test_figures_run_on_an_untrained_library_and_write_their_files(untrained_lib
     assert summary["mean_abs"]["pair_per_seed"][1] == seed_1_pair  # the drawn seed's own pair
 
 
+def test_figures_default_to_the_paper_library_else_one_with_both_agents(tmp_path):
+    from sfjax import api
+    from sfjax.storage import files
+
+    def library(name, agents):
+        (tmp_path / name).mkdir()
+        files.write_json(tmp_path / name / "run.json", {"command": "library", "settings": {"agents": agents}})
+
+    library("library-d16", ["reward"])
+    assert api.figures_library(tmp_path) == tmp_path / "library-d8"  # none draws: the paper's is named missing
+    library("library-d32", ["representation", "reward", "attached", "no-aux"])  # the main job's
+    assert api.figures_library(tmp_path) == tmp_path / "library-d32"
+    library("library-d8", ["representation", "no-aux"])
+    assert api.figures_library(tmp_path) == tmp_path / "library-d8"
+
+
 def test_figures_command_names_the_missing_library(tmp_path, capsys):
     """The paper's d = 8 library with its cost, and a cheaper one that the figures accept."""
     assert run.main(["figures", "--out", str(tmp_path)]) == 2

@@ -13,6 +13,7 @@ from sfjax.api.inputs import UsageError
 from sfjax.config import paper_first
 from sfjax.envs.base import Env
 from sfjax.storage import layout, rundir
+from sfjax.storage.files import read_json
 from sfjax.storage.stored import Library, LibraryError, TransferAgents
 from sfjax.views import show as show_lib
 
@@ -85,6 +86,25 @@ def show(run, out: str | pathlib.Path | None = None, agents: list[str] | None = 
     except ValueError as err:
         raise UsageError(str(err)) from None
     return {**drawn, "path": out}
+
+
+def figures_library(out: pathlib.Path | str) -> pathlib.Path:
+    """The library ``figures`` draws under ``out`` unless told: library-d8 (the paper's) where it is
+    there, else the newest library run whose run.json lists both FIGURE_AGENTS (the main job's
+    library-d32), else library-d8, whose absence the figures then name."""
+    out = pathlib.Path(out)
+    paper = out / layout.library_name(8)
+    if paper.is_dir():
+        return paper
+
+    def both(folder: pathlib.Path) -> bool:
+        try:
+            return set(FIGURE_AGENTS) <= set(read_json(layout.Run(folder).marker)["settings"]["agents"])
+        except (ValueError, KeyError, TypeError):  # no run.json, or not a library's
+            return False
+
+    found = sorted((f for f in out.glob(layout.library_name("*")) if both(f)), key=lambda f: f.stat().st_mtime)
+    return found[-1] if found else paper
 
 
 class Figures(NamedTuple):

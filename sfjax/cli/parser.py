@@ -210,10 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
                            "the show.gif its own command drew)")
 
     fig = sub.add_parser("figures", help="Figures 5 and 6 from a library with and without auxiliary tasks (the paper's: d = 8)")
-    fig.add_argument("--library", type=pathlib.Path, help="library run folder (default: OUT/library-d8)")
+    fig.add_argument("--library", type=pathlib.Path,
+                     help="library run folder (default: OUT/library-d8, else the newest library under OUT with both "
+                          "agents, say the main job's library-d32)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
     fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT,
-                     help="the folder whose library-d8 is read without --library (default: runs); the figures "
+                     help="the folder whose library is read without --library (default: runs); the figures "
                           "are written in the library's folder, under figures/")
     return parser
 

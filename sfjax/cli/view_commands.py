@@ -6,7 +6,6 @@ from __future__ import annotations
 from sfjax import api
 from sfjax.api.inputs import UsageError
 from sfjax.cli.parser import transfer_tasks
-from sfjax.storage import layout
 
 
 def show_command(args) -> None:
@@ -23,7 +22,7 @@ def show_command(args) -> None:
 
 
 def figures_command(args) -> None:
-    drawn = api.figures(args.library or args.out / layout.library_name(8), seed=args.seed)
+    drawn = api.figures(args.library or api.figures_library(args.out), seed=args.seed)
     pairs = ", ".join(f"{a}: a{d['most_distant_pair'][0]}/a{d['most_distant_pair'][1]} "
                       f"{d['action_distance'][d['most_distant_pair']]:.3f}" for a, d in drawn.data.items())
     print(f"figures written to {drawn.path}; largest action-feature distance {pairs}")

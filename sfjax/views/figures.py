@@ -16,16 +16,31 @@ import numpy as np  # noqa: E402
 from sfjax.views import plots  # noqa: E402
 
 AGENTS = {"representation": "with auxiliary tasks", "no-aux": "without auxiliary tasks"}  # the agents drawn, as titled
+NAMED_FEATURES = 10  # up to this many features, each has a colour of its own and a name in a legend
+
+
+def feature_colors(d: int) -> list:
+    """A colour a feature: matplotlib's ten up to NAMED_FEATURES, else a viridis ramp (none twice)."""
+    return [f"C{i}" for i in range(d)] if d <= NAMED_FEATURES else list(plt.cm.viridis(np.linspace(0, 1, d)))
+
+
+def feature_ticks(ax, d: int) -> None:
+    """phi_i under every feature's bar up to NAMED_FEATURES, else under every ceil(d / 8)-th."""
+    ticks = np.arange(0, d, 1 if d <= NAMED_FEATURES else -(-d // 8))
+    ax.set_xticks(ticks, [f"phi_{i}" for i in ticks], fontsize=8)
+
 
 def plot_figure5(data: dict[str, dict], path: pathlib.Path, d: int) -> None:
     agents = list(data)
+    colors = feature_colors(d)
     fig = plt.figure(figsize=(6 * len(agents) + 1.5, 13), layout="constrained")
     grid = fig.add_gridspec(4, 2 * len(agents), height_ratios=[1, 1, 0.9, 0.9])
     for c, agent in enumerate(agents):
         data_c = data[agent]
         for v, sweep in enumerate(data_c["sweep"]):
             ax = fig.add_subplot(grid[v // 2, 2 * c + v % 2])
-            lines = ax.plot(sweep["values"], sweep["phi_mean_over_actions"], linewidth=1)
+            phi = np.asarray(sweep["phi_mean_over_actions"])
+            lines = [ax.plot(sweep["values"], phi[:, i], color=colors[i], linewidth=1)[0] for i in range(phi.shape[1])]
             ax.set_xlabel(f"{sweep['variable']} (others at s0 = 0)", fontsize=8)
             ax.set_ylabel("phi_i(s), mean over actions", fontsize=8)
             ax.set_ylim(-1.05, 1.05)
@@ -33,8 +48,8 @@ def plot_figure5(data: dict[str, dict], path: pathlib.Path, d: int) -> None:
                 ax.set_title(f"{agent} ({AGENTS.get(agent, '')})", fontsize=10, loc="left")
         w = np.asarray(data_c["task_vector"])
         ax_w = fig.add_subplot(grid[2, 2 * c:2 * c + 2])
-        ax_w.bar(np.arange(len(w)), w, color=[f"C{i % 10}" for i in range(len(w))])  # colours of the lines above
-        ax_w.set_xticks(np.arange(len(w)), [f"phi_{i}" for i in range(len(w))], fontsize=8)
+        ax_w.bar(np.arange(len(w)), w, color=colors[:len(w)])  # the colours of the lines above
+        feature_ticks(ax_w, len(w))
         ax_w.set_ylabel("weight")
         ax_w.set_title(f"task vector w' of the speed task m = {tuple(data_c['speed_task'])} (least squares)", fontsize=9)
         ax_r = fig.add_subplot(grid[3, 2 * c:2 * c + 2])
@@ -43,8 +58,11 @@ def plot_figure5(data: dict[str, dict], path: pathlib.Path, d: int) -> None:
         ax_r.set_xlabel("step of a greedy GPI episode of that task")
         ax_r.set_ylabel("reward")
         ax_r.legend(fontsize=8, loc="best")
-    fig.legend(lines, [f"phi_{i}" for i in range(len(lines))], loc="outside right upper", fontsize=9,
-               title="feature")  # one legend for every sweep panel, off the curves
+    if d <= NAMED_FEATURES:  # one legend for every sweep panel, off the curves
+        fig.legend(lines, [f"phi_{i}" for i in range(len(lines))], loc="outside right upper", fontsize=9, title="feature")
+    else:  # a legend of d entries would not fit: the colour ramp's scale instead
+        ramp = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(0, d - 1))
+        fig.colorbar(ramp, ax=fig.axes, shrink=0.4, location="right", label="feature i of phi_i")
     fig.suptitle(f"Figure 5: learnt features, speed task vector and reward prediction (d = {d}, one seed)")
     plots.save(fig, path, dpi=110)
 
@@ -73,7 +91,7 @@ def plot_figure6(data: dict[str, dict], over_seeds: dict[str, dict], path: pathl
         x = np.arange(phi.shape[1])
         axes[1, c].bar(x - 0.2, phi[0], 0.4, label=f"a{i}")
         axes[1, c].bar(x + 0.2, phi[1], 0.4, label=f"a{j}")
-        axes[1, c].set_xticks(x, [f"phi_{k}" for k in x], fontsize=8)
+        feature_ticks(axes[1, c], len(x))
         axes[1, c].set_ylim(-1.05, 1.05)
         axes[1, c].set_ylabel("phi(s0, a)")
         axes[1, c].set_title("phi(s0, a) at s0 = [0, 0, 0, 0] for the most distant pair", fontsize=9)

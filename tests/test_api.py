@@ -105,16 +105,22 @@ def test_a_run_that_would_learn_nothing_says_so(tmp_path, monkeypatch, capsys):
     assert "warning" not in capsys.readouterr().err
 
 
-def test_the_newest_library_is_the_one_written_last_whatever_looked_at_it_since(tmp_path):
-    """The default --library is the library stored last: drawing a GIF into an older run folder
-    (which changes that folder's time) does not make it the newest."""
+def test_the_newest_library_is_the_one_its_checkpoint_says_was_stored_last(tmp_path):
+    """The default --library is the library stored last, by the commit time its orbax checkpoint
+    records: a GIF drawn into the older run folder, or file times changed by a copy, do not count;
+    an unfinished library is the default only where none is finished."""
+    import json
     import os
 
     from sfjax import api
 
-    for i, d in enumerate((8, 32)):
-        (tmp_path / f"library-d{d}" / "library").mkdir(parents=True)
-        os.utime(tmp_path / f"library-d{d}" / "library", (1_000 + i, 1_000 + i))
+    (tmp_path / "library-d16").mkdir()  # unfinished, and the newest folder
+    assert api.latest_library(tmp_path) == tmp_path / "library-d16"
+    for d, committed, touched in ((8, 2_000, 3_000), (32, 3_000, 1_000)):
+        library = tmp_path / f"library-d{d}" / "library"
+        library.mkdir(parents=True)
+        (library / "_CHECKPOINT_METADATA").write_text(json.dumps({"commit_timestamp_nsecs": committed}))
+        os.utime(library, (touched, touched))  # file times that say otherwise
     (tmp_path / "library-d8" / "show-seed0.gif").write_bytes(b"GIF")  # the older run, looked at now
     assert api.latest_library(tmp_path) == tmp_path / "library-d32"
 

@@ -7,7 +7,7 @@ import pathlib
 import sys
 
 from sfjax.api.inputs import UsageError
-from sfjax.storage import layout, locks, metrics, rundir
+from sfjax.storage import layout, locks, metrics, rundir, stored
 
 DEFAULT_OUT = pathlib.Path("runs")
 
@@ -42,12 +42,14 @@ def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, res
 
 
 def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
-    """The library run folder under ``out`` whose library was written last: the time of its stored
-    library, which looking at the run (show, figures) leaves as it was."""
+    """The library run folder under ``out`` whose library was stored last, by the commit time its
+    checkpoint records (no file's time, which copying or looking at a run changes); where none is
+    finished, the newest unfinished one, whose loading says what to do."""
     out = pathlib.Path(out)
-    def written(folder: pathlib.Path) -> float:  # an unfinished library: its folder's time
-        library = layout.Run(folder).library
-        return (library if library.exists() else folder).stat().st_mtime
+
+    def written(folder: pathlib.Path) -> tuple:
+        at = stored.written_at(layout.Run(folder).library)
+        return (1, at) if at is not None else (0, folder.stat().st_mtime_ns)
 
     found = sorted(out.glob(layout.library_name("*")), key=written)
     if not found:

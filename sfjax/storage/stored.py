@@ -166,6 +166,15 @@ def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[
     return TransferAgents(params, configs, meta["family"], tasks_lib.from_json(meta["tasks"]), task_names, library, path)
 
 
+def written_at(path: pathlib.Path) -> int | None:
+    """When the checkpoint at ``path`` was committed, as orbax records it (ns since the epoch), or
+    None where it records none (a checkpoint unfinished, or not one)."""
+    try:
+        return int(json.loads((pathlib.Path(path) / "_CHECKPOINT_METADATA").read_text())["commit_timestamp_nsecs"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def current(meta: dict) -> bool:
     """Whether a checkpoint's meta is of today's format, with its digests and first seed."""
     return meta.get("format") == FORMAT and all(key in meta for key in ("digest", "arrays", "first_seed"))

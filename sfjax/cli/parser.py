@@ -153,11 +153,13 @@ def build_parser() -> argparse.ArgumentParser:
                          f"combination, at most {inputs.MAX_CELLS} cells; d and hidden make groups of their own)")
     sw.add_argument("--seeds", type=_count("seeds"), help=f"number of seeds in {_range('seeds')} (default: the preset's)")
     sw.add_argument("--then", choices=["transfer"], help="then transfer every cell's library (with --family)")
-    sw.add_argument("--family", choices=["goal", "speed"], help="the tasks --then transfer learns")
+    sw.add_argument("--family", choices=["goal", "speed"],
+                    help="the tasks --then transfer learns: goal (8 new goals) or speed (8 speed tasks)")
     common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)", video=False)
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
-    tr.add_argument("--family", choices=["goal", "speed"], help="a task family of the paper")
+    tr.add_argument("--family", choices=["goal", "speed"],
+                    help="a task family of the paper: goal (8 new goals) or speed (8 speed tasks)")
     tr.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
                     help="a goal-reaching task of your own (metres, at a distance from the arm's base in "
                          "[{:.3f}, {:.3f}], what the arm reaches; repeatable)".format(*reacher.ENV.reach))
@@ -190,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     run_flags(proto, "delete this protocol's outputs in --out (nothing else there) and start again",
               "continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
     proto.add_argument("--until", choices=["libraries", "figures", "transfers"],
-                       help="stop after this phase (say, the libraries on a GPU); --resume runs the rest, here or elsewhere")
+                       help="stop after this phase, libraries, figures or transfers (say, the libraries on a GPU); "
+                            "--resume runs the rest, here or elsewhere")
 
     show = sub.add_parser("show", help="greedy episodes of a stored library's (or transfer's) agents as an animated GIF")
     show.add_argument("--library", type=pathlib.Path,
@@ -199,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--agent", action="append", default=[], help="an agent to draw, one row each (repeatable; default: all)")
     show.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
     show.add_argument("--family", choices=["library", "goal", "speed"],
-                      help="the tasks drawn: the library's own (default), or a transfer's family")
+                      help="the tasks drawn: the library's own (library, the default), or a transfer's family (goal or "
+                           "speed)")
     show.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
                       help="draw only this task of the transfer (repeatable), as --speed and --tasks")
     show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",

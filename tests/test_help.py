@@ -33,3 +33,9 @@ def test_the_preset_help_names_every_preset_its_numbers_and_the_default():
         assert f"{name}: {preset.seeds} seeds, {steps}K library steps, {preset.transfer_steps // 1000}K transfer" in text
     default = COMMANDS["library"]._option_string_actions["--preset"].default
     assert re.search(rf"\({default}: [^)]*the default", text)
+
+
+def test_the_transfer_preset_help_names_what_a_transfer_takes_from_the_preset():
+    text = COMMANDS["transfer"]._option_string_actions["--preset"].help
+    assert all(f"{name}: {p.transfer_steps // 1000}K" in text for name, p in config.PRESETS.items())
+    assert "library steps" not in text and "seeds" in text  # the library's, which the preset does not set

@@ -29,6 +29,9 @@ def _preset_help() -> str:
 
 
 PRESET_HELP = _preset_help()
+TRANSFER_PRESET_HELP = ("the transfer's steps: " + "; ".join(f"{name}: {p.transfer_steps // 1000}K"
+                                                               for name, p in config.PRESETS.items())
+                        + " (quick, the default; the library fixes its seeds and networks)")
 
 
 def _count(name: str):
@@ -120,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p, what, rule, video=True):
-        p.add_argument("--preset", choices=list(config.PRESETS), default="quick", help=PRESET_HELP)
+        p.add_argument("--preset", choices=list(config.PRESETS), default="quick",
+                       help=TRANSFER_PRESET_HELP if what == "transfer" else PRESET_HELP)
         p.add_argument("--steps", type=_count("steps"),
                        help=f"environment steps of the {what} phase, {rule} (default: the preset's; steps at or "
                             "below learning_starts learn nothing, and a warning says so)")

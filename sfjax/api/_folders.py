@@ -41,17 +41,21 @@ def claimed(folder: pathlib.Path, command: str, settings: dict, force: bool, res
         locks.unlock(folder)
 
 
-def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
-    """The library run folder under ``out`` whose library was stored last, by the commit time its
+def stored_last(folders) -> pathlib.Path | None:
+    """Of library run folders, the one whose library was stored last, by the commit time its
     checkpoint records (no file's time, which copying or looking at a run changes); where none is
-    finished, the newest unfinished one, whose loading says what to do."""
-    out = pathlib.Path(out)
-
+    finished, the newest unfinished one, whose loading says what to do. None for no folder."""
     def written(folder: pathlib.Path) -> tuple:
         at = stored.written_at(layout.Run(folder).library)
         return (1, at) if at is not None else (0, folder.stat().st_mtime_ns)
 
-    found = sorted(out.glob(layout.library_name("*")), key=written)
-    if not found:
+    return max(folders, key=written, default=None)
+
+
+def latest_library(out: pathlib.Path | str = DEFAULT_OUT) -> pathlib.Path:
+    """The library run folder under ``out`` whose library was stored last (``stored_last``)."""
+    out = pathlib.Path(out)
+    found = stored_last(out.glob(layout.library_name("*")))
+    if found is None:
         raise UsageError(f"no skill library under {out}; run `python -m sfjax.run library` first or pass --library")
-    return found[-1]
+    return found

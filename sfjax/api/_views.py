@@ -9,6 +9,7 @@ from typing import Callable, NamedTuple
 import jax
 
 from sfjax import tasks as tasks_lib
+from sfjax.api._folders import stored_last
 from sfjax.api.inputs import UsageError
 from sfjax.config import paper_first
 from sfjax.envs.base import Env
@@ -90,8 +91,8 @@ def show(run, out: str | pathlib.Path | None = None, agents: list[str] | None = 
 
 def figures_library(out: pathlib.Path | str) -> pathlib.Path:
     """The library ``figures`` draws under ``out`` unless told: library-d8 (the paper's) where it is
-    there, else the newest library run whose run.json lists both FIGURE_AGENTS (the main job's
-    library-d32), else library-d8, whose absence the figures then name."""
+    there, else the library stored last (``stored_last``) of those whose run.json lists both
+    FIGURE_AGENTS (the main job's library-d32), else library-d8, whose absence the figures then name."""
     out = pathlib.Path(out)
     paper = out / layout.library_name(8)
     if paper.is_dir():
@@ -103,8 +104,7 @@ def figures_library(out: pathlib.Path | str) -> pathlib.Path:
         except (ValueError, KeyError, TypeError):  # no run.json, or not a library's
             return False
 
-    found = sorted((f for f in out.glob(layout.library_name("*")) if both(f)), key=lambda f: f.stat().st_mtime)
-    return found[-1] if found else paper
+    return stored_last(f for f in out.glob(layout.library_name("*")) if both(f)) or paper
 
 
 class Figures(NamedTuple):

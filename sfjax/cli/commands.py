@@ -71,9 +71,9 @@ def sweep_command(args) -> None:
     rows = api.sweep(grid, args.agents, seeds=args.seeds, steps=args.steps, transfer=args.family, preset=args.preset,
                      out=args.out, **_runs(args))
     cells, agents = len({tuple(r[f] for f in grid) for r in rows}), len({r["agent"] for r in rows})
+    folder = args.out / layout.sweep_name(list(grid), args.family)
     print(f"sweep: {cells} cells x {agents} agents x {len(rows[0]['library_per_seed'])} seeds in "
-          f"{time.perf_counter() - start:.0f} s; written to {args.out / layout.sweep_name(list(grid), args.family)} "
-          f"(sweep.csv: {len(rows)} rows){state_note(args.out / layout.sweep_name(list(grid), args.family))}")
+          f"{time.perf_counter() - start:.0f} s; written to {folder} (sweep.csv: {len(rows)} rows){state_note(folder)}")
 
 
 def protocol_command(args) -> None:

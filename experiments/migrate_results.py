@@ -8,6 +8,8 @@ Under each FOLDER:
 - metrics.json entries keyed by display name alone get their agent and role ("AGENT fine-tuned"
   is that agent's "finetuned" role, "from scratch" the learner from scratch, a plain name a
   library's agent in a library folder and a GPI agent in a transfer's);
+- metrics.json headers (and run.json settings) without the arm their run ran get the bundled
+  arm's record, which every run before they recorded it ran;
 - a protocol.json phase without its device and commit takes those of its run folder's provenance,
   and one without the folders it wrote gets those the protocol always wrote there; its
   "compile_s", once the first chunk's wall time, is renamed "first_chunk_s" (the compile alone
@@ -30,6 +32,7 @@ import orbax.checkpoint as ocp
 from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config
+from sfjax.envs import arm_models, reacher
 from sfjax.storage import files, stored
 
 PHASE_FOLDERS = {"libraries": "library-d32", "transfers": "transfer-goal-d32-finetune"}  # a protocol phase's first folder
@@ -71,6 +74,12 @@ def migrate_json(path: pathlib.Path) -> bool:
         for name, entry in data.items():
             if isinstance(entry, dict) and "eval_return" in entry and "role" not in entry:
                 entry.update(agent_of(name, plain_role))
+        if "provenance" in data and "arm" not in data:  # every run before runs recorded theirs ran the bundled arm
+            data["arm"] = reacher.ENV.arm
+            if "library_digest" in data:
+                data["library_arm"] = reacher.ENV.arm
+    if path.name == "run.json" and "arm" not in data.get("settings", {"arm": None}):
+        data["settings"]["arm"] = arm_models.settings(reacher.ENV.arm)
     if path.name == "protocol.json":
         for name, phase in data.get("phases", {}).items():
             if "first_chunk_s" not in phase and "compile_s" in phase:  # it held the first chunk's wall time

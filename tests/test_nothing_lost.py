@@ -157,7 +157,9 @@ def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
     subprocess.run([sys.executable, "experiments/migrate_results.py", str(tmp_path)], check=True,
                    cwd=PAPER.parents[1], capture_output=True)
     entry = {**old["representation"], "agent": "representation", "role": "library"}  # a library's plain name
-    assert files.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry}
+    from sfjax.envs import reacher  # every run before runs recorded their arm ran the bundled one
+
+    assert files.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry, "arm": reacher.ENV.arm}
     assert files.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
 
 
@@ -232,7 +234,10 @@ def test_a_wrong_library_folder_is_named_for_what_it_is(tmp_path, holder):
 
 @pytest.mark.parametrize("name", ["protocol.json", layout.MARKER])
 def test_a_protocol_resumed_over_invalid_json_stops_in_one_line(tmp_path, name, capsys):
-    rundir.claim(tmp_path, "protocol", {"preset": "tiny"}, force=False, resume=False)
+    from sfjax.envs import arm_models, reacher
+
+    rundir.claim(tmp_path, "protocol", {"preset": "tiny", "arm": arm_models.settings(reacher.ENV.arm)}, force=False,
+                 resume=False)
     locks.unlock(tmp_path)
     (tmp_path / name).write_text('{"preset": "tiny", "pha')
     assert run.main(["protocol", "--preset", "tiny", "--out", str(tmp_path), "--resume", "--no-progress"]) == 2

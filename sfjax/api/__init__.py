@@ -14,15 +14,16 @@ line); every run folder is claimed, checkpointed and written as the command line
 """
 
 from sfjax.api._folders import DEFAULT_OUT, latest_library
-from sfjax.api._library import load_library, train_library
+from sfjax.api._library import load_library, recorded_env, train_library
 from sfjax.api._sweep import protocol, sweep
 from sfjax.api._transfer import TransferResult, load_transfer, task_set, transfer
 from sfjax.api._views import figures, figures_library, show
 from sfjax.config import AgentId
+from sfjax.envs.reacher import make_env
 from sfjax.storage.metrics import AgentMetrics
 from sfjax.storage.stored import Library, TransferAgents
 
 __all__ = ["DEFAULT_OUT", "AgentId", "AgentMetrics", "Library", "TransferAgents", "TransferResult", "figures",
            "figures_library",
-           "latest_library", "load_library", "load_transfer", "protocol", "show", "sweep", "task_set",
+           "latest_library", "load_library", "load_transfer", "make_env", "protocol", "recorded_env", "show", "sweep", "task_set",
            "train_library", "transfer"]

@@ -10,15 +10,31 @@ from sfjax.api._views import final_video
 from sfjax.envs import reacher
 from sfjax.envs.base import Env
 from sfjax.phases.library import library_settings, library_tasks, run_library
-from sfjax.storage import layout, stored
-from sfjax.storage.stored import Library
+from sfjax.storage import layout, metrics, stored
+from sfjax.storage.stored import Library, LibraryError
 
 
-def load_library(path: str | pathlib.Path, env: Env = reacher.ENV) -> Library:
+def recorded_env(run_dir: str | pathlib.Path) -> Env:
+    """The env of the arm a run folder's metrics.json records (the bundled Reacher where it has
+    none: an unfinished run, or no run, which loading it then names)."""
+    found = layout.Run(pathlib.Path(run_dir)).metrics
+    arm = metrics.recorded_arm(found) if found.is_file() else reacher.ENV.arm
+    if arm is None:
+        raise LibraryError(f"{run_dir} ran in an env that is not an arm sfjax builds: pass the env it ran in (env=)")
+    try:
+        return reacher.env_of(arm)
+    except ValueError as err:
+        raise LibraryError(f"the arm {found} records: {err}") from None
+
+
+def load_library(path: str | pathlib.Path, env: Env | None = None) -> Library:
     """A stored library from its run folder (``runs/library-d32``) or its ``library/`` folder, its
-    skills acting in ``env`` (the Reacher unless told), with the metrics its run recorded."""
+    skills acting in ``env`` (unless given, the arm its run was trained on), with the metrics its
+    run recorded."""
     path = pathlib.Path(path)
-    return stored.load_library(path, env) if (path / "meta").is_dir() else stored.run_library(path, env)
+    if (path / "meta").is_dir():
+        return stored.load_library(path, env or recorded_env(path.parent))
+    return stored.run_library(path, env or recorded_env(path))
 
 
 def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | None = None, steps: int | None = None,
@@ -42,8 +58,8 @@ def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | 
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
     first_seed = inputs.count("first-seed", first_seed)
     inputs.warn_if_nothing_learns([cfg])
-    run_dir = pathlib.Path(out) / layout.library_name(d)
-    with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed), force, resume, resume_any_code,
+    run_dir = pathlib.Path(out) / layout.library_name(d, env.name)
+    with claimed(run_dir, "library", library_settings(cfg, names, seeds, first_seed, env), force, resume, resume_any_code,
                  command, finished=layout.LIBRARY, drop_state=drop_state):
         trained = run_library(cfg, names, seeds, run_dir, env, progress=progress, command=command, first_seed=first_seed,
                               any_code=resume_any_code, log=log)

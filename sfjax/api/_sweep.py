@@ -8,7 +8,7 @@ import pathlib
 from sfjax import tasks as tasks_lib
 import sfjax.api.inputs as inputs
 from sfjax.api._folders import DEFAULT_OUT, claimed
-from sfjax.envs import reacher
+from sfjax.envs import arm_models, reacher
 from sfjax.envs.base import Env
 from sfjax.phases import protocol as protocol_lib
 from sfjax.phases import sweep as sweep_lib
@@ -39,8 +39,9 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
         inputs.warn_if_nothing_learns(sweep_lib.cell_configs(base, names, grid).values())
     except ValueError as err:
         raise inputs.InputError(f"a cell of the grid: {err}") from None
-    settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer}
-    run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer)
+    settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer,
+                "arm": arm_models.settings(env.arm)}
+    run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer, env.name)
     with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command, drop_state=drop_state):
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, inputs.preset(preset).transfer_steps,
                                    progress=progress, command=command, any_code=resume_any_code, log=log)
@@ -50,15 +51,15 @@ def protocol(preset: str = "quick", *, out: str | pathlib.Path | None = None, un
              force: bool = False, resume: bool = False, resume_any_code: bool = False, drop_state: bool = False,
              progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV, command: list[str] | None = None) -> pathlib.Path:
     """The paper's protocol at ``preset`` (libraries, figures, transfers, then REPORT.md) into
-    ``out`` (runs/protocol-<preset> unless given), each phase one program; ``until`` stops after a
+    ``out`` (runs/protocol-<preset>[-<arm>] unless given), each phase one program; ``until`` stops after a
     phase ("libraries", "figures" or "transfers"), and ``resume`` runs the rest; ``drop_state``
     removes the training state once every phase is done. Returns the folder."""
     inputs.preset(preset)
     inputs.log_kind(log)
     if until is not None and until not in protocol_lib.PHASES:
         raise inputs.InputError(f"no protocol phase {until!r}; the phases are {', '.join(protocol_lib.PHASES)}")
-    out = pathlib.Path(out) if out is not None else DEFAULT_OUT / f"protocol-{preset}"
-    with claimed(out, "protocol", {"preset": preset}, force, resume, resume_any_code, command,
+    out = pathlib.Path(out) if out is not None else DEFAULT_OUT / layout.protocol_name(preset, env.name)
+    with claimed(out, "protocol", {"preset": preset, "arm": arm_models.settings(env.arm)}, force, resume, resume_any_code, command,
                  owned=protocol_lib.OUTPUTS, drop_state=drop_state and until is None):
         protocol_lib.run_protocol(preset, out, env, progress=progress, command=command, until=until,
                                   any_code=resume_any_code, log=log)

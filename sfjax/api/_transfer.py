@@ -12,10 +12,10 @@ from sfjax import tasks as tasks_lib
 import sfjax.api.inputs as inputs
 import sfjax.api.task_inputs as task_inputs
 from sfjax.api._folders import DEFAULT_OUT, claimed
-from sfjax.api._library import load_library
+from sfjax.api._library import load_library, recorded_env
 from sfjax.api._views import final_video
 from sfjax.config import AgentId
-from sfjax.envs import reacher
+from sfjax.envs import arm_models
 from sfjax.envs.base import Env
 from sfjax.phases import transfer as transfer_lib
 from sfjax.storage import layout
@@ -61,7 +61,7 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
              steps: int | None = None, preset: str = "quick", finetune: bool = False, w_fit: str | None = None,
              w_lr: float | None = None, baselines: bool = True, out: str | pathlib.Path | None = DEFAULT_OUT,
              force: bool = False, resume: bool = False, resume_any_code: bool = False, video: bool = True,
-             drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
+             drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env | None = None,
              command: list[str] | None = None, **fields) -> TransferResult:
     """GPI transfer of every agent of ``library`` (a Library, or its run folder, loaded in ``env``)
     to ``tasks`` (see ``task_set``), only w' learnt (and, with ``finetune``, one new skill per
@@ -73,6 +73,8 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
     result in memory alone, with no live curves. ``fields``: Config fields of every transferring agent, say batch_size=64."""
     if not isinstance(library, Library):
         library = load_library(library, env)
+    elif env is not None:
+        library = dataclasses.replace(library, env=env)
     task_set_ = task_set(tasks, library.env)
     steps = inputs.transfer_steps(inputs.preset(preset).transfer_steps if steps is None else steps)
     if w_fit == "lstsq" and w_lr is not None:
@@ -94,9 +96,10 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
                                 "or a library loaded from its run folder")
     settings = {"library": str(library.path.parent), "library_digest": library.digest, "tasks": task_set_.name,
                 "steps": steps, "finetune": finetune, "w_fit": w_fit, "w_lr": w_lr, "overrides": fields,
-                "baselines": baselines}
+                "baselines": baselines, "arm": arm_models.settings(library.env.arm)}
     named_fit = None if w_fit == config.TRANSFER_W_FIT else w_fit  # folders name a fit other than the default
-    run_dir = pathlib.Path(out) / layout.transfer_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields)
+    run_dir = pathlib.Path(out) / layout.transfer_name(library.d, task_set_.name, finetune, named_fit, w_lr, fields,
+                                                         library.env.name)
     with claimed(run_dir, "transfer", settings, force, resume, resume_any_code, command, finished=layout.PARAMS,
                  drop_state=drop_state):
         result = transfer_lib.run_transfer(library, task_set_, run_dir, options, progress=progress, command=command,
@@ -107,8 +110,10 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
     return TransferResult(result.as_stored(library, task_set_), result.metrics, run_dir)
 
 
-def load_transfer(run_dir: str | pathlib.Path, env: Env = reacher.ENV,
+def load_transfer(run_dir: str | pathlib.Path, env: Env | None = None,
                   library: str | pathlib.Path | None = None) -> TransferAgents:
     """A transfer run folder's stored agents, acting by the skills of the library it transferred
-    from (its run folder as the transfer recorded it, unless ``library``), in ``env``."""
-    return transfer_lib.load_transferred(pathlib.Path(run_dir), env, None if library is None else pathlib.Path(library))
+    from (its run folder as the transfer recorded it, unless ``library``), in ``env`` (unless
+    given, the arm the transfer ran on)."""
+    return transfer_lib.load_transferred(pathlib.Path(run_dir), env or recorded_env(run_dir),
+                                         None if library is None else pathlib.Path(library))

@@ -112,15 +112,16 @@ class Figures(NamedTuple):
     data: dict  # figures.json's data by agent
 
 
-def figures(library: Library | str | pathlib.Path, seed: int = 0) -> Figures:
+def figures(library: Library | str | pathlib.Path, seed: int = 0, env: Env | None = None) -> Figures:
     """Figures 5 and 6 of a library with and without auxiliary tasks (the paper's has d = 8; a
-    Library, or its run folder, loaded in the Reacher), in its run folder's figures/."""
+    Library, or its run folder, loaded in ``env``, unless given the arm it was trained on), in its
+    run folder's figures/."""
     from sfjax.api._library import load_library
     from sfjax.phases.figures import make_figures
 
     if not isinstance(library, Library):
         try:
-            library = load_library(library)
+            library = load_library(library, env)
         except LibraryError as err:
             raise UsageError(f"{err}; the figures need a library of learnt features: {FIGURES_LIBRARY}") from None
 

@@ -13,6 +13,8 @@ import math
 import sys
 
 from sfjax import config
+from sfjax.envs import arm_models, reacher
+from sfjax.envs.base import Env
 from sfjax.storage import live_curves
 
 RANGES = {"d": (1, 1024), "seeds": (1, 10_000), "steps": (1, 10_000_000), "first-seed": (0, 1_000_000)}
@@ -220,3 +222,30 @@ def agent_names(agents: str | list[str]) -> list[str]:
     if twice:
         raise InputError(f"agent {', '.join(twice)} is named more than once in --agents")
     return names
+
+
+def arm_edits(pairs: list[str]) -> dict:
+    """``--arm FIELD=VALUE`` pairs as {field: value} (``sfjax.envs.arm_models.EDITS``), each checked."""
+    edits = {}
+    for pair in pairs:
+        name, sep, text = (part.strip() for part in pair.partition("="))
+        if not sep:
+            raise InputError(f"--arm needs FIELD=VALUE, got {pair!r}")
+        if name in edits:
+            raise InputError(f"--arm {name} is given twice")
+        try:
+            edits[name] = float(text)
+        except ValueError:
+            raise InputError(f"--arm {name}={text}: a number expected") from None
+    try:
+        return arm_models.check_edits(edits)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+
+
+def arm_env(model=None, edits: dict | None = None) -> Env:
+    """The Reacher on the arm of ``model`` (an MJCF file; None: reacher.xml) with ``edits``, checked."""
+    try:
+        return reacher.make_env(model, **(edits or {}))
+    except ValueError as err:
+        raise InputError(str(err)) from None

@@ -10,14 +10,15 @@ import numpy as np
 from sfjax import api, config
 import sfjax.api.inputs as inputs
 from sfjax.api.inputs import UsageError
-from sfjax.cli.parser import transfer_tasks
+from sfjax.cli.parser import arm_env, transfer_tasks
 from sfjax.storage import layout, metrics, rundir
 
 
 def _runs(args) -> dict:
     """The arguments every command that writes a run passes on as its flags give them."""
+    env = arm_env(args)
     return dict(force=args.force, resume=args.resume, resume_any_code=args.resume_any_code, drop_state=args.drop_state,
-                progress=args.progress, log=args.log, command=args.argv)
+                progress=args.progress, log=args.log, command=args.argv, **({} if env is None else {"env": env}))
 
 
 def state_note(folder) -> str:
@@ -51,9 +52,15 @@ def library_command(args) -> None:
 
 
 def transfer_command(args) -> None:
-    task_set = transfer_tasks(args)
+    env = arm_env(args)
+    try:
+        library = args.library or api.latest_library(args.out)
+    except UsageError:
+        transfer_tasks(args, env or api.make_env())  # a task's own error first: it needs no library
+        raise
+    task_set = transfer_tasks(args, env or api.recorded_env(library))  # the goals the transfer's arm reaches
     start = time.perf_counter()
-    result = api.transfer(args.library or api.latest_library(args.out), task_set, steps=args.steps, preset=args.preset,
+    result = api.transfer(library, task_set, steps=args.steps, preset=args.preset,
                           finetune=args.finetune, w_fit=args.w_fit, w_lr=args.w_lr, out=args.out,
                           video=not args.no_video, **_runs(args),
                           **inputs.config_overrides(args.set, inputs.TRANSFER_NOT_SETTABLE))
@@ -71,7 +78,7 @@ def sweep_command(args) -> None:
     rows = api.sweep(grid, args.agents, seeds=args.seeds, steps=args.steps, transfer=args.family, preset=args.preset,
                      out=args.out, **_runs(args))
     cells, agents = len({tuple(r[f] for f in grid) for r in rows}), len({r["agent"] for r in rows})
-    folder = args.out / layout.sweep_name(list(grid), args.family)
+    folder = args.out / layout.sweep_name(list(grid), args.family, (arm_env(args) or api.make_env()).name)
     print(f"sweep: {cells} cells x {agents} agents x {len(rows[0]['library_per_seed'])} seeds in "
           f"{time.perf_counter() - start:.0f} s; written to {folder} (sweep.csv: {len(rows)} rows){state_note(folder)}")
 

@@ -11,7 +11,7 @@ import sfjax.api.inputs as inputs
 import sfjax.api.task_inputs as task_inputs
 from sfjax import tasks as tasks_lib
 from sfjax.api.inputs import UsageError
-from sfjax.envs import reacher
+from sfjax.envs import arm_models, reacher
 from sfjax.loop import progress
 from sfjax.storage.live_curves import LOGS
 
@@ -117,6 +117,24 @@ def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
                              "the default: `tensorboard --logdir runs`), wandb (W&B; offline unless logged in), or none")
 
 
+ARM_FIELDS = "; ".join(f"{name}: {what}" for name, (what, _, _) in arm_models.EDITS.items())
+
+
+def arm_flags(parser: argparse.ArgumentParser, default: str = "the bundled reacher.xml") -> None:
+    """--model and --arm: the arm a command's env steps."""
+    parser.add_argument("--model", type=pathlib.Path, metavar="FILE.xml",
+                        help=f"the arm, an MJCF file of a two-hinge planar arm read in closed form (default: {default})")
+    parser.add_argument("--arm", action="append", default=[], metavar="FIELD=VALUE",
+                        help=f"an edit of the arm, applied to its model before it is read (repeatable): {ARM_FIELDS}")
+
+
+def arm_env(args):
+    """The env of --model and --arm; None where neither is given."""
+    if args.model is None and not args.arm:
+        return None
+    return inputs.arm_env(args.model, inputs.arm_edits(args.arm))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sfjax.run", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"sfjax {_version()}")
@@ -147,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     lib.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                      help="any other config field, say --set hidden=128 --set batch_size=64 (repeatable; "
                           "recorded with the run's configs in metrics.json)")
+    arm_flags(lib)
     common(lib, "library", f"a multiple of {reacher.EPISODE_LENGTH} (an episode), at most {inputs.RANGES['steps'][1]}")
 
     sw = sub.add_parser("sweep", help="every cell of a grid of config values, every agent and seed, in one program")
@@ -159,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--then", choices=["transfer"], help="then transfer every cell's library (with --family)")
     sw.add_argument("--family", choices=["goal", "speed"],
                     help="the tasks --then transfer learns: goal (8 new goals) or speed (8 speed tasks)")
+    arm_flags(sw)
     common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)", video=False)
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")
@@ -166,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a task family of the paper: goal (8 new goals) or speed (8 speed tasks)")
     tr.add_argument("--goal", type=_pair("goal"), action="append", default=[], metavar="X,Y",
                     help="a goal-reaching task of your own (metres, at a distance from the arm's base in "
-                         "[{:.3f}, {:.3f}], what the arm reaches; repeatable)".format(*reacher.ENV.reach))
+                         "[{:.3f}, {:.3f}] for the bundled arm, what it reaches; repeatable)".format(*reacher.ENV.reach))
     tr.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
                     help="a speed task of your own: reward m1*dtheta1/10 + m2*dtheta2/10 (repeatable)")
     tr.add_argument("--tasks", type=pathlib.Path, metavar="FILE",
@@ -187,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a config field of every transferring agent, say --set batch_size=64 (repeatable; "
                          "not the networks, which the library fixes)")
+    arm_flags(tr, "the arm the library was trained on; another arm transfers its skills across dynamics")
     common(tr, "transfer", f"a multiple of {inputs.TRANSFER_RANDOM_STEPS} above {inputs.TRANSFER_RANDOM_STEPS} "
                            f"(its random steps come first), at most {inputs.RANGES['steps'][1]}")
 
@@ -195,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     proto.add_argument("--out", type=pathlib.Path, help="output folder (default: runs/protocol-PRESET)")
     run_flags(proto, "delete this protocol's outputs in --out (nothing else there) and start again",
               "continue a killed run: finished phases are kept, the phase in flight resumes from its last chunk")
+    arm_flags(proto)
     proto.add_argument("--until", choices=["libraries", "figures", "transfers"],
                        help="stop after this phase, libraries, figures or transfers (say, the libraries on a GPU); "
                             "--resume runs the rest, here or elsewhere")
@@ -213,6 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
                       help="draw only this speed task of the transfer (repeatable)")
     show.add_argument("--tasks", type=pathlib.Path, metavar="FILE", help="draw only the tasks of this task file")
+    arm_flags(show, "the arm the library or transfer ran on")
     show.add_argument("--out", type=pathlib.Path, metavar="FILE",
                       help="the GIF (default: show-seedN.gif in the transfer's or library's run folder, beside "
                            "the show.gif its own command drew)")
@@ -222,21 +245,22 @@ def build_parser() -> argparse.ArgumentParser:
                      help="library run folder (default: OUT/library-d8, else the newest library under OUT with both "
                           "agents, say the main job's library-d32)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
+    arm_flags(fig, "the arm the library was trained on")
     fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT,
                      help="the folder whose library is read without --library (default: runs); the figures "
                           "are written in the library's folder, under figures/")
     return parser
 
 
-def transfer_tasks(args) -> tasks_lib.TaskSet:
-    """The tasks of --family, or of --goal, --speed and --tasks (named after them)."""
+def transfer_tasks(args, env=reacher.ENV) -> tasks_lib.TaskSet:
+    """The tasks of --family, or of --goal, --speed and --tasks (named after them), in ``env``."""
     try:
-        custom = [(task_inputs.task_from_spec({"goal": [x, y]}, reacher.ENV, "--goal"), f"goal({x:g},{y:g})")
+        custom = [(task_inputs.task_from_spec({"goal": [x, y]}, env, "--goal"), f"goal({x:g},{y:g})")
                   for x, y in args.goal]
-        custom += [(task_inputs.task_from_spec({"speed": [m1, m2]}, reacher.ENV, "--speed"), f"speed({m1:g},{m2:g})")
+        custom += [(task_inputs.task_from_spec({"speed": [m1, m2]}, env, "--speed"), f"speed({m1:g},{m2:g})")
                    for m1, m2 in args.speed]
         if args.tasks is not None:
-            custom += task_inputs.tasks_from_file(args.tasks, reacher.ENV)
+            custom += task_inputs.tasks_from_file(args.tasks, env)
     except ValueError as err:
         raise UsageError(str(err))
     if custom and args.family:
@@ -245,4 +269,4 @@ def transfer_tasks(args) -> tasks_lib.TaskSet:
         return tasks_lib.custom(tasks_lib.stack([t for t, _ in custom]), [name for _, name in custom])
     if not args.family:
         raise UsageError("transfer needs --family goal|speed or tasks of your own (--goal, --speed, --tasks)")
-    return tasks_lib.named_family(args.family, reacher.ENV)
+    return tasks_lib.named_family(args.family, env)

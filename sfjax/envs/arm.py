@@ -55,7 +55,7 @@ def _refuse(problem: str) -> None:
                      f"(sfjax.envs.reacher.mjx_step)")
 
 
-def _check(model: mujoco.MjModel) -> None:
+def check(model: mujoco.MjModel) -> None:
     """Refuse what the closed form leaves out, naming it."""
     hinge, joint_tr = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtTrn.mjTRN_JOINT
     if model.njnt != 2 or model.nv != 2 or np.any(model.jnt_type != hinge):
@@ -101,7 +101,7 @@ def _check(model: mujoco.MjModel) -> None:
 
 def from_model(model: mujoco.MjModel) -> Arm:
     """The closed form's constants of ``model``; ValueError naming what it cannot represent."""
-    _check(model)
+    check(model)
     shoulder, elbow = model.jnt_bodyid
     tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "fingertip")
     link = lambda body: model.body_pos[body][:2]  # the offset of a body's origin in its parent's frame

@@ -32,3 +32,5 @@ class Env:
     goal_rings: tuple[tuple[str, float, int, float], ...] = ()
     state_names: tuple[str, ...] = ()  # each observation variable's name, for plots
     state_ranges: tuple[tuple[float, float], ...] = ()  # each observation variable's range, for plots that sweep it
+    name: str = ""  # what run folders add to their names for this env ("": the default one)
+    arm: dict | None = None  # what a run records of its arm (``arm_models.record``); None: not an arm sfjax builds

@@ -28,6 +28,7 @@ import numpy as np
 from flax import struct
 
 from sfjax.envs import arm as arm_lib
+from sfjax.envs import arm_models
 from sfjax.envs.base import Env
 
 with contextlib.redirect_stdout(io.StringIO()):  # MJX prints "Failed to import warp" without its optional GPU backend
@@ -69,14 +70,6 @@ def mj_model() -> mujoco.MjModel:
     return native_model()
 
 
-ARM = arm_lib.from_model(mj_model())  # the closed form's constants, read from reacher.xml
-LINK_LENGTHS = tuple(float(x) for x in ARM.link_lengths)  # shoulder to elbow, elbow to fingertip (m)
-REACH = sum(LINK_LENGTHS)
-ELBOW_LIMIT = float(ARM.limit_range[1])
-# the fingertip's nearest distance from the shoulder: the elbow bent to its limit
-REACH_MIN = math.sqrt(LINK_LENGTHS[0] ** 2 + LINK_LENGTHS[1] ** 2 + 2 * math.prod(LINK_LENGTHS) * math.cos(ELBOW_LIMIT))
-
-
 def make_model(**options) -> mjx.Model:
     """The MJX model with MuJoCo ``opt`` fields overridden (``iterations=100``, ...), for probes."""
     # Built outside any trace: a cached model must hold concrete arrays, not a jit's tracers.
@@ -97,9 +90,9 @@ def observe(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
     return jnp.concatenate([wrap_angle(qpos[:1]), qpos[1:2], qvel / VELOCITY_SCALE])
 
 
-def fingertip_from_obs(obs: jax.Array) -> jax.Array:
+def fingertip_from_obs(obs: jax.Array, link_lengths: tuple[float, float] | None = None) -> jax.Array:
     """Fingertip (x, y) in metres from the joint angles of an observation (forward kinematics)."""
-    l1, l2 = LINK_LENGTHS
+    l1, l2 = link_lengths or LINK_LENGTHS
     t1, t12 = obs[..., 0], obs[..., 0] + obs[..., 1]
     return jnp.stack([l1 * jnp.cos(t1) + l2 * jnp.cos(t12), l1 * jnp.sin(t1) + l2 * jnp.sin(t12)], -1)
 
@@ -110,12 +103,13 @@ def make_state(qpos: jax.Array, qvel: jax.Array) -> State:
     return State(qpos=qpos, qvel=qvel, obs=observe(qpos, qvel))
 
 
-def reset(key: jax.Array) -> State:
-    """theta1 ~ U(-pi, pi), theta2 ~ U(-pi/2, pi/2), zero velocity (the issue's start state)."""
+def reset(key: jax.Array, elbow: float = jnp.pi / 2) -> State:
+    """theta1 ~ U(-pi, pi), theta2 ~ U(-elbow, elbow) (pi/2, or the elbow's limit where narrower),
+    zero velocity."""
     k1, k2 = jax.random.split(key)
     qpos = jnp.stack(
         [jax.random.uniform(k1, (), minval=-jnp.pi, maxval=jnp.pi),
-         jax.random.uniform(k2, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)]
+         jax.random.uniform(k2, (), minval=-elbow, maxval=elbow)]
     )
     return make_state(qpos, jnp.zeros(2))
 
@@ -125,9 +119,10 @@ def joint_velocity(obs: jax.Array) -> jax.Array:
     return obs[..., 2:4]
 
 
-def step(state: State, action: jax.Array, arm: arm_lib.Arm = ARM) -> State:
+def step(state: State, action: jax.Array, arm: arm_lib.Arm | None = None) -> State:
     """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS steps of the closed-form
-    arm (default: reacher.xml's constants, folded into the program)."""
+    arm (default: the bundled arm's constants, folded into the program)."""
+    arm = ARM if arm is None else arm
     qpos, qvel, ctrl = state.qpos, state.qvel, jnp.asarray(ACTIONS)[action]
     for _ in range(SUBSTEPS):
         qpos, qvel = arm_lib.step(arm, qpos, qvel, ctrl)
@@ -148,12 +143,62 @@ def mjx_step(state: State, action: jax.Array, model: mjx.Model | None = None) ->
 # ring of radius 0.15 m, 72 degrees apart, so that together they cover the whole workspace (reach
 # 0.21 m); the 8 transfer goals sit closer to the centre (the paper's footnote) on a ring of radius
 # 0.1 m, rotated by 22.5 degrees so that none coincides with a library direction. Both rings lie
-# well inside the reachable annulus [0.018, 0.21] m.
+# well inside the reachable annulus [0.018, 0.21] m; another arm's rings keep their place in its
+# annulus.
 GOAL_RINGS = (("library", 0.15, 5, 90.0), ("goal", 0.10, 8, 22.5))
 STATE_NAMES = ("theta1", "theta2", "dtheta1 / 10", "dtheta2 / 10")
 STATE_RANGES = ((-math.pi, math.pi), (-3.0, 3.0), (-3.0, 3.0), (-3.0, 3.0))  # angles wrapped; velocities / 10
+BUNDLED = "reacher.xml"
 
-ENV = Env(reset=reset, step=step, num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
-          fingertip=fingertip_from_obs, joint_velocity=joint_velocity, link_lengths=LINK_LENGTHS,
-          reach=(REACH_MIN, REACH), actions=tuple(tuple(float(c) for c in a) for a in ACTIONS), goal_rings=GOAL_RINGS,
-          state_names=STATE_NAMES, state_ranges=STATE_RANGES)
+
+def reach_of(arm: arm_lib.Arm) -> tuple[float, float]:
+    """The fingertip's nearest and farthest distances from the shoulder (the elbow bent to its
+    limit, or folded back where it has none, and straight)."""
+    l1, l2 = (float(x) for x in arm.link_lengths)
+    bend = float(arm.limit_range[1]) if float(arm.limit_joint[1]) else math.pi
+    return math.sqrt(max(l1**2 + l2**2 + 2 * (l1 * l2) * math.cos(bend), 0.0)), l1 + l2
+
+
+@functools.cache
+def _env(source: str, xml: str, edits: tuple) -> Env:
+    arm = arm_lib.from_model(arm_models.compiled(xml, dict(edits), source))
+    lengths, reach = tuple(float(x) for x in arm.link_lengths), reach_of(arm)
+    rings = GOAL_RINGS
+    if source != BUNDLED or edits:  # each ring where it lies in the bundled arm's annulus
+        (lo0, hi0), (lo, hi) = DEFAULT_REACH, reach
+        rings = tuple((n, lo + (r - lo0) * (hi - lo) / (hi0 - lo0), k, a) for n, r, k, a in GOAL_RINGS)
+    limit = float(arm.limit_range[1]) if float(arm.limit_joint[1]) else math.inf
+    stem = [] if source == BUNDLED else ["model-" + pathlib.Path(source).stem]
+    return Env(reset=functools.partial(reset, elbow=min(jnp.pi / 2, limit)), step=functools.partial(step, arm=arm),
+               num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
+               fingertip=functools.partial(fingertip_from_obs, link_lengths=lengths), joint_velocity=joint_velocity,
+               link_lengths=lengths, reach=reach, actions=tuple(tuple(float(c) for c in a) for a in ACTIONS),
+               goal_rings=rings, state_names=STATE_NAMES, state_ranges=STATE_RANGES,
+               name="-".join(stem + [f"{k}{v:g}" for k, v in edits]), arm=arm_models.record(source, xml, dict(edits), arm))
+
+
+def make_env(model: str | pathlib.Path | None = None, **edits: float) -> Env:
+    """The Reacher on the arm of ``model`` (an MJCF file of a two-hinge planar arm; None: the
+    bundled reacher.xml) with ``edits`` (``arm_models.EDITS``, say gear=100) applied; ValueError
+    in one line for a model the closed form cannot represent or an edit out of range. Equal
+    arguments give the same Env, so compiled programs are shared."""
+    source, xml = BUNDLED, XML_PATH.read_text()
+    if model is not None:
+        source = str(model)
+        try:
+            xml = pathlib.Path(model).read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            raise ValueError(f"cannot read the arm model {model}: {err}") from None
+    return _env(source, xml, tuple(arm_models.check_edits(edits).items()))
+
+
+def env_of(record: dict) -> Env:
+    """The Env of an arm a run recorded (``Env.arm``)."""
+    return _env(record["model"], record["xml"], tuple(arm_models.check_edits(record["edits"]).items()))
+
+
+ENV = make_env()
+ARM = arm_lib.from_model(mj_model())  # the bundled arm's closed-form constants
+LINK_LENGTHS = ENV.link_lengths  # shoulder to elbow, elbow to fingertip (m)
+REACH_MIN, REACH = DEFAULT_REACH = ENV.reach
+ELBOW_LIMIT = float(ARM.limit_range[1])

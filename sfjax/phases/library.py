@@ -8,6 +8,7 @@ import pathlib
 
 from sfjax import config
 from sfjax import tasks as tasks_lib
+from sfjax.envs import arm_models
 from sfjax.envs.base import Env
 from sfjax.loop import driver
 from sfjax.loop import compiled
@@ -38,9 +39,10 @@ def library_groups(cfg: config.Config, agents: list[str], env: Env, run: str = "
     return configs, compiled.groups_by_config(ids, library_phase(env))
 
 
-def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int) -> dict:
+def library_settings(cfg: config.Config, agents: list[str], seeds: int, first_seed: int, env: Env) -> dict:
     """What a library run folder's run.json records (sfjax.storage.rundir): a resume must repeat it."""
-    return {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds, "first_seed": first_seed}
+    return {"config": dataclasses.asdict(cfg), "agents": agents, "seeds": seeds, "first_seed": first_seed,
+            "arm": arm_models.settings(env.arm)}
 
 
 def write_library(run_dir: pathlib.Path, env: Env, configs: dict, seeds: int, params: dict, by_agent: dict,
@@ -52,7 +54,7 @@ def write_library(run_dir: pathlib.Path, env: Env, configs: dict, seeds: int, pa
     run, skills = layout.Run(run_dir), library_tasks(env)
     stored.save(run.library, stored.Library({a.name: p for a, p in params.items()}, configs, seeds, skills.name,
                                             skills.tasks, first_seed=first_seed))
-    metrics.write_metrics(run.metrics, by_agent, {"provenance": metrics.provenance(command, configs)})
+    metrics.write_metrics(run.metrics, by_agent, {"provenance": metrics.provenance(command, configs), "arm": env.arm})
     metrics.write_eval_csv(run.eval_csv, by_agent, skills.names, first_seed)
     metrics.write_final_table(run.final_returns, by_agent, skills.names)
     d = next(iter(configs.values())).d

@@ -167,7 +167,8 @@ def write_transfer(run_dir: pathlib.Path, result: Transferred, library: Library,
     by_agent = result.metrics
     header = {"provenance": metrics.provenance(command, {a.name: c for a, c in result.configs.items()}),
               "library": str(library.path), "library_digest": library.digest, "tasks": tasks.names,
-              "task_vectors": tasks_lib.to_json(tasks.tasks)}
+              "task_vectors": tasks_lib.to_json(tasks.tasks), "arm": library.env.arm,
+              "library_arm": library.arm}
     metrics.write_metrics(run.metrics, by_agent, header)
     metrics.write_eval_csv(run.eval_csv, by_agent, tasks.names, library.first_seed)
     metrics.write_final_table(run.final_returns, by_agent, tasks.names)

@@ -24,22 +24,31 @@ PROTOCOL_LOG = "protocol.json"  # a protocol's finished phases, with their folde
 SWEEP_LOG = "sweep-phases.json"  # a sweep's finished phases
 
 
-def library_name(d: int) -> str:
-    return f"library-d{d}"
+def _arm(arm: str) -> str:
+    """A run name's ending for the arm it runs (``Env.name``: "" for the default arm)."""
+    return f"-{arm}" if arm else ""
+
+
+def library_name(d: int | str, arm: str = "") -> str:
+    return f"library-d{d}{_arm(arm)}"
 
 
 def transfer_name(d: int, tasks: str, finetune: bool = False, w_fit: str | None = None, w_lr: float | None = None,
-                  overrides: dict | None = None) -> str:
+                  overrides: dict | None = None, arm: str = "") -> str:
     """A transfer of a library of dimension d to the task set named ``tasks``; ``w_fit``: a w' fit
     other than the default, which the name then carries, as it carries every other option."""
     name = f"transfer-{tasks}-d{d}" + ("-finetune" if finetune else "") + (f"-{w_fit}" if w_fit else "")
     name += f"-wlr{w_lr:g}" if w_lr is not None else ""
-    return name + "".join(f"-{field}{value}" for field, value in sorted((overrides or {}).items()))
+    return name + "".join(f"-{field}{value}" for field, value in sorted((overrides or {}).items())) + _arm(arm)
 
 
-def sweep_name(fields: list[str], family: str | None = None) -> str:
+def sweep_name(fields: list[str], family: str | None = None, arm: str = "") -> str:
     """A sweep: the fields it sweeps, and the family its cells transfer to."""
-    return "sweep-" + "-".join(fields) + (f"-then-{family}" if family else "")
+    return "sweep-" + "-".join(fields) + (f"-then-{family}" if family else "") + _arm(arm)
+
+
+def protocol_name(preset: str, arm: str = "") -> str:
+    return f"protocol-{preset}{_arm(arm)}"
 
 
 def cell_name(cell: dict) -> str:

@@ -108,6 +108,16 @@ def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
     return dict(from_json(m) for m in entries.values())
 
 
+def recorded_arm(path: pathlib.Path) -> dict | None:
+    """The arm (``Env.arm``) a metrics.json records in its header; DamagedFile naming the migration
+    script for one written before runs recorded their arm."""
+    header = files.read_json(path)
+    if "arm" not in header:
+        raise files.DamagedFile(f"{path} records no arm (written by older sfjax): `python {files.MIGRATE} FOLDER` "
+                                "rewrites it in today's format")
+    return header["arm"]
+
+
 def commit() -> str:
     """The git commit of this source tree: $SFJAX_COMMIT where set (a copied tree may have no git
     metadata, or stale metadata), else git's answer, else "unknown"."""

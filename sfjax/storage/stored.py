@@ -55,6 +55,7 @@ class Library:
     env: Env | None = None  # the env the skills act in: the loader's (not stored); None only to save
     digest: str | None = None  # its meta's digest, which covers every array's: what a transfer is bound to
     metrics: dict | None = None  # {AgentId: AgentMetrics} its run recorded (metrics.json), where loaded from its run folder
+    arm: dict | None = None  # the arm it was trained on (``Env.arm``), as its run folder's metrics.json records it
 
     @property
     def agents(self) -> list[str]:
@@ -141,7 +142,9 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
                            "run folder it wrote (say runs/library-d32)")
     library = load_library(run.library, env)
     found = run.metrics
-    return dataclasses.replace(library, metrics=metrics.read_metrics(found)) if found.is_file() else library
+    if not found.is_file():
+        return library
+    return dataclasses.replace(library, metrics=metrics.read_metrics(found))
 
 
 def load_library(path: pathlib.Path, env: Env) -> Library:
@@ -151,9 +154,10 @@ def load_library(path: pathlib.Path, env: Env) -> Library:
         raise LibraryError(f"no skill library in {path.parent} (it has no library/ folder); pass a library's "
                            "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
     params, configs, meta = _load(path)
+    recorded = layout.Run(path.parent).metrics  # beside a library in its run folder
     return Library(params=params, configs=configs, seeds=meta["seeds"], family=meta["family"],
                    tasks=tasks_lib.from_json(meta["tasks"]), path=path, first_seed=meta["first_seed"], env=env,
-                   digest=meta["digest"])
+                   digest=meta["digest"], arm=metrics.recorded_arm(recorded) if recorded.is_file() else None)
 
 
 def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[str]) -> TransferAgents:

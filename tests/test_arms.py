@@ -1,0 +1,130 @@
+"""Arms of the user's choosing: --model and --arm build the env, every run records its arm, a
+library loads in the arm it was trained on and transfers to another (across dynamics)."""
+
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sfjax import api, run
+from sfjax.envs import arm_models, reacher
+from sfjax.storage import files, layout
+
+
+def edited_copy(tmp_path, old: str, new: str):
+    xml = reacher.XML_PATH.read_text()
+    assert old in xml
+    path = tmp_path / "arm.xml"
+    path.write_text(xml.replace(old, new))
+    return path
+
+
+def final_obs(env, actions: int = 9):
+    """Where 64 arms from random starts are after each action in turn: every constant of the
+    step shows in the float32 bits of its states."""
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 64))
+    step = jax.jit(jax.vmap(env.step))
+    for a in range(actions):
+        states = step(states, jnp.full(64, a))
+    return np.asarray(states.obs)
+
+
+def test_the_default_arm_is_the_bundled_reacher_and_its_record_builds_it_again():
+    assert api.make_env() is reacher.ENV and reacher.ENV.name == ""
+    assert reacher.env_of(reacher.ENV.arm) is reacher.ENV
+    edited = api.make_env(gear=100)
+    assert reacher.env_of(edited.arm) is edited and edited.name == "gear100"
+
+
+def test_an_edit_to_the_arms_own_values_steps_bit_for_bit_as_the_default_arm():
+    same = api.make_env(gear=200, damping=1, armature=1, elbow_limit=3)
+    assert same is not reacher.ENV and same.arm["constants"] == reacher.ENV.arm["constants"]
+    np.testing.assert_array_equal(final_obs(same), final_obs(reacher.ENV))
+
+
+@pytest.mark.parametrize("edits, old, new", [
+    ({"gear": 100}, 'gear="200.0"', 'gear="100"'),
+    ({"damping": 5, "armature": 0.5}, 'armature="1" damping="1"', 'armature="0.5" damping="5"'),
+    ({"elbow_limit": 2}, 'range="-3.0 3.0"', 'range="-2 2"'),
+], ids=["gear", "damping-armature", "elbow_limit"])
+def test_an_edit_equals_the_same_edit_of_a_copy_of_the_model(tmp_path, edits, old, new):
+    by_edit, by_file = api.make_env(**edits), api.make_env(edited_copy(tmp_path, old, new))
+    assert by_edit.arm["constants"] == by_file.arm["constants"] != reacher.ENV.arm["constants"]
+    assert by_file.name == "model-arm" and by_file.arm["model"].endswith("arm.xml")
+
+
+def test_length_and_mass_edits_change_what_they_name_and_the_goals_follow_the_reach():
+    xml = reacher.XML_PATH.read_text()
+    model = arm_models.compiled(xml, arm_models.check_edits({"forearm_mass": 0.08, "forearm_length": 0.2}), "x")
+    forearm = arm_models._link_bodies(model, model.jnt_bodyid[1])
+    assert abs(model.body_mass[forearm].sum() - 0.08) < 1e-12
+    env = api.make_env(forearm_length=0.2, upper_length=0.15)
+    np.testing.assert_allclose(env.link_lengths, (0.15, 0.2), rtol=1e-6)
+    lo, hi = env.reach
+    assert abs(hi - 0.35) < 1e-6
+    for name, radius, _, _ in env.goal_rings:  # each ring keeps its place in the reachable annulus
+        default = dict((n, r) for n, r, _, _ in reacher.ENV.goal_rings)[name]
+        (lo0, hi0) = reacher.ENV.reach
+        assert lo < radius < hi and abs((radius - lo) / (hi - lo) - (default - lo0) / (hi0 - lo0)) < 1e-9
+    heavier = api.make_env(forearm_mass=0.08)
+    assert heavier.arm["constants"]["elbow_inertia"] > reacher.ENV.arm["constants"]["elbow_inertia"]
+    assert not np.array_equal(final_obs(heavier, 3), final_obs(reacher.ENV, 3))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--arm", "gear=0"], "--arm gear=0: must be above 0"),
+    (["--arm", "damping=-1"], "--arm damping=-1: must be at least 0"),
+    (["--arm", "gear=nan"], "--arm gear=nan: a finite number expected"),
+    (["--arm", "gear=inf"], "--arm gear=inf: a finite number expected"),
+    (["--arm", "mass=1"], "--arm mass: no such arm field; fields: upper_length"),
+    (["--arm", "gear"], "--arm needs FIELD=VALUE"),
+    (["--arm", "gear=1", "--arm", "gear=2"], "--arm gear is given twice"),
+    (["--arm", "gear=x"], "--arm gear=x: a number expected"),
+    (["--model", "no-such.xml"], "cannot read the arm model no-such.xml"),
+])
+def test_bad_arms_exit_2_naming_the_problem_before_anything_compiles(argv, message, tmp_path, capsys):
+    assert run.main(["library", "--preset", "tiny", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("old, new, why", [
+    ('integrator="RK4"', 'integrator="Euler"', "its integrator is not RK4"),
+    ('<geom contype="0"', '<geom contype="1"', "geoms that can collide"),
+    ('<option gravity', '<option nothing', "cannot read the arm model"),
+])
+def test_a_model_the_closed_form_cannot_represent_is_refused_in_one_line(tmp_path, capsys, old, new, why):
+    model = edited_copy(tmp_path, old, new)
+    assert run.main(["transfer", "--family", "goal", "--library", str(tmp_path), "--model", str(model)]) == 2
+    err = capsys.readouterr().err
+    assert why in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_library_loads_in_the_arm_its_run_recorded_and_an_unrecorded_one_names_the_migration(
+        tmp_path, library_reference):
+    folder = tmp_path / "library-d32-gear100"
+    shutil.copytree(library_reference / "library-d32", folder, ignore=shutil.ignore_patterns(".lock"))
+    run_ = layout.Run(folder)
+    assert files.read_json(run_.metrics)["arm"] == reacher.ENV.arm  # what library runs record
+    header = files.read_json(run_.metrics)
+    files.write_json(run_.metrics, {**header, "arm": api.make_env(gear=100).arm})
+    loaded = api.load_library(folder)
+    assert loaded.env is api.make_env(gear=100) and loaded.arm["edits"] == {"gear": 100.0}
+    assert api.load_library(folder, reacher.ENV).env is reacher.ENV
+    files.write_json(run_.metrics, {k: v for k, v in header.items() if k != "arm"})
+    with pytest.raises(files.DamagedFile, match="records no arm.*migrate_results.py"):
+        api.load_library(folder)
+
+
+def test_a_transfer_across_dynamics_runs_on_the_new_arm_and_records_both(tmp_path, library_reference):
+    result = api.transfer(library_reference / "library-d32", "goal", steps=2_000, env=api.make_env(damping=5),
+                          out=tmp_path, baselines=False, video=False, progress=False, log="none")
+    assert result.path.name == "transfer-goal-d32-damping5"
+    header = files.read_json(layout.Run(result.path).metrics)
+    assert header["arm"]["edits"] == {"damping": 5.0} and header["library_arm"] == reacher.ENV.arm
+    assert files.read_json(layout.Run(result.path).marker)["settings"]["arm"]["edits"] == {"damping": 5.0}
+    assert api.load_transfer(result.path).env is api.make_env(damping=5)
+    assert np.all(np.isfinite(result.metrics[api.AgentId("representation", "gpi")].eval_return))

@@ -128,3 +128,26 @@ def test_a_transfer_across_dynamics_runs_on_the_new_arm_and_records_both(tmp_pat
     assert files.read_json(layout.Run(result.path).marker)["settings"]["arm"]["edits"] == {"damping": 5.0}
     assert api.load_transfer(result.path).env is api.make_env(damping=5)
     assert np.all(np.isfinite(result.metrics[api.AgentId("representation", "gpi")].eval_return))
+
+
+def test_a_random_arm_draws_each_episodes_arm_from_its_combinations_and_steps_in_it():
+    env = api.make_env(random={"gear": [100, 400], "damping": [1, 5]}, armature=0.5)
+    assert env.name == "armature0.5-random-gear100,400-damping1,5" and reacher.env_of(env.arm) is env
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 256))
+    drawn = {(float(g[0, 0]), float(d[0])) for g, d in zip(states.arm.gear, states.arm.damping)}
+    assert drawn == {(100.0, 1.0), (100.0, 5.0), (400.0, 1.0), (400.0, 5.0)}
+    moved = jax.vmap(env.step)(states, jnp.full(256, 1))  # every state steps in the arm it carries
+    for i in (0, 1, 2):
+        one = api.make_env(gear=float(states.arm.gear[i, 0, 0]), damping=float(states.arm.damping[i, 0]), armature=0.5)
+        alone = one.step(jax.tree.map(lambda x: x[i], states).replace(arm=None), jnp.int32(1))
+        np.testing.assert_allclose(moved.obs[i], alone.obs, rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--random-arm", "forearm_length=0.1,0.2"], "an episode's arm may not change its reach"),
+    (["--random-arm", "gear=100"], "two or more distinct values expected"),
+    (["--random-arm", "gear=100,-1"], "--arm gear=-1: must be above 0"),
+])
+def test_bad_random_arms_exit_2(argv, message, tmp_path, capsys):
+    assert run.main(["library", "--preset", "tiny", "--out", str(tmp_path), *argv]) == 2
+    assert message in capsys.readouterr().err

@@ -243,9 +243,28 @@ def arm_edits(pairs: list[str]) -> dict:
         raise InputError(str(err)) from None
 
 
-def arm_env(model=None, edits: dict | None = None) -> Env:
-    """The Reacher on the arm of ``model`` (an MJCF file; None: reacher.xml) with ``edits``, checked."""
+def random_arm(pairs: list[str]) -> dict:
+    """``--random-arm FIELD=V1,V2,...`` pairs as {field: [values]}, each value checked as an edit."""
+    random = {}
+    for pair in pairs:
+        name, sep, text = (part.strip() for part in pair.partition("="))
+        if not sep or name in random:
+            raise InputError(f"--random-arm needs FIELD=V1,V2,... once a field, got {pair!r}")
+        try:
+            random[name] = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise InputError(f"--random-arm {name}={text}: numbers expected") from None
     try:
-        return reacher.make_env(model, **(edits or {}))
+        arm_models.check_random(random)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    return random
+
+
+def arm_env(model=None, edits: dict | None = None, random: dict | None = None) -> Env:
+    """The Reacher on the arm of ``model`` (an MJCF file; None: reacher.xml) with ``edits``, an
+    episode's arm drawn from ``random``'s combinations where given; checked."""
+    try:
+        return reacher.make_env(model, random, **(edits or {}))
     except ValueError as err:
         raise InputError(str(err)) from None

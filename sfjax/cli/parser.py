@@ -126,13 +126,16 @@ def arm_flags(parser: argparse.ArgumentParser, default: str = "the bundled reach
                         help=f"the arm, an MJCF file of a two-hinge planar arm read in closed form (default: {default})")
     parser.add_argument("--arm", action="append", default=[], metavar="FIELD=VALUE",
                         help=f"an edit of the arm, applied to its model before it is read (repeatable): {ARM_FIELDS}")
+    parser.add_argument("--random-arm", action="append", default=[], metavar="FIELD=V1,V2,...",
+                        help="each episode's arm drawn uniformly from every combination of these values (repeatable; "
+                             "domain randomisation, over --arm's edits; not the lengths or the elbow limit)")
 
 
 def arm_env(args):
-    """The env of --model and --arm; None where neither is given."""
-    if args.model is None and not args.arm:
+    """The env of --model, --arm and --random-arm; None where none is given."""
+    if args.model is None and not args.arm and not args.random_arm:
         return None
-    return inputs.arm_env(args.model, inputs.arm_edits(args.arm))
+    return inputs.arm_env(args.model, inputs.arm_edits(args.arm), inputs.random_arm(args.random_arm))
 
 
 def build_parser() -> argparse.ArgumentParser:

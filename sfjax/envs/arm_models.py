@@ -8,6 +8,7 @@ edits and the closed form's constants, enough to build the same arm again.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import mujoco
@@ -40,6 +41,30 @@ def check_edits(edits: dict) -> dict:
         if value < least or (value == least and not allowed):
             raise ValueError(f"--arm {name}={value:g}: must be {'at least' if allowed else 'above'} {least:g}")
     return {name: float(edits[name]) for name in EDITS if name in edits}
+
+
+GEOMETRIC = ("upper_length", "forearm_length", "elbow_limit")  # what an episode's random arm may not vary: its reach
+
+
+def check_random(random: dict) -> tuple:
+    """``random`` ({field: [values]}: each episode's arm drawn from their combinations) as sorted
+    (field, values) pairs, each value checked as an edit; the arm's reach stays one."""
+    for name, values in random.items():
+        if name in GEOMETRIC:
+            raise ValueError(f"--random-arm {name}: an episode's arm may not change its reach (goals and drawings "
+                             f"need one); vary {', '.join(f for f in EDITS if f not in GEOMETRIC)}")
+        if not isinstance(values, (list, tuple)) or len(values) < 2 or len(set(values)) != len(values):
+            raise ValueError(f"--random-arm {name}: two or more distinct values expected, got {values}")
+        for value in values:
+            check_edits({name: value})
+    return tuple((name, tuple(float(v) for v in random[name])) for name in EDITS if name in random)
+
+
+def combinations(random: dict) -> list[dict]:
+    """Every combination of ``random``'s values, as edits; none for no random field."""
+    if not random:
+        return []
+    return [dict(zip(random, values)) for values in itertools.product(*random.values())]
 
 
 def _link_bodies(model: mujoco.MjModel, joint_body: int) -> list[int]:
@@ -116,12 +141,15 @@ def compiled(xml: str, edits: dict, source: str) -> mujoco.MjModel:
     return model
 
 
-def record(source: str, xml: str, edits: dict, arm: arm_lib.Arm) -> dict:
-    """What a run keeps of its arm: the model's name and text, the edits, the closed form's constants."""
+def record(source: str, xml: str, edits: dict, arm: arm_lib.Arm, random: dict | None = None) -> dict:
+    """What a run keeps of its arm: the model's name and text, the edits (and the values an
+    episode's arm is drawn from), the closed form's constants (of the edited arm)."""
     constants = {field: np.asarray(getattr(arm, field)).tolist() for field in arm_lib.Arm.__dataclass_fields__}
-    return {"model": source, "edits": dict(edits), "constants": constants, "xml": xml}
+    drawn = {"random": {k: list(v) for k, v in random.items()}} if random else {}
+    return {"model": source, "edits": dict(edits), **drawn, "constants": constants, "xml": xml}
 
 
 def settings(record: dict | None) -> dict | None:
     """What a run folder's run.json keeps of its arm, for a resume to repeat: the record less the text."""
-    return None if record is None else {key: record[key] for key in ("model", "edits", "constants")}
+    return None if record is None else {key: record[key] for key in ("model", "edits", "random", "constants")
+                                        if key in record}

@@ -54,6 +54,7 @@ class State:
     qpos: jax.Array  # joint angles (rad): shoulder, elbow
     qvel: jax.Array  # joint velocities (rad/s)
     obs: jax.Array  # [theta1 wrapped to [-pi, pi), theta2, dtheta1 / 10, dtheta2 / 10]
+    arm: arm_lib.Arm | None = None  # an arm drawn at reset (``random_reset``); None: the env's own, folded in
 
 
 def native_model(**options) -> mujoco.MjModel:
@@ -122,11 +123,19 @@ def joint_velocity(obs: jax.Array) -> jax.Array:
 def step(state: State, action: jax.Array, arm: arm_lib.Arm | None = None) -> State:
     """Apply discrete action ``action`` (index into ACTIONS) for SUBSTEPS steps of the closed-form
     arm (default: the bundled arm's constants, folded into the program)."""
-    arm = ARM if arm is None else arm
+    arm = state.arm if state.arm is not None else ARM if arm is None else arm
     qpos, qvel, ctrl = state.qpos, state.qvel, jnp.asarray(ACTIONS)[action]
     for _ in range(SUBSTEPS):
         qpos, qvel = arm_lib.step(arm, qpos, qvel, ctrl)
-    return State(qpos=qpos, qvel=qvel, obs=observe(qpos, qvel))
+    return State(qpos=qpos, qvel=qvel, obs=observe(qpos, qvel), arm=state.arm)
+
+
+def random_reset(key: jax.Array, arms: arm_lib.Arm, elbow: float = jnp.pi / 2) -> State:
+    """``reset`` in an arm drawn uniformly from ``arms`` (leading axis: the arms), which the state
+    carries: domain randomisation, one arm an episode."""
+    k_arm, k_state = jax.random.split(key)
+    i = jax.random.randint(k_arm, (), 0, jax.tree.leaves(arms)[0].shape[0])
+    return reset(k_state, elbow).replace(arm=jax.tree.map(lambda x: x[i], arms))
 
 
 def mjx_step(state: State, action: jax.Array, model: mjx.Model | None = None) -> State:
@@ -160,8 +169,10 @@ def reach_of(arm: arm_lib.Arm) -> tuple[float, float]:
 
 
 @functools.cache
-def _env(source: str, xml: str, edits: tuple) -> Env:
+def _env(source: str, xml: str, edits: tuple, random: tuple = ()) -> Env:
     arm = arm_lib.from_model(arm_models.compiled(xml, dict(edits), source))
+    arms = [arm_lib.from_model(arm_models.compiled(xml, {**dict(edits), **combo}, source))
+            for combo in arm_models.combinations(dict(random))]
     lengths, reach = tuple(float(x) for x in arm.link_lengths), reach_of(arm)
     rings = GOAL_RINGS
     if source != BUNDLED or edits:  # each ring where it lies in the bundled arm's annulus
@@ -169,19 +180,26 @@ def _env(source: str, xml: str, edits: tuple) -> Env:
         rings = tuple((n, lo + (r - lo0) * (hi - lo) / (hi0 - lo0), k, a) for n, r, k, a in GOAL_RINGS)
     limit = float(arm.limit_range[1]) if float(arm.limit_joint[1]) else math.inf
     stem = [] if source == BUNDLED else ["model-" + pathlib.Path(source).stem]
-    return Env(reset=functools.partial(reset, elbow=min(jnp.pi / 2, limit)), step=functools.partial(step, arm=arm),
+    elbow = min(jnp.pi / 2, limit)
+    reset_ = functools.partial(reset, elbow=elbow)
+    if arms:
+        reset_ = functools.partial(random_reset, arms=jax.tree.map(lambda *x: jnp.stack(x), *arms), elbow=elbow)
+    name = stem + [f"{k}{v:g}" for k, v in edits] + (["random"] + [f"{k}{','.join(f'{v:g}' for v in vs)}"
+                                                                    for k, vs in random] if random else [])
+    return Env(reset=reset_, step=functools.partial(step, arm=arm),
                num_actions=NUM_ACTIONS, obs_dim=OBS_DIM, episode_length=EPISODE_LENGTH,
                fingertip=functools.partial(fingertip_from_obs, link_lengths=lengths), joint_velocity=joint_velocity,
                link_lengths=lengths, reach=reach, actions=tuple(tuple(float(c) for c in a) for a in ACTIONS),
                goal_rings=rings, state_names=STATE_NAMES, state_ranges=STATE_RANGES,
-               name="-".join(stem + [f"{k}{v:g}" for k, v in edits]), arm=arm_models.record(source, xml, dict(edits), arm))
+               name="-".join(name), arm=arm_models.record(source, xml, dict(edits), arm, dict(random)))
 
 
-def make_env(model: str | pathlib.Path | None = None, **edits: float) -> Env:
+def make_env(model: str | pathlib.Path | None = None, random: dict | None = None, **edits: float) -> Env:
     """The Reacher on the arm of ``model`` (an MJCF file of a two-hinge planar arm; None: the
-    bundled reacher.xml) with ``edits`` (``arm_models.EDITS``, say gear=100) applied; ValueError
-    in one line for a model the closed form cannot represent or an edit out of range. Equal
-    arguments give the same Env, so compiled programs are shared."""
+    bundled reacher.xml) with ``edits`` (``arm_models.EDITS``, say gear=100) applied; ``random``
+    ({field: [values]}): each episode's arm drawn from every combination of these values, over
+    the edits. ValueError in one line for a model the closed form cannot represent or a value
+    out of range. Equal arguments give the same Env, so compiled programs are shared."""
     source, xml = BUNDLED, XML_PATH.read_text()
     if model is not None:
         source = str(model)
@@ -189,12 +207,13 @@ def make_env(model: str | pathlib.Path | None = None, **edits: float) -> Env:
             xml = pathlib.Path(model).read_text()
         except (OSError, UnicodeDecodeError) as err:
             raise ValueError(f"cannot read the arm model {model}: {err}") from None
-    return _env(source, xml, tuple(arm_models.check_edits(edits).items()))
+    return _env(source, xml, tuple(arm_models.check_edits(edits).items()), arm_models.check_random(random or {}))
 
 
 def env_of(record: dict) -> Env:
     """The Env of an arm a run recorded (``Env.arm``)."""
-    return _env(record["model"], record["xml"], tuple(arm_models.check_edits(record["edits"]).items()))
+    return _env(record["model"], record["xml"], tuple(arm_models.check_edits(record["edits"]).items()),
+                arm_models.check_random(record.get("random", {})))
 
 
 ENV = make_env()

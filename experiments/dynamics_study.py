@@ -33,6 +33,7 @@ from sfjax.loop import progress  # noqa: E402
 from sfjax.phases import report  # noqa: E402
 from sfjax.phases.transfer import Spec, train_transfers, write_transfer  # noqa: E402
 from sfjax.storage import files, layout, metrics  # noqa: E402
+from sfjax.views import plots  # noqa: E402
 
 AGENTS = ["representation", "reward"]
 FAMILIES = ("goal", "speed")
@@ -126,25 +127,28 @@ def markdown(rows: list[dict]) -> str:
 
 
 def figure(rows: list[dict], path: pathlib.Path) -> None:
-    """Final return against the transfer arm, a line per library and agent, a panel per family."""
+    """Final return against the transfer arm per agent: a row of panels per family, a column per
+    library; fine-tuned agents dotted in their agent's colour, as every sfjax plot draws them."""
     names = list(arms())
-    fig, axes = plt.subplots(1, len(FAMILIES), figsize=(12, 4.2))
-    for ax, family in zip(axes, FAMILIES):
-        mine = [r for r in rows if r["family"] == family]
-        keys = list(dict.fromkeys((r["library"], r["agent"]) for r in mine))
-        colours = {agent: f"C{i}" for i, agent in enumerate(dict.fromkeys(a for _, a in keys))}
-        for library, agent in keys:
-            got = {r["arm"]: r["final_return"] for r in mine if (r["library"], r["agent"]) == (library, agent)}
-            x = [i for i, a in enumerate(names) if a in got]
-            mean, half = zip(*(got[names[i]] for i in x))
-            ax.errorbar(x, mean, yerr=half, color=colours[agent], capsize=3, marker="o",
-                        linestyle="-" if library == "bundled arm" else "--", label=f"{agent} ({library} library)")
-        ax.set_xticks(range(len(names)), names, rotation=20)
-        ax.set_title(f"{family} tasks")
-        ax.set_xlabel("transfer arm")
-        ax.set_ylabel("final greedy return (mean over tasks, 95% CI over seeds)")
-    axes[-1].legend(fontsize=7, loc="best")
-    fig.tight_layout()
+    fig, axes = plt.subplots(len(FAMILIES), len(LIBRARIES), figsize=(12, 7.5), sharey="row", layout="constrained")
+    for row, family in zip(axes, FAMILIES):
+        for ax, library in zip(row, LIBRARIES):
+            mine = [r for r in rows if (r["family"], r["library"]) == (family, library)]
+            for agent in dict.fromkeys(r["agent"] for r in mine):
+                got = {r["arm"]: r["final_return"] for r in mine if r["agent"] == agent}
+                x = [i for i, a in enumerate(names) if a in got]
+                mean, half = zip(*(got[names[i]] for i in x))
+                base = agent.removesuffix(config.FINETUNED)
+                colour = plots.COLORS.get(base, "C9")
+                ax.errorbar(x, mean, yerr=half, color=colour, capsize=3, marker="o", label=agent,
+                            linestyle=":" if agent.endswith(config.FINETUNED) else "-")
+            ax.set_xticks(range(len(names)), [f"{a}{' *' if in_random_set(arms()[a]) else ''}" for a in names],
+                          rotation=15)
+            ax.set_title(f"{family} tasks, {library} library")
+            ax.grid(alpha=0.3)
+        row[0].set_ylabel("final greedy return\n(mean over tasks, 95% CI over seeds)")
+    axes[0][-1].legend(fontsize=8)
+    fig.supxlabel("the arm transferred to (* : an arm the random-arm library's episodes drew)")
     with files.replaced(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)

@@ -151,3 +151,13 @@ def test_a_random_arm_draws_each_episodes_arm_from_its_combinations_and_steps_in
 def test_bad_random_arms_exit_2(argv, message, tmp_path, capsys):
     assert run.main(["library", "--preset", "tiny", "--out", str(tmp_path), *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_flags_a_run_records_build_its_arm_again(tmp_path):
+    from sfjax.cli.parser import arm_env
+
+    model = edited_copy(tmp_path, 'gear="200.0"', 'gear="150"')
+    env = api.make_env(model, random={"damping": [1, 5]}, forearm_mass=0.0795870213)
+    flags = arm_models.flags(env.arm)
+    assert arm_env(run.build_parser().parse_args(["library", *flags])) is env
+    assert arm_models.flags(reacher.ENV.arm) == []

@@ -153,3 +153,13 @@ def settings(record: dict | None) -> dict | None:
     """What a run folder's run.json keeps of its arm, for a resume to repeat: the record less the text."""
     return None if record is None else {key: record[key] for key in ("model", "edits", "random", "constants")
                                         if key in record}
+
+
+def flags(record: dict | None) -> list[str]:
+    """The command-line flags that build the arm of ``record`` (none for the bundled arm)."""
+    if record is None:
+        return []
+    model = [] if record["model"] == "reacher.xml" else ["--model", record["model"]]
+    edits = [f for name, value in record["edits"].items() for f in ("--arm", f"{name}={value!r}")]  # exact
+    return model + edits + [f for name, values in record.get("random", {}).items()
+                            for f in ("--random-arm", f"{name}={','.join(map(repr, values))}")]

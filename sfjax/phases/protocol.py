@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from sfjax import config
 from sfjax import tasks as tasks_lib
 from sfjax.config import Preset
+from sfjax.envs import arm_models
 from sfjax.envs.base import Env
 from sfjax.loop import compile_time, driver
 from sfjax.loop import compiled
@@ -74,7 +75,7 @@ def libraries_phase(preset: Preset, out: pathlib.Path, progress: tqdm | bool, en
                                       state_dir=layout.Run(out).state_of("libraries"), any_code=any_code, curves=curves)
     folders, commands = [], []
     for d, agents in LIBRARIES.items():
-        args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset)]
+        args = ["library", "--agents", ",".join(agents), "--d", str(d), *_preset_args(preset), *arm_models.flags(env.arm)]
         mine = trained.of_run(f"d{d}")
         ordered = lambda tree: {a: tree[a] for a in (config.AgentId(name, run=f"d{d}") for name in agents)}  # as listed
         write_library(out / layout.library_name(d), env, configs[d], preset.seeds, ordered(mine.params), ordered(mine.metrics),

@@ -40,7 +40,7 @@ json.dump({"returns": {a: r.tolist() for a, r in result.returns().items()},
            "eval_return": {str(a): m.eval_return.tolist() for a, m in result.metrics.items()}}, open(sys.argv[2], "w"))
 """
 NOT_NUMBERS = {"provenance", "digest", "wall_s", "first_chunk_s", "compile_s", "compiles", "agent_steps_per_s", "resumed", "library",
-               "library_digest", "task_vectors"}  # the tasks' own numbers are inputs, not results
+               "library_digest", "task_vectors", "arm", "library_arm"}  # the tasks' and arms' own numbers are inputs
 TIMED_COLUMNS = ("wall", "_s")  # CSV columns of times, which differ run to run
 
 

@@ -63,7 +63,8 @@ def transfer(library: Library | str | pathlib.Path, tasks: str | tasks_lib.TaskS
              force: bool = False, resume: bool = False, resume_any_code: bool = False, video: bool = True,
              drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env | None = None,
              command: list[str] | None = None, **fields) -> TransferResult:
-    """GPI transfer of every agent of ``library`` (a Library, or its run folder, loaded in ``env``)
+    """GPI transfer of every agent of ``library`` (a Library, or its run folder) in ``env`` (unless
+    given, the arm the library was trained on; another arm transfers its skills across dynamics)
     to ``tasks`` (see ``task_set``), only w' learnt (and, with ``finetune``, one new skill per
     task), for ``steps`` (the preset's unless given). ``w_fit``: "lstsq" (the default,
     ``config.TRANSFER_W_FIT``) or "adam" (the default with ``w_lr``, Adam's rate). ``baselines``:

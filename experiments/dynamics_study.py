@@ -130,9 +130,11 @@ def figure(rows: list[dict], path: pathlib.Path) -> None:
     """Final return against the transfer arm per agent: a row of panels per family, a column per
     library; fine-tuned agents dotted in their agent's colour, as every sfjax plot draws them."""
     names = list(arms())
-    fig, axes = plt.subplots(len(FAMILIES), len(LIBRARIES), figsize=(12, 7.5), sharey="row", layout="constrained")
+    libraries = [name for name in LIBRARIES if any(r["library"] == name for r in rows)]  # those run so far
+    fig, axes = plt.subplots(len(FAMILIES), len(libraries), figsize=(6 * len(libraries), 7.5), sharey="row",
+                             layout="constrained", squeeze=False)
     for row, family in zip(axes, FAMILIES):
-        for ax, library in zip(row, LIBRARIES):
+        for ax, library in zip(row, libraries):
             mine = [r for r in rows if (r["family"], r["library"]) == (family, library)]
             for agent in dict.fromkeys(r["agent"] for r in mine):
                 got = {r["arm"]: r["final_return"] for r in mine if r["agent"] == agent}
@@ -148,7 +150,7 @@ def figure(rows: list[dict], path: pathlib.Path) -> None:
             ax.grid(alpha=0.3)
         row[0].set_ylabel("final greedy return\n(mean over tasks, 95% CI over seeds)")
     axes[0][-1].legend(fontsize=8)
-    fig.supxlabel("the arm transferred to (* : an arm the random-arm library's episodes drew)")
+    fig.supxlabel("transfer arm (*: one the random-arm library's episodes drew)")
     with files.replaced(path) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)

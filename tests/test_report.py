@@ -63,3 +63,20 @@ def test_the_committed_w_study_table_is_recomputed_from_its_cells(tmp_path):
     assert script["main"](["--out", str(copy), "--table-only", "--no-progress"]) == 0
     assert (copy / "W_STUDY.md").read_text() == (study / "W_STUDY.md").read_text()
     assert files.read_json(copy / "w_study.json")["rows"] == files.read_json(study / "w_study.json")["rows"]
+
+
+def test_the_committed_dynamics_study_table_is_recomputed_from_its_runs(tmp_path):
+    """results/dynamics-study/DYNAMICS.md and dynamics.json come back from the runs' per-seed metrics alone."""
+    import runpy
+    import shutil
+
+    study = pathlib.Path(__file__).parents[1] / "results" / "dynamics-study"
+    copy = tmp_path / "dynamics-study"
+    shutil.copytree(study, copy, ignore=shutil.ignore_patterns("*.png"))
+    (copy / "DYNAMICS.md").unlink()
+    script = runpy.run_path(str(pathlib.Path(__file__).parents[1] / "experiments" / "dynamics_study.py"))
+    assert script["main"](["--out", str(copy), "--table-only", "--no-progress"]) == 0
+    assert (copy / "DYNAMICS.md").read_text() == (study / "DYNAMICS.md").read_text()
+    rows = files.read_json(copy / "dynamics.json")["rows"]
+    assert rows == files.read_json(study / "dynamics.json")["rows"]
+    assert {r["seeds"] for r in rows} == {10} and len({(r["library"], r["arm"], r["family"]) for r in rows}) == 10

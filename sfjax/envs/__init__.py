@@ -1,1 +1,1 @@
-"""The envs as values (``base.Env``): the Reacher (``reacher``), its two-hinge arm in closed form read from a MuJoCo model (``arm``). Imports nothing else of sfjax."""
+"""The envs as values (``base.Env``): the Reacher (``reacher``, ``make_env``), its two-hinge arm in closed form read from a MuJoCo model (``arm``), and the MJCF that arm comes from with a user's edits (``arm_models``). Imports nothing else of sfjax."""

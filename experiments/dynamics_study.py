@@ -44,7 +44,7 @@ CELLS = "cells.json"  # folder -> its labels
 
 def forearm_mass() -> float:
     model = reacher.mj_model()
-    return float(model.body_mass[arm_models._link_bodies(model, model.jnt_bodyid[1])].sum())
+    return float(model.body_mass[arm_models.link_bodies(model, model.jnt_bodyid[1])].sum())
 
 
 def arms() -> dict[str, dict]:

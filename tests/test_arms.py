@@ -58,7 +58,7 @@ def test_an_edit_equals_the_same_edit_of_a_copy_of_the_model(tmp_path, edits, ol
 def test_length_and_mass_edits_change_what_they_name_and_the_goals_follow_the_reach():
     xml = reacher.XML_PATH.read_text()
     model = arm_models.compiled(xml, arm_models.check_edits({"forearm_mass": 0.08, "forearm_length": 0.2}), "x")
-    forearm = arm_models._link_bodies(model, model.jnt_bodyid[1])
+    forearm = arm_models.link_bodies(model, model.jnt_bodyid[1])
     assert abs(model.body_mass[forearm].sum() - 0.08) < 1e-12
     env = api.make_env(forearm_length=0.2, upper_length=0.15)
     np.testing.assert_allclose(env.link_lengths, (0.15, 0.2), rtol=1e-6)

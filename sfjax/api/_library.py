@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import sfjax.api.inputs as inputs
@@ -14,17 +15,23 @@ from sfjax.storage import layout, metrics, stored
 from sfjax.storage.stored import Library, LibraryError
 
 
-def recorded_env(run_dir: str | pathlib.Path) -> Env:
-    """The env of the arm a run folder's metrics.json records (the bundled Reacher where it has
-    none: an unfinished run, or no run, which loading it then names)."""
-    found = layout.Run(pathlib.Path(run_dir)).metrics
-    arm = metrics.recorded_arm(found) if found.is_file() else reacher.ENV.arm
+def _env_of(arm: dict | None, found: pathlib.Path) -> Env:
+    """The env of an arm ``found`` (a metrics.json) records; the bundled Reacher where there is no
+    such file (an unfinished run, or no run, which loading it then names)."""
+    if not found.is_file():
+        return reacher.ENV
     if arm is None:
-        raise LibraryError(f"{run_dir} ran in an env that is not an arm sfjax builds: pass the env it ran in (env=)")
+        raise LibraryError(f"{found.parent} ran in an env that is not an arm sfjax builds: pass the env it ran in (env=)")
     try:
         return reacher.env_of(arm)
     except ValueError as err:
         raise LibraryError(f"the arm {found} records: {err}") from None
+
+
+def recorded_env(run_dir: str | pathlib.Path) -> Env:
+    """The env of the arm a run folder's metrics.json records (the bundled Reacher where it has none)."""
+    found = layout.Run(pathlib.Path(run_dir)).metrics
+    return _env_of(metrics.recorded_arm(found) if found.is_file() else None, found)
 
 
 def load_library(path: str | pathlib.Path, env: Env | None = None) -> Library:
@@ -32,9 +39,13 @@ def load_library(path: str | pathlib.Path, env: Env | None = None) -> Library:
     skills acting in ``env`` (unless given, the arm its run was trained on), with the metrics its
     run recorded."""
     path = pathlib.Path(path)
-    if (path / "meta").is_dir():
-        return stored.load_library(path, env or recorded_env(path.parent))
-    return stored.run_library(path, env or recorded_env(path))
+    if (path / "meta").is_dir():  # the library/ folder itself
+        library, run_dir = stored.load_library(path, env or reacher.ENV), path.parent
+    else:
+        library, run_dir = stored.run_library(path, env or reacher.ENV), path
+    if env is not None:
+        return library
+    return dataclasses.replace(library, env=_env_of(library.arm, layout.Run(run_dir).metrics))
 
 
 def train_library(agents: str | list[str] = "all", *, d: int = 32, seeds: int | None = None, steps: int | None = None,

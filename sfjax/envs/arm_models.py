@@ -67,7 +67,7 @@ def combinations(random: dict) -> list[dict]:
     return [dict(zip(random, values)) for values in itertools.product(*random.values())]
 
 
-def _link_bodies(model: mujoco.MjModel, joint_body: int) -> list[int]:
+def link_bodies(model: mujoco.MjModel, joint_body: int) -> list[int]:
     """The bodies welded to ``joint_body``: itself and its descendants reached without a joint."""
     def root(b):
         while b not in (joint_body, 0) and model.body_jntnum[b] == 0:
@@ -106,11 +106,11 @@ def _edit(spec, model: mujoco.MjModel, name: str, value: float) -> None:
     tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "fingertip")
     if name in ("upper_length", "forearm_length"):
         joint_body, end = (shoulder, elbow) if name == "upper_length" else (elbow, tip)
-        link = _link_bodies(model, joint_body)
+        link = link_bodies(model, joint_body)
         moved = [b for b in link if b != joint_body] + ([elbow] if name == "upper_length" else [])
         _stretch(spec, model, link, moved, value / np.linalg.norm(model.body_pos[end]))
     elif name in ("upper_mass", "forearm_mass"):
-        _scale_mass(spec, model, _link_bodies(model, shoulder if name == "upper_mass" else elbow), value)
+        _scale_mass(spec, model, link_bodies(model, shoulder if name == "upper_mass" else elbow), value)
     elif name == "gear":
         for actuator in spec.actuators:
             actuator.gear = np.concatenate([[value], actuator.gear[1:]])

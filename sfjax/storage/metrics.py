@@ -98,24 +98,37 @@ def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], hea
     write_json(path, {**header, "loss_columns": list(LOSSES), **{a.name: as_json(a, m) for a, m in by_agent.items()}})
 
 
-def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
-    """Every agent's entry of a metrics.json, by AgentId (the header left out); DamagedFile naming the
-    migration script for a file whose entries name no agent and role (written by older sfjax)."""
-    entries = {name: m for name, m in files.read_json(path).items() if isinstance(m, dict) and "eval_return" in m}
+def _entries(data: dict, path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
+    entries = {name: m for name, m in data.items() if isinstance(m, dict) and "eval_return" in m}
     if any("role" not in m for m in entries.values()):
         raise files.DamagedFile(f"{path} was written by older sfjax (its entries name no agent and role): "
                                  f"`python {files.MIGRATE} FOLDER` rewrites it in today's format")
     return dict(from_json(m) for m in entries.values())
 
 
+def _arm(data: dict, path: pathlib.Path) -> dict | None:
+    if "arm" not in data:
+        raise files.DamagedFile(f"{path} records no arm (written by older sfjax): `python {files.MIGRATE} FOLDER` "
+                                "rewrites it in today's format")
+    return data["arm"]
+
+
+def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
+    """Every agent's entry of a metrics.json, by AgentId (the header left out); DamagedFile naming the
+    migration script for a file whose entries name no agent and role (written by older sfjax)."""
+    return _entries(files.read_json(path), path)
+
+
 def recorded_arm(path: pathlib.Path) -> dict | None:
     """The arm (``Env.arm``) a metrics.json records in its header; DamagedFile naming the migration
     script for one written before runs recorded their arm."""
-    header = files.read_json(path)
-    if "arm" not in header:
-        raise files.DamagedFile(f"{path} records no arm (written by older sfjax): `python {files.MIGRATE} FOLDER` "
-                                "rewrites it in today's format")
-    return header["arm"]
+    return _arm(files.read_json(path), path)
+
+
+def read_run(path: pathlib.Path) -> tuple[dict[AgentId, AgentMetrics], dict | None]:
+    """``read_metrics`` and ``recorded_arm`` of one metrics.json, read once."""
+    data = files.read_json(path)
+    return _entries(data, path), _arm(data, path)
 
 
 def commit() -> str:

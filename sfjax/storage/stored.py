@@ -140,24 +140,28 @@ def run_library(run_dir: pathlib.Path, env: Env) -> Library:
     if not run_dir.is_dir():
         raise LibraryError(f"no run folder at {run_dir}; run `python -m sfjax.run library` first, or pass the "
                            "run folder it wrote (say runs/library-d32)")
-    library = load_library(run.library, env)
-    found = run.metrics
-    if not found.is_file():
-        return library
-    return dataclasses.replace(library, metrics=metrics.read_metrics(found))
+    if not run.metrics.is_file():
+        return _library(run.library, env, None)
+    by_agent, arm = metrics.read_run(run.metrics)
+    return dataclasses.replace(_library(run.library, env, arm), metrics=by_agent)
 
 
 def load_library(path: pathlib.Path, env: Env) -> Library:
-    """The library at ``path``, its skills acting in ``env``; raises LibraryError naming what is wrong."""
+    """The library at ``path``, its skills acting in ``env``, with the arm its run folder's
+    metrics.json records; raises LibraryError naming what is wrong."""
+    recorded = layout.Run(pathlib.Path(path).absolute().parent).metrics  # beside a library in its run folder
+    return _library(path, env, metrics.recorded_arm(recorded) if recorded.is_file() else None)
+
+
+def _library(path: pathlib.Path, env: Env, arm: dict | None) -> Library:
     path = pathlib.Path(path).absolute()
     if not path.is_dir():
         raise LibraryError(f"no skill library in {path.parent} (it has no library/ folder); pass a library's "
                            "run folder, say runs/library-d32, or run `python -m sfjax.run library` first")
     params, configs, meta = _load(path)
-    recorded = layout.Run(path.parent).metrics  # beside a library in its run folder
     return Library(params=params, configs=configs, seeds=meta["seeds"], family=meta["family"],
                    tasks=tasks_lib.from_json(meta["tasks"]), path=path, first_seed=meta["first_seed"], env=env,
-                   digest=meta["digest"], arm=metrics.recorded_arm(recorded) if recorded.is_file() else None)
+                   digest=meta["digest"], arm=arm)
 
 
 def load_transfer_agents(path: pathlib.Path, library: Library, task_names: list[str]) -> TransferAgents:

@@ -101,9 +101,9 @@ def parts(groups: list[compiled.Group], states: tuple) -> list[dict]:
         def step(ts, w, phase=phase):
             ts, action, key = compiled.over_agents(phase.training.act)(ts)
             nxt, = rollout.step_batched(ENV, [ts.env], [action])
-            return compiled.over_agents(phase.training.learn, weighted=True)(ts, nxt, action, key, w)
+            return compiled.over_agents(phase.training.learn, per_variant=1)(ts, nxt, action, key, w)
 
-        rows.append(cost(f"  gradient step: {group_name(g)}", jax.jit(compiled.over_agents(update, weighted=True)),
+        rows.append(cost(f"  gradient step: {group_name(g)}", jax.jit(compiled.over_agents(update, per_variant=1)),
                          state, weights))
         rows.append(cost(f"  training step: {group_name(g)}", jax.jit(step), state, weights))
         rows.append(cost(f"  chunk alone: {group_name(g)}", compiled.chunk, (phase,), (state,), (weights,)))

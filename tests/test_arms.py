@@ -10,7 +10,7 @@ import pytest
 
 from sfjax import api, run
 from sfjax.envs import arm_models, reacher
-from sfjax.storage import files, layout
+from sfjax.storage import files, layout, metrics
 
 
 def edited_copy(tmp_path, old: str, new: str):
@@ -144,7 +144,7 @@ def test_a_random_arm_draws_each_episodes_arm_from_its_combinations_and_steps_in
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--random-arm", "forearm_length=0.1,0.2"], "an episode's arm may not change its reach"),
+    (["--random-arm", "forearm_length=0.1,0.2"], "arms of one program may not change the arm's reach"),
     (["--random-arm", "gear=100"], "two or more distinct values expected"),
     (["--random-arm", "gear=100,-1"], "--arm gear=-1: must be above 0"),
 ])
@@ -161,3 +161,73 @@ def test_the_flags_a_run_records_build_its_arm_again(tmp_path):
     flags = arm_models.flags(env.arm)
     assert arm_env(run.build_parser().parse_args(["library", *flags])) is env
     assert arm_models.flags(reacher.ENV.arm) == []
+
+
+ARM_SWEEP = ["sweep", "--preset", "tiny", "--seeds", "2", "--agents", "representation", "--progress", "off",
+             "--log", "none", "--arm", "gear=100,400", "--arm", "damping=2"]
+
+
+@pytest.fixture(scope="module")
+def arm_sweep(tmp_path_factory, monkeypatch_module):
+    """``sweep --arm gear=100,400`` over damping 2, the groups its library program trained kept."""
+    from sfjax.phases import sweep
+
+    trained, train_groups = [], sweep.driver.train_groups
+    monkeypatch_module.setattr(sweep.driver, "train_groups", lambda groups, *a, **k: trained.append(groups) or
+                               train_groups(groups, *a, **k))
+    out = tmp_path_factory.mktemp("arm-sweep")
+    assert run.main([*ARM_SWEEP, "--out", str(out)]) == 0
+    return out / "sweep-gear-damping2", trained
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    with pytest.MonkeyPatch.context() as mp:
+        yield mp
+
+
+def test_a_swept_arm_is_data_on_the_variant_axis_of_one_program(arm_sweep):
+    folder, trained = arm_sweep
+    (groups,) = trained  # one program, one group: the two arms are its variants
+    (group,) = groups
+    assert [a.run for a in group.agents] == ["gear100", "gear400"]
+    np.testing.assert_array_equal(group.dynamics.gear[:, 0, 0], [100.0, 400.0])
+    np.testing.assert_array_equal(group.dynamics.damping[:, 0], [2.0, 2.0])
+    for cell, gear in (("gear100", 100.0), ("gear400", 400.0)):  # each cell records its own arm
+        assert files.read_json(folder / cell / "metrics.json")["arm"] == api.make_env(gear=gear, damping=2).arm
+    assert api.load_library(folder / "gear400").env is api.make_env(gear=400, damping=2)
+    returns = [files.read_json(folder / cell / "metrics.json")["representation"]["random_return"]
+               for cell in ("gear100", "gear400")]
+    assert returns[0] != returns[1]  # the arms step apart
+
+
+@pytest.mark.parametrize("cell, gear, agents", [("gear100", 100, "representation,no-aux"),
+                                               ("gear400", 400, "no-aux,representation")])
+def test_an_arm_cell_equals_its_arm_run_alone_in_a_program_as_wide_bit_for_bit(arm_sweep, tmp_path, cell, gear, agents):
+    """The cell's arm is data where a lone run folds it into the program, and the env steps the
+    same bits either way; the lone run has two variants (agents that differ by a loss weight), the
+    cell's in the same place, since XLA vectorises a variant axis of 2 otherwise than one of 1."""
+    folder, _ = arm_sweep
+    assert run.main(["library", "--preset", "tiny", "--seeds", "2", "--agents", agents, "--arm", f"gear={gear}",
+                     "--arm", "damping=2", "--progress", "off", "--log", "none", "--no-video", "--out", str(tmp_path)]) == 0
+    alone = tmp_path / f"library-d32-gear{gear}-damping2"
+    a = metrics.read_metrics(folder / cell / "metrics.json")[api.AgentId("representation")]
+    b = metrics.read_metrics(alone / "metrics.json")[api.AgentId("representation")]
+    for field in ("episode_return", "losses", "eval_return", "random_return"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=f"{cell} {field}")
+    jax.tree.map(np.testing.assert_array_equal, api.load_library(folder / cell).params["representation"],
+                 api.load_library(alone).params["representation"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--arm", "upper_length=0.1,0.2"], "--arm upper_length: arms of one program may not change the arm's reach"),
+    (["--arm", "gear=100,400", "--random-arm", "damping=1,5"], "this env's arm is not one a sweep can vary"),
+    (["--arm", "gear=100", "--arm", "gear=200,400"], "--arm gear is given twice"),
+    (["--arm", "gear=100,100"], "two or more distinct values expected"),
+    (["--arm", "gear=100"], "at least one field to sweep"),
+])
+def test_bad_swept_arms_exit_2_before_anything_compiles(argv, message, tmp_path, capsys):
+    assert run.main(["sweep", "--preset", "tiny", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())

@@ -19,14 +19,17 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
           steps: int | None = None, transfer: str | None = None, preset: str = "quick",
           out: str | pathlib.Path = DEFAULT_OUT, force: bool = False, resume: bool = False, resume_any_code: bool = False,
           drop_state: bool = False, progress: bool | str = True, log: str = "tensorboard", env: Env = reacher.ENV,
-          command: list[str] | None = None) -> list[dict]:
-    """Every cell of ``grid`` ({Config field: [values]}, every combination) for every agent and
-    seed, in one program, into ``out/sweep-<fields>``; with ``transfer`` ("goal" or "speed") each
-    cell's library then transfers to that family, for the preset's transfer steps (``drop_state``,
-    ``log`` and the rest as ``train_library``'s). Returns
-    sweep.csv's rows: each cell's values, agent, final returns with 95% CIs and per seed."""
+          command: list[str] | None = None, arms: dict[str, list] | None = None) -> list[dict]:
+    """Every cell of ``grid`` ({Config field: [values]}) and ``arms`` ({arm field: [values]}, the
+    arm's edits over ``env``'s, say {"gear": [100, 200, 400]}), every combination, for every agent
+    and seed, in one program, the arms data on its vmapped axis, into ``out/sweep-<fields>``; with
+    ``transfer`` ("goal" or "speed") each cell's library then transfers to that family on its own
+    arm, for the preset's transfer steps (``drop_state``, ``log`` and the rest as
+    ``train_library``'s). Returns sweep.csv's rows: each cell's values, agent, final returns with
+    95% CIs and per seed."""
     names = inputs.agent_names(agents)
-    grid = inputs.check_grid(grid)
+    arms = inputs.check_arms(arms, env)
+    grid = inputs.check_grid(grid, arms)
     inputs.log_kind(log)
     base = inputs.library_config(preset, 32, steps, {}, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)
@@ -36,15 +39,15 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
             raise inputs.InputError(f"a sweep transfers to goal or speed, got {transfer!r}")
         family = tasks_lib.named_family(transfer, env)
     try:
-        inputs.warn_if_nothing_learns(sweep_lib.cell_configs(base, names, grid).values())
+        inputs.warn_if_nothing_learns(sweep_lib.cell_configs(base, names, grid, arms).values())
     except ValueError as err:
         raise inputs.InputError(f"a cell of the grid: {err}") from None
     settings = {"config": dataclasses.asdict(base), "agents": names, "grid": grid, "seeds": seeds, "family": transfer,
-                "arm": arm_models.settings(env.arm)}
-    run_dir = pathlib.Path(out) / layout.sweep_name(list(grid), transfer, env.name)
+                "arm": arm_models.settings(env.arm), **({"arms": arms} if arms else {})}
+    run_dir = pathlib.Path(out) / layout.sweep_name([*grid, *arms], transfer, env.name)
     with claimed(run_dir, "sweep", settings, force, resume, resume_any_code, command, drop_state=drop_state):
         return sweep_lib.run_sweep(base, names, grid, seeds, run_dir, env, family, inputs.preset(preset).transfer_steps,
-                                   progress=progress, command=command, any_code=resume_any_code, log=log)
+                                   progress=progress, command=command, any_code=resume_any_code, log=log, arms=arms)
 
 
 def protocol(preset: str = "quick", *, out: str | pathlib.Path | None = None, until: str | None = None,

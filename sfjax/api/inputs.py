@@ -164,8 +164,6 @@ SWEEP_NOT_SETTABLE = {"steps": "--steps", "train": "the phase", "features": "--a
 def sweep_grid(pairs: list[str]) -> dict[str, list]:
     """``--set NAME=V1,V2,...`` pairs as the grid {field: [values]}, each value typed as its field
     (``check_grid`` then checks it)."""
-    if not pairs:
-        raise InputError("sweep needs at least one --set FIELD=V1,V2,... to sweep")
     grid = {}
     for pair in pairs:
         name, sep, text = pair.partition("=")
@@ -175,14 +173,14 @@ def sweep_grid(pairs: list[str]) -> dict[str, list]:
         if name in grid:
             raise InputError(f"--set {name} is given twice; list its values in one --set")
         grid[name] = [config_overrides([f"{name}={v}"], SWEEP_NOT_SETTABLE)[name] for v in text.split(",")]
-    return check_grid(grid)
+    return check_grid(grid) if grid else grid  # an arm grid alone: the API checks both
 
 
-def check_grid(grid: dict[str, list]) -> dict[str, list]:
+def check_grid(grid: dict[str, list], arms: dict | None = None) -> dict[str, list]:
     """A sweep's grid {field: [values]}: fields a sweep may set, each with numbers or booleans, none
-    listed twice, at most MAX_CELLS cells (Config checks the values)."""
-    if not grid:
-        raise InputError("sweep needs at least one field to sweep")
+    listed twice, at most MAX_CELLS cells with the arm fields' ``arms`` (Config checks the values)."""
+    if not grid and not arms:
+        raise InputError("sweep needs at least one field to sweep: --set FIELD=V1,V2,... or --arm FIELD=V1,V2,...")
     for name, values in grid.items():
         settable(name, SWEEP_NOT_SETTABLE)
         if not isinstance(values, (list, tuple)) or not values:
@@ -191,7 +189,7 @@ def check_grid(grid: dict[str, list]) -> dict[str, list]:
             raise InputError(f"--set {name}: a sweep takes numbers or booleans, got {', '.join(map(str, values))}")
         if len(set(values)) != len(values):
             raise InputError(f"--set {name}: a value is listed twice in {', '.join(map(str, values))}")
-    n = math.prod(len(v) for v in grid.values())
+    n = math.prod(len(v) for v in {**grid, **(arms or {})}.values())
     if n > MAX_CELLS:
         raise InputError(f"the grid has {n} cells, more than {MAX_CELLS}: sweep fewer values")
     return {name: list(values) for name, values in grid.items()}
@@ -243,22 +241,47 @@ def arm_edits(pairs: list[str]) -> dict:
         raise InputError(str(err)) from None
 
 
-def random_arm(pairs: list[str]) -> dict:
-    """``--random-arm FIELD=V1,V2,...`` pairs as {field: [values]}, each value checked as an edit."""
+def random_arm(pairs: list[str], flag: str = "--random-arm") -> dict:
+    """``--random-arm FIELD=V1,V2,...`` pairs (or a sweep's ``--arm`` grid) as {field: [values]},
+    each value checked as an edit."""
     random = {}
     for pair in pairs:
         name, sep, text = (part.strip() for part in pair.partition("="))
         if not sep or name in random:
-            raise InputError(f"--random-arm needs FIELD=V1,V2,... once a field, got {pair!r}")
+            raise InputError(f"{flag} needs FIELD=V1,V2,... once a field, got {pair!r}")
         try:
             random[name] = [float(v) for v in text.split(",")]
         except ValueError:
-            raise InputError(f"--random-arm {name}={text}: numbers expected") from None
+            raise InputError(f"{flag} {name}={text}: numbers expected") from None
     try:
-        arm_models.check_random(random)
+        arm_models.check_random(random, flag)
     except ValueError as err:
         raise InputError(str(err)) from None
     return random
+
+
+def sweep_arms(pairs: list[str]) -> tuple[dict, dict]:
+    """A sweep's ``--arm`` pairs as (edits of every cell's arm: FIELD=VALUE, the arm fields of the
+    grid: FIELD=V1,V2,...), each checked."""
+    edits = arm_edits([p for p in pairs if "," not in p])
+    arms = random_arm([p for p in pairs if "," in p], "--arm")
+    if set(edits) & set(arms):
+        raise InputError(f"--arm {', '.join(set(edits) & set(arms))} is given twice")
+    return edits, arms
+
+
+def check_arms(arms: dict | None, env: Env) -> dict:
+    """A sweep's arm fields {field: [values]}, checked; ``env``'s arm must be data to vary."""
+    if not arms:
+        return {}
+    try:
+        arm_models.check_random(arms, "--arm")
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    if env.dynamics is None or env.edit is None:
+        raise InputError("--arm FIELD=V1,V2,...: this env's arm is not one a sweep can vary "
+                         "(an arm drawn every episode, --random-arm, or not an arm)")
+    return {name: [float(v) for v in values] for name, values in arms.items()}
 
 
 def arm_env(model=None, edits: dict | None = None, random: dict | None = None) -> Env:

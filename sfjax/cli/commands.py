@@ -73,12 +73,12 @@ def transfer_command(args) -> None:
 def sweep_command(args) -> None:
     if (args.then is None) != (args.family is None):
         raise UsageError("--then transfer and --family go together: the family is what the cells transfer to")
-    grid = inputs.sweep_grid(args.set)
+    grid, arms = inputs.sweep_grid(args.set), inputs.sweep_arms(args.arm)[1]
     start = time.perf_counter()
     rows = api.sweep(grid, args.agents, seeds=args.seeds, steps=args.steps, transfer=args.family, preset=args.preset,
-                     out=args.out, **_runs(args))
-    cells, agents = len({tuple(r[f] for f in grid) for r in rows}), len({r["agent"] for r in rows})
-    folder = args.out / layout.sweep_name(list(grid), args.family, (arm_env(args) or api.make_env()).name)
+                     out=args.out, arms=arms, **_runs(args))
+    cells, agents = len({tuple(r[f] for f in [*grid, *arms]) for r in rows}), len({r["agent"] for r in rows})
+    folder = args.out / layout.sweep_name([*grid, *arms], args.family, (arm_env(args) or api.make_env()).name)
     print(f"sweep: {cells} cells x {agents} agents x {len(rows[0]['library_per_seed'])} seeds in "
           f"{time.perf_counter() - start:.0f} s; written to {folder} (sweep.csv: {len(rows)} rows){state_note(folder)}")
 

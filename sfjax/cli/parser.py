@@ -120,22 +120,26 @@ def run_flags(parser: argparse.ArgumentParser, force: str, resume: str) -> None:
 ARM_FIELDS = "; ".join(f"{name}: {what}" for name, (what, _, _) in arm_models.EDITS.items())
 
 
-def arm_flags(parser: argparse.ArgumentParser, default: str = "the bundled reacher.xml") -> None:
-    """--model and --arm: the arm a command's env steps."""
+def arm_flags(parser: argparse.ArgumentParser, default: str = "the bundled reacher.xml", sweep: bool = False) -> None:
+    """--model and --arm: the arm a command's env steps (a sweep's --arm may also list values to sweep)."""
     parser.add_argument("--model", type=pathlib.Path, metavar="FILE.xml",
                         help=f"the arm, an MJCF file of a two-hinge planar arm read in closed form (default: {default})")
+    swept = (", or FIELD=V1,V2,...: a field of the grid, every arm in one program (not the lengths or the elbow "
+             "limit)") if sweep else ""
     parser.add_argument("--arm", action="append", default=[], metavar="FIELD=VALUE",
-                        help=f"an edit of the arm, applied to its model before it is read (repeatable): {ARM_FIELDS}")
+                        help=f"an edit of the arm, applied to its model before it is read (repeatable){swept}: {ARM_FIELDS}")
     parser.add_argument("--random-arm", action="append", default=[], metavar="FIELD=V1,V2,...",
                         help="each episode's arm drawn uniformly from every combination of these values (repeatable; "
                              "domain randomisation, over --arm's edits; not the lengths or the elbow limit)")
 
 
 def arm_env(args):
-    """The env of --model, --arm and --random-arm; None where none is given."""
-    if args.model is None and not args.arm and not args.random_arm:
+    """The env of --model, --arm and --random-arm; None where none is given. A sweep's --arm
+    FIELD=V1,V2,... is a field of its grid (``inputs.sweep_arms``), not of this env."""
+    edits = inputs.sweep_arms(args.arm)[0] if args.command == "sweep" else inputs.arm_edits(args.arm)
+    if args.model is None and not edits and not args.random_arm:
         return None
-    return inputs.arm_env(args.model, inputs.arm_edits(args.arm), inputs.random_arm(args.random_arm))
+    return inputs.arm_env(args.model, edits, inputs.random_arm(args.random_arm))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -181,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--then", choices=["transfer"], help="then transfer every cell's library (with --family)")
     sw.add_argument("--family", choices=["goal", "speed"],
                     help="the tasks --then transfer learns: goal (8 new goals) or speed (8 speed tasks)")
-    arm_flags(sw)
+    arm_flags(sw, sweep=True)
     common(sw, "library", f"a multiple of {reacher.EPISODE_LENGTH} (the transfer: the preset's)", video=False)
 
     tr = sub.add_parser("transfer", help="learn new task vectors on a stored library and act by GPI")

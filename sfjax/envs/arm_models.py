@@ -43,18 +43,19 @@ def check_edits(edits: dict) -> dict:
     return {name: float(edits[name]) for name in EDITS if name in edits}
 
 
-GEOMETRIC = ("upper_length", "forearm_length", "elbow_limit")  # what an episode's random arm may not vary: its reach
+GEOMETRIC = ("upper_length", "forearm_length", "elbow_limit")  # what arms of one program may not vary: its reach
 
 
-def check_random(random: dict) -> tuple:
-    """``random`` ({field: [values]}: each episode's arm drawn from their combinations) as sorted
-    (field, values) pairs, each value checked as an edit; the arm's reach stays one."""
+def check_random(random: dict, flag: str = "--random-arm") -> tuple:
+    """``random`` ({field: [values]}: each episode's arm drawn from their combinations, or, with
+    ``flag`` --arm, a sweep's arms) as sorted (field, values) pairs, each value checked as an edit;
+    the arm's reach stays one, as goals and drawings need."""
     for name, values in random.items():
         if name in GEOMETRIC:
-            raise ValueError(f"--random-arm {name}: an episode's arm may not change its reach (goals and drawings "
+            raise ValueError(f"{flag} {name}: arms of one program may not change the arm's reach (goals and drawings "
                              f"need one); vary {', '.join(f for f in EDITS if f not in GEOMETRIC)}")
         if not isinstance(values, (list, tuple)) or len(values) < 2 or len(set(values)) != len(values):
-            raise ValueError(f"--random-arm {name}: two or more distinct values expected, got {values}")
+            raise ValueError(f"{flag} {name}: two or more distinct values expected, got {values}")
         for value in values:
             check_edits({name: value})
     return tuple((name, tuple(float(v) for v in random[name])) for name in EDITS if name in random)

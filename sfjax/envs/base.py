@@ -2,7 +2,9 @@
 
 A domain is its pure ``reset(key) -> state`` and ``step(state, action) -> state`` (a state is
 any pytree with an ``obs`` field), the sizes the networks need, and the state quantities tasks
-reward. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape. Only
+reward. A domain whose dynamics are data (the Reacher's arm) also gives them (``dynamics``), envs
+of one shape with other dynamics (``edit``), and ``reset(key, dynamics)``, whose state steps in
+those dynamics: so one program vmaps over dynamics as it does over seeds. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape. Only
 the command line and the Python API's defaults name the Reacher: every driver takes the env.
 """
 
@@ -34,3 +36,10 @@ class Env:
     state_ranges: tuple[tuple[float, float], ...] = ()  # each observation variable's range, for plots that sweep it
     name: str = ""  # what run folders add to their names for this env ("": the default one)
     arm: dict | None = None  # what a run records of its arm (``arm_models.record``); None: not an arm sfjax builds
+    dynamics: Any = None  # the data its step reads (the Reacher: its ``Arm``), or None: not data
+    edit: Callable[..., "Env"] | None = None  # edit(**edits): this env with arm edits over its own
+
+
+def reset(env: Env, key: jax.Array, dynamics: Any = None) -> Any:
+    """``env.reset(key)``, in ``dynamics`` (another ``Env.dynamics`` of its shape) where given."""
+    return env.reset(key) if dynamics is None else env.reset(key, dynamics)

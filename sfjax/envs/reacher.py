@@ -54,7 +54,7 @@ class State:
     qpos: jax.Array  # joint angles (rad): shoulder, elbow
     qvel: jax.Array  # joint velocities (rad/s)
     obs: jax.Array  # [theta1 wrapped to [-pi, pi), theta2, dtheta1 / 10, dtheta2 / 10]
-    arm: arm_lib.Arm | None = None  # an arm drawn at reset (``random_reset``); None: the env's own, folded in
+    arm: arm_lib.Arm | None = None  # an arm given or drawn at reset; None: the env's own, folded in
 
 
 def native_model(**options) -> mujoco.MjModel:
@@ -104,15 +104,15 @@ def make_state(qpos: jax.Array, qvel: jax.Array) -> State:
     return State(qpos=qpos, qvel=qvel, obs=observe(qpos, qvel))
 
 
-def reset(key: jax.Array, elbow: float = jnp.pi / 2) -> State:
+def reset(key: jax.Array, arm: arm_lib.Arm | None = None, *, elbow: float = jnp.pi / 2) -> State:
     """theta1 ~ U(-pi, pi), theta2 ~ U(-elbow, elbow) (pi/2, or the elbow's limit where narrower),
-    zero velocity."""
+    zero velocity; the state steps in ``arm`` where given (one of the env's shape: ``Env.edit``)."""
     k1, k2 = jax.random.split(key)
     qpos = jnp.stack(
         [jax.random.uniform(k1, (), minval=-jnp.pi, maxval=jnp.pi),
          jax.random.uniform(k2, (), minval=-elbow, maxval=elbow)]
     )
-    return make_state(qpos, jnp.zeros(2))
+    return make_state(qpos, jnp.zeros(2)).replace(arm=arm)
 
 
 def joint_velocity(obs: jax.Array) -> jax.Array:
@@ -135,7 +135,7 @@ def random_reset(key: jax.Array, arms: arm_lib.Arm, elbow: float = jnp.pi / 2) -
     carries: domain randomisation, one arm an episode."""
     k_arm, k_state = jax.random.split(key)
     i = jax.random.randint(k_arm, (), 0, jax.tree.leaves(arms)[0].shape[0])
-    return reset(k_state, elbow).replace(arm=jax.tree.map(lambda x: x[i], arms))
+    return reset(k_state, jax.tree.map(lambda x: x[i], arms), elbow=elbow)
 
 
 def mjx_step(state: State, action: jax.Array, model: mjx.Model | None = None) -> State:
@@ -191,7 +191,8 @@ def _env(source: str, xml: str, edits: tuple, random: tuple = ()) -> Env:
                fingertip=functools.partial(fingertip_from_obs, link_lengths=lengths), joint_velocity=joint_velocity,
                link_lengths=lengths, reach=reach, actions=tuple(tuple(float(c) for c in a) for a in ACTIONS),
                goal_rings=rings, state_names=STATE_NAMES, state_ranges=STATE_RANGES,
-               name="-".join(name), arm=arm_models.record(source, xml, dict(edits), arm, dict(random)))
+               name="-".join(name), arm=arm_models.record(source, xml, dict(edits), arm, dict(random)), dynamics=None if arms else arm,
+               edit=lambda **more: _env(source, xml, tuple(arm_models.check_edits({**dict(edits), **more}).items()), random))
 
 
 def make_env(model: str | pathlib.Path | None = None, random: dict | None = None, **edits: float) -> Env:

@@ -1,6 +1,7 @@
 """The compiled side of the loop: groups of agents (``Group``: one Phase, its agents on the vmapped
-variant axis, differing by their loss weights) and the one program that steps every group of a
-run in lockstep, a chunk of training and evaluation a call, vmapped over (variant, seed).
+variant axis, differing by data alone: loss weights, tasks, the env's dynamics) and the one
+program that steps every group of a run in lockstep, a chunk of training and evaluation a call,
+vmapped over (variant, seed).
 
 Every step, all agents act, one batched env step moves them all, and all learn: the program pays
 the env's latency once per step however many groups it holds; the evaluation's episodes step in
@@ -27,12 +28,12 @@ from sfjax.loop.compile_time import RUN_ONCE
 from sfjax.loop.phase import ChunkMetrics, Phase, Trace
 
 
-def over_agents(f: Callable, weighted: bool = False) -> Callable:
-    """f of one agent's state, vmapped over (variant, seed). With ``weighted``, f's last argument
-    (the loss weights) has a variant axis only."""
-    if not weighted:
+def over_agents(f: Callable, per_variant: int = 0) -> Callable:
+    """f of one agent's state, vmapped over (variant, seed); f's last ``per_variant`` arguments
+    (say, the loss weights) have a variant axis only."""
+    if not per_variant:
         return jax.vmap(jax.vmap(f))
-    return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, args[-1]))(*args[:-1]))
+    return jax.vmap(lambda *args: jax.vmap(lambda *a: f(*a, *args[-per_variant:]))(*args[:-per_variant]))
 
 
 def stack_variants(trees: Sequence) -> Any:
@@ -53,7 +54,7 @@ def make_program(phases: Sequence[Phase]) -> Callable:
     def step(states, weights):
         acted = [over_agents(p.training.act)(s) for p, s in zip(phases, states)]
         next_envs = rollout.step_batched(env, [ts.env for ts, _, _ in acted], [a for _, a, _ in acted])
-        out = [over_agents(p.training.learn, weighted=True)(ts, nxt, action, key, w)
+        out = [over_agents(p.training.learn, per_variant=1)(ts, nxt, action, key, w)
                for p, (ts, action, key), nxt, w in zip(phases, acted, next_envs, weights)]
         return tuple(ts for ts, _ in out), tuple(o for _, o in out)
 
@@ -79,9 +80,12 @@ def make_program(phases: Sequence[Phase]) -> Callable:
                                              obs[:, 0, p.evaluation.traced], action[:, 0, p.evaluation.traced], nxt[:, 0, p.evaluation.traced])
 
         episodes = [(p, ts, keys, task, eps) for p, ts, (_, (keys, task, eps)) in zip(phases, states, begun)]
+        per_key = lambda ts, keys: jax.tree.map(lambda x: jnp.broadcast_to(x[:, :, None], (*keys.shape, *x.shape[2:])),
+                                                ts.dynamics)  # each episode in its agent's dynamics
         out = rollout.lockstep(env, [keys for _, _, keys, _, _ in episodes],
                                [policy(p, ts, task, eps) for p, ts, _, task, eps in episodes], T,
-                               [record(p, ts, task) for p, ts, _, task, _ in episodes])
+                               [record(p, ts, task) for p, ts, _, task, _ in episodes],
+                               [per_key(ts, keys) for _, ts, keys, _, _ in episodes])
         returns = [over_agents(p.evaluation.end)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
         traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.evaluation.traced], task[:, 0, p.evaluation.traced])
                   for (p, ts, _, task, _), (r, obs, actions, nxt) in zip(episodes, out)]
@@ -117,13 +121,14 @@ def stack_weights(weights: Sequence[LossWeights]) -> LossWeights:
 @dataclasses.dataclass
 class Group:
     """Agents that share one Phase (a config, its tasks' shape and skills), on the vmapped variant
-    axis; they differ by their loss weights only."""
+    axis; they differ by their loss weights, their tasks and their env's dynamics only."""
 
     agents: list[config.AgentId]
     phase: Phase
     weights: LossWeights  # stacked: leading axis (variants,)
     params: dict | None = None  # starting parameters, leading axes (variants, seeds), or None: fresh
     families: tasks_lib.Task | None = None  # each variant's tasks (leading axis variants), or None: the phase's
+    dynamics: Any = None  # each variant's env dynamics (``Env.dynamics``, leading axis variants), or None: the env's
 
     def __post_init__(self):
         if self.families is None:
@@ -131,10 +136,12 @@ class Group:
 
 
 def groups_by_config(configs: dict[config.AgentId, Config], make_phase: Callable[[Config], Phase],
-                     start: Callable[[config.AgentId, Phase], dict] | None = None) -> list[Group]:
+                     start: Callable[[config.AgentId, Phase], dict] | None = None,
+                     dynamics: Callable[[config.AgentId], Any] | None = None) -> list[Group]:
     """One Group per distinct program (``config.program_config``): configs maps agent -> config,
     whose loss weights become the agent's variant; ``start``, if given, gives each agent's starting
-    params (leading seed axis) from its id and its group's phase (the agent built once, there)."""
+    params (leading seed axis) from its id and its group's phase (the agent built once, there);
+    ``dynamics``, if given, each agent's env dynamics (``Env.dynamics`` of an env of the phase's shape)."""
     by_cfg: dict[Config, list[config.AgentId]] = {}
     for agent, cfg in configs.items():
         by_cfg.setdefault(config.program_config(cfg), []).append(agent)
@@ -142,7 +149,9 @@ def groups_by_config(configs: dict[config.AgentId, Config], make_phase: Callable
     for cfg, agents in by_cfg.items():
         phase = make_phase(cfg)
         params = None if start is None else stack_variants([start(a, phase) for a in agents])
-        groups.append(Group(agents, phase, stack_weights([config.loss_weights(configs[a]) for a in agents]), params))
+        arms = None if dynamics is None else stack_variants([dynamics(a) for a in agents])
+        groups.append(Group(agents, phase, stack_weights([config.loss_weights(configs[a]) for a in agents]), params,
+                            dynamics=arms))
     return groups
 
 
@@ -153,18 +162,19 @@ def merge_groups(groups: Sequence[Group]) -> list[Group]:
     its size, reward features its rewards."""
     by_key: dict = {}
     for g in groups:
-        by_key.setdefault((g.phase, g.params is None), []).append(g)
+        by_key.setdefault((g.phase, g.params is None, g.dynamics is None), []).append(g)
     cat = lambda trees: None if trees[0] is None else jax.tree.map(lambda *xs: np.concatenate(xs), *trees)
     return [gs[0] if len(gs) == 1 else
             Group([a for g in gs for a in g.agents], gs[0].phase, cat([g.weights for g in gs]), cat([g.params for g in gs]),
-                  cat([g.families for g in gs])) for gs in by_key.values()]
+                  cat([g.families for g in gs]), cat([g.dynamics for g in gs])) for gs in by_key.values()]
 
 
 @functools.partial(jax.jit, static_argnums=0, compiler_options=RUN_ONCE)
-def init(phases: tuple[Phase, ...], keys: tuple, params: tuple, families: tuple) -> tuple:
+def init(phases: tuple[Phase, ...], keys: tuple, params: tuple, families: tuple, dynamics: tuple) -> tuple:
     """Every group's states over (variant, seed), in one program: fresh parameters where a group's
-    ``params`` is None."""
-    return tuple(over_agents(p.training.init, weighted=True)(k, ps, f) for p, k, ps, f in zip(phases, keys, params, families))
+    ``params`` is None, the env's own dynamics where its ``dynamics`` is."""
+    return tuple(over_agents(p.training.init, per_variant=2)(k, ps, f, d)
+                 for p, k, ps, f, d in zip(phases, keys, params, families, dynamics))
 
 
 @functools.partial(jax.jit, static_argnums=0, donate_argnums=1)

@@ -94,7 +94,7 @@ def _run_phase(groups, keys, desc, progress, checkpoints, curves, compiling: com
     sharding = device.seed_sharding(seeds)
     starts = [(k, g.params) if sharding is None else jax.device_put((k, g.params), sharding) for g, k in zip(groups, keys)]
     phases = tuple(g.phase for g in groups)
-    state = compiled.init(phases, *zip(*starts), tuple(g.families for g in groups))
+    state = compiled.init(phases, *zip(*starts), tuple(g.families for g in groups), tuple(g.dynamics for g in groups))
     weights = tuple(g.weights for g in groups)
     chunk = functools.partial(compiled.chunk, phases)
     n_chunks = cfg.steps // cfg.eval_every
@@ -221,7 +221,9 @@ def train_groups(groups: Sequence[Group], seeds: int, desc: str = "", progress: 
     if state_dir is not None:
         meta = {"seeds": seeds, "first_seed": first_seed, "groups": [
             {"config": dataclasses.asdict(g.phase.agent.cfg), "agents": [str(a) for a in g.agents],
-             "families": tasks_lib.to_json(g.families), "skills": tasks_lib.to_json(g.phase.agent.library)} for g in groups]}
+             "families": tasks_lib.to_json(g.families), "skills": tasks_lib.to_json(g.phase.agent.library),
+             **({} if g.dynamics is None else {"dynamics": [np.asarray(x).tolist() for x in jax.tree.leaves(g.dynamics)]})}
+            for g in groups]}
         ckpt = RunCheckpoints(state_dir, meta, any_code)
     try:
         states, ms, traces = run_phase(groups, [train_keys(seeds, len(g.agents), first_seed) for g in groups], desc=desc,

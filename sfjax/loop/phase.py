@@ -31,6 +31,7 @@ from flax import struct
 
 from sfjax import tasks as tasks_lib
 from sfjax.config import Config, LossWeights
+from sfjax.envs import base as env_lib
 from sfjax.envs.base import Env
 from sfjax.learning import buffer as buffer_lib
 from sfjax.learning.agent import Agent, make_agent, skill_mask
@@ -48,6 +49,7 @@ class TrainState:
     key: jax.Array
     step: jax.Array
     w_stats: Any = None  # the running sums of an lstsq fit of w (Agent.fit_w), or None
+    dynamics: Any = None  # the env's dynamics as data (``Env.dynamics`` of an arm of its shape), or None: its own
 
 
 class Trace(NamedTuple):
@@ -71,7 +73,7 @@ class Training(NamedTuple):
     """One agent's training, each piece a function of its state: per episode ``begin_episode``,
     per step ``act``, the env step (batched over every agent of the program), ``learn``."""
 
-    init: Callable[..., TrainState]  # (key, params=None, family=None) -> TrainState
+    init: Callable[..., TrainState]  # (key, params=None, family=None, dynamics=None) -> TrainState
     begin_episode: Callable[[TrainState], TrainState]
     act: Callable[[TrainState], tuple[TrainState, jax.Array, jax.Array]]  # -> (state, action, sample key)
     learn: Callable[..., tuple[TrainState, tuple[jax.Array, jax.Array]]]  # (state, next env, action, key, weights)
@@ -131,7 +133,8 @@ def _task_at(tasks: tasks_lib.Task, i: jax.Array) -> tasks_lib.Task:
 def _training(cfg: Config, env: Env, agent: Agent, policy: Callable, family: tasks_lib.Task) -> Training:
     num_tasks = tasks_lib.num_tasks(family)
 
-    def init(key: jax.Array, params: dict | None = None, tasks: tasks_lib.Task | None = None) -> TrainState:
+    def init(key: jax.Array, params: dict | None = None, tasks: tasks_lib.Task | None = None,
+             dynamics: Any = None) -> TrainState:
         k_params, k_env, k_state = jax.random.split(key, 3)
         if params is None:
             params = agent.init_params(k_params)
@@ -140,12 +143,13 @@ def _training(cfg: Config, env: Env, agent: Agent, policy: Callable, family: tas
             target_params=params,
             opt_state=agent.optimizer.init(params),
             buffer=buffer_lib.init(cfg.buffer_size, env.obs_dim),
-            env=env.reset(k_env),  # replaced at the first episode start
+            env=env_lib.reset(env, k_env, dynamics),  # replaced at the first episode start
             task=jnp.zeros((), jnp.int32),
             family=jax.tree.map(jnp.asarray, family if tasks is None else tasks),
             key=k_state,
             step=jnp.zeros((), jnp.int32),
             w_stats=agent.init_w_stats(),
+            dynamics=dynamics,
         )
 
     def act(ts: TrainState):
@@ -158,7 +162,7 @@ def _training(cfg: Config, env: Env, agent: Agent, policy: Callable, family: tas
         key, k_reset, k_task = jax.random.split(ts.key, 3)
         copy = ts.step % cfg.target_period == 0
         target = jax.tree.map(lambda p, t: jnp.where(copy, p, t), ts.params, ts.target_params)
-        return ts.replace(env=env.reset(k_reset), task=jax.random.randint(k_task, (), 0, num_tasks),
+        return ts.replace(env=env_lib.reset(env, k_reset, ts.dynamics), task=jax.random.randint(k_task, (), 0, num_tasks),
                           target_params=target, key=key)
 
     def learn(ts: TrainState, next_env, action, key, weights: LossWeights):

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sfjax.envs.base import Env
+from sfjax.envs.base import Env, reset
 from sfjax.learning.agent import Policy
 from sfjax.learning.buffer import Transition
 from sfjax.loop.compile_time import RUN_ONCE
@@ -61,16 +61,26 @@ def _split(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     return tuple(x.reshape(keys.shape) for x in two)
 
 
+def _resets(env: Env, keys: jax.Array, dynamics) -> object:
+    """Episodes reset from ``keys`` (any shape), in ``dynamics`` (leaves led by that shape) if given."""
+    flat = lambda x: x.reshape(keys.size, *x.shape[keys.ndim:])
+    if dynamics is None:
+        states = jax.vmap(env.reset)(flat(keys))
+    else:
+        states = jax.vmap(functools.partial(reset, env))(flat(keys), jax.tree.map(flat, dynamics))
+    return jax.tree.map(lambda x: x.reshape(*keys.shape, *x.shape[1:]), states)
+
+
 def lockstep(env: Env, keys: Sequence[jax.Array], policies: Sequence[Callable], steps: int,
-             records: Sequence[Callable]) -> list:
+             records: Sequence[Callable], dynamics: Sequence | None = None) -> list:
     """``rollout`` of several batches of episodes at once, one batched env step for all of them
     per action, so a program of many policies pays the env's latency (and its compile) once.
     Batch i: episode keys keys[i] of any shape; policies[i](obs, keys) -> actions and
-    records[i](obs, action, next_obs), both over those leading axes. Each episode is rollout's,
-    key for key. Returns each batch's records stacked on a leading axis of ``steps``."""
+    records[i](obs, action, next_obs), both over those leading axes; its episodes in the env's
+    dynamics, or in dynamics[i] (leaves led by the keys' shape) where given. Each episode is
+    rollout's, key for key. Returns each batch's records stacked on a leading axis of ``steps``."""
     resets, keys = zip(*map(_split, keys))
-    envs = [jax.tree.map(lambda x, r=r: x.reshape(*r.shape, *x.shape[1:]), jax.vmap(env.reset)(r.reshape(-1)))
-            for r in resets]
+    envs = [_resets(env, r, d) for r, d in zip(resets, dynamics or [None] * len(resets))]
 
     def body(carry, _):
         envs, keys = carry

@@ -1,10 +1,13 @@
 """Sweeps: every cell of a grid of Config values, every agent and seed, in one compiled program.
 
-A grid is {field: [values]}; its cells are the Cartesian product, each one a run of the program
-(``config.AgentId.run``): cells that differ by loss weights alone are variants of one group, the
-others groups of their own, and all of them step in lockstep (``sfjax.loop.compiled``). A cell's
-configs are each agent's with the cell's values set over it. With ``family``, every cell's
-library then transfers to that family's tasks, all cells in one more program. The run folder
+A grid is {field: [values]}, of Config fields and arm fields (``arms``: the arm's edits,
+``sfjax.envs.arm_models.EDITS``); its cells are the Cartesian product, each one a run of the
+program (``config.AgentId.run``): cells that differ by loss weights and arms alone are variants of
+one group, their arms data on the vmapped axis (``Env.dynamics``), the others groups of their own,
+and all of them step in lockstep (``sfjax.loop.compiled``). A cell's configs are each agent's with
+the cell's values set over it, its env the sweep's with the cell's arm edits over it. With
+``family``, every cell's library then transfers to that family's tasks on its own arm, one more
+program per arm. The run folder
 holds a folder per cell (as ``library`` and ``transfer`` write them), sweep.csv and a plot per
 swept field (a heat map of each agent where two are swept).
 """
@@ -37,46 +40,67 @@ def cells(grid: dict[str, list]) -> list[dict]:
     return [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
 
 
-def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list]) -> dict[AgentId, config.Config]:
-    """Every (cell, agent)'s library config: the agent's (``config.agent_configs``), the cell's values
-    over it. Config checks each one, so a bad value fails here, before anything compiles."""
+def cell_configs(base: config.Config, agents: list[str], grid: dict[str, list],
+                 arms: dict[str, list] | None = None) -> dict[AgentId, config.Config]:
+    """Every (cell, agent)'s library config: the agent's (``config.agent_configs``), the cell's Config
+    values over it. Config checks each one, so a bad value fails here, before anything compiles."""
     by_agent = config.agent_configs(base, agents)
-    return {AgentId(agent, "library", layout.cell_name(cell)): dataclasses.replace(cfg, **cell)
-            for cell in cells(grid) for agent, cfg in by_agent.items()}
+    return {AgentId(agent, "library", layout.cell_name(cell)):
+            dataclasses.replace(cfg, **{k: v for k, v in cell.items() if k in grid})
+            for cell in cells({**grid, **(arms or {})}) for agent, cfg in by_agent.items()}
 
 
-def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env, progress=True,
-                command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> None:
-    """Every cell's library in one program, each written to run_dir/<cell> as ``library`` writes it."""
-    groups = compiled.groups_by_config(configs, library_phase(env))
+def cell_envs(env: Env, grid: dict[str, list], arms: dict[str, list] | None = None) -> dict[str, Env]:
+    """Every cell's env by its run name: ``env`` with the cell's arm edits over its own."""
+    if not arms:
+        return {layout.cell_name(cell): env for cell in cells(grid)}
+    if env.edit is None or env.dynamics is None:
+        raise ValueError("this env's dynamics are not data (an arm drawn every episode, or not an arm): "
+                         "its arm cannot be swept")
+    return {layout.cell_name(cell): env.edit(**{k: cell[k] for k in arms}) for cell in cells({**grid, **arms})}
+
+
+def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: pathlib.Path, env: Env,
+                envs: dict[str, Env], progress=True, command: list[str] | None = None, any_code: bool = False,
+                log: str = "tensorboard") -> None:
+    """Every cell's library in one program (in ``env``, each cell's agents stepping its own arm of
+    ``envs`` where that is another), each written to run_dir/<cell> as ``library`` writes it."""
+    arms = None if all(e is env for e in envs.values()) else lambda agent: envs[agent.run].dynamics
+    groups = compiled.groups_by_config(configs, library_phase(env), dynamics=arms)
     with LiveCurves(log, {a.run: run_dir / a.run for a in configs}) as curves:
         trained = driver.train_groups(groups, seeds, desc="sweep", progress=progress,
                                       state_dir=layout.Run(run_dir).state_of("library"), any_code=any_code, curves=curves)
     for run in dict.fromkeys(a.run for a in configs):
         mine = trained.of_run(run)
-        write_library(run_dir / run, env, {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
+        write_library(run_dir / run, envs[run], {a.agent: c for a, c in configs.items() if a.run == run}, seeds,
                       mine.params, mine.metrics, command)
 
 
-def transfer_cells(runs: list[str], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path, env: Env,
+def transfer_cells(envs: dict[str, Env], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
                    progress=True, command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> None:
-    """Every cell's library transferred to ``family`` in one program, GPI and the learner from scratch,
-    each written to run_dir/<cell>/transfer-<family>."""
-    libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in runs}
-    specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
-    folders = {run: run_dir / run / layout.cell_transfer_name(family.name) for run in runs}
-    with LiveCurves(log, folders) as curves:
-        results = train_transfers(specs, progress, layout.Run(run_dir).state_of("transfer"),
-                                  desc=f"sweep {family.name} transfer", any_code=any_code, curves=curves)
-    for spec, result in zip(specs, results):
-        write_transfer(folders[spec.run], result, spec.library, family, command)
+    """Every cell's library (``envs``: each cell's env by its run name) transferred to ``family`` on its
+    own arm, GPI and the learner from scratch, one program per arm, each written to
+    run_dir/<cell>/transfer-<family>."""
+    by_arm: dict[Env, list[str]] = {}
+    for run, env in envs.items():
+        by_arm.setdefault(env, []).append(run)
+    for env, runs in by_arm.items():
+        libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in runs}
+        specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
+        folders = {run: run_dir / run / layout.cell_transfer_name(family.name) for run in runs}
+        state = layout.Run(run_dir).state_of("transfer" + (f"-{env.name}" if len(by_arm) > 1 else ""))
+        with LiveCurves(log, folders) as curves:
+            results = train_transfers(specs, progress, state, desc=f"sweep {family.name} transfer {env.name}".rstrip(),
+                                      any_code=any_code, curves=curves)
+        for spec, result in zip(specs, results):
+            write_transfer(folders[spec.run], result, spec.library, family, command)
 
 
-def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str]:
+def _damaged_cells(envs: dict[str, Env], run_dir: pathlib.Path) -> list[str]:
     """The cells whose library or metrics do not read back, each named in a warning; a RunDirError
     if the library phase's checkpoint, from which they would be written again, is gone."""
     damaged = []
-    for run in runs:
+    for run, env in envs.items():
         try:
             stored.load_library((layout.Run(run_dir) / run).library, env)
             metrics.read_metrics((layout.Run(run_dir) / run).metrics)
@@ -94,24 +118,26 @@ def _damaged_cells(runs: list[str], run_dir: pathlib.Path, env: Env) -> list[str
 
 def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], seeds: int, run_dir: pathlib.Path,
               env: Env, family: tasks_lib.TaskSet | None = None, transfer_steps: int = 0, progress=True,
-              command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> list[dict]:
-    """Train (and transfer) every cell, resuming what a killed run left (its checkpoints written by
-    other code only with ``any_code``); write sweep.csv and the plots. Returns sweep.csv's rows."""
-    configs = cell_configs(base, agents, grid)
-    runs = list(dict.fromkeys(a.run for a in configs))
+              command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard",
+              arms: dict[str, list] | None = None) -> list[dict]:
+    """Train (and transfer) every cell of ``grid`` (Config fields) and ``arms`` (arm fields), resuming
+    what a killed run left (its checkpoints written by other code only with ``any_code``); write
+    sweep.csv and the plots. Returns sweep.csv's rows."""
+    configs, envs = cell_configs(base, agents, grid, arms), cell_envs(env, grid, arms)
     log_path = layout.Run(run_dir).sweep_log
     done = files.read_json(log_path)["done"] if log_path.exists() else []
     run_dir.mkdir(parents=True, exist_ok=True)
-    if "library" in done and family is not None and "transfer" not in done and _damaged_cells(runs, run_dir, env):
+    if "library" in done and family is not None and "transfer" not in done and _damaged_cells(envs, run_dir):
         done.remove("library")  # the cells' libraries are written again from the phase's final checkpoint
     if "library" not in done:
-        train_cells(configs, seeds, run_dir, env, progress, command, any_code, log)
+        train_cells(configs, seeds, run_dir, env, envs, progress, command, any_code, log)
         done.append("library")
         files.write_json(log_path, {"done": done})
     if family is not None and "transfer" not in done:
-        transfer_cells(runs, family, transfer_steps, run_dir, env, progress, command, any_code, log)
+        transfer_cells(envs, family, transfer_steps, run_dir, progress, command, any_code, log)
         done.append("transfer")
         files.write_json(log_path, {"done": done})
+    grid = {**grid, **(arms or {})}
     rows = table(run_dir, grid, agents, family)
     write_table(layout.Run(run_dir).sweep_csv, rows)
     plot(rows, grid, agents, run_dir)

@@ -79,4 +79,4 @@ def test_the_committed_dynamics_study_table_is_recomputed_from_its_runs(tmp_path
     assert (copy / "DYNAMICS.md").read_text() == (study / "DYNAMICS.md").read_text()
     rows = files.read_json(copy / "dynamics.json")["rows"]
     assert rows == files.read_json(study / "dynamics.json")["rows"]
-    assert {r["seeds"] for r in rows} == {10} and len({(r["library"], r["arm"], r["family"]) for r in rows}) == 10
+    assert {r["seeds"] for r in rows} == {10} and len({(r["library"], r["arm"], r["family"]) for r in rows}) == 20

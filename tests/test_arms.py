@@ -164,12 +164,13 @@ def test_the_flags_a_run_records_build_its_arm_again(tmp_path):
 
 
 ARM_SWEEP = ["sweep", "--preset", "tiny", "--seeds", "2", "--agents", "representation", "--progress", "off",
-             "--log", "none", "--arm", "gear=100,400", "--arm", "damping=2"]
+             "--log", "none", "--arm", "gear=100,400", "--arm", "damping=2", "--then", "transfer", "--family", "speed"]
 
 
 @pytest.fixture(scope="module")
 def arm_sweep(tmp_path_factory, monkeypatch_module):
-    """``sweep --arm gear=100,400`` over damping 2, the groups its library program trained kept."""
+    """``sweep --arm gear=100,400`` over damping 2, then each cell's speed transfer, the groups its
+    programs trained kept."""
     from sfjax.phases import sweep
 
     trained, train_groups = [], sweep.driver.train_groups
@@ -177,7 +178,7 @@ def arm_sweep(tmp_path_factory, monkeypatch_module):
                                train_groups(groups, *a, **k))
     out = tmp_path_factory.mktemp("arm-sweep")
     assert run.main([*ARM_SWEEP, "--out", str(out)]) == 0
-    return out / "sweep-gear-damping2", trained
+    return out / "sweep-gear-then-speed-damping2", trained
 
 
 @pytest.fixture(scope="module")
@@ -188,8 +189,8 @@ def monkeypatch_module():
 
 def test_a_swept_arm_is_data_on_the_variant_axis_of_one_program(arm_sweep):
     folder, trained = arm_sweep
-    (groups,) = trained  # one program, one group: the two arms are its variants
-    (group,) = groups
+    library, transfer = trained  # a program each: the library's, one group whose variants are the two arms
+    (group,) = library
     assert [a.run for a in group.agents] == ["gear100", "gear400"]
     np.testing.assert_array_equal(group.dynamics.gear[:, 0, 0], [100.0, 400.0])
     np.testing.assert_array_equal(group.dynamics.damping[:, 0], [2.0, 2.0])
@@ -199,6 +200,43 @@ def test_a_swept_arm_is_data_on_the_variant_axis_of_one_program(arm_sweep):
     returns = [files.read_json(folder / cell / "metrics.json")["representation"]["random_return"]
                for cell in ("gear100", "gear400")]
     assert returns[0] != returns[1]  # the arms step apart
+    for g in transfer:  # the cells' transfers, GPI and from scratch, in one program: each group has both arms
+        assert sorted(a.run for a in g.agents) == ["gear100", "gear400"]
+        np.testing.assert_array_equal(g.dynamics.gear[:, 0, 0], [100.0 if a.run == "gear100" else 400.0 for a in g.agents])
+    for cell, gear in (("gear100", 100.0), ("gear400", 400.0)):
+        header = files.read_json(folder / cell / "transfer-speed" / "metrics.json")
+        assert header["arm"] == header["library_arm"] == api.make_env(gear=gear, damping=2).arm
+
+
+def test_a_swept_arms_transfer_measures_its_skills_in_its_own_arm(arm_sweep):
+    """The best-skill measurement of a cell's transfer, its arm data of a program of both cells,
+    equals the same measurement with the arm folded in (one library a batch: the same width)."""
+    from sfjax import tasks
+    from sfjax.phases import measure
+
+    folder, _ = arm_sweep
+    for cell, gear in (("gear100", 100.0), ("gear400", 400.0)):
+        env = api.make_env(gear=gear, damping=2)
+        library = api.load_library(folder / cell)
+        alone = measure.measure([], measure.skill_batches([("", library, tasks.named_family("speed", env).tasks)]),
+                                library.first_seed, library.seeds)[api.AgentId("representation", "gpi")]
+        swept = metrics.read_metrics(folder / cell / "transfer-speed" / "metrics.json")[api.AgentId("representation", "gpi")]
+        np.testing.assert_array_equal(swept.measured.skill_returns, alone.skill_returns, err_msg=cell)
+
+
+def test_lockstep_episodes_in_given_dynamics_are_the_folded_arms_bit_for_bit():
+    from sfjax.loop import rollout
+
+    arms = [api.make_env(gear=100), api.make_env(damping=5)]
+    keys = jax.random.split(jax.random.key(3), (2, 8))
+    policy = jax.vmap(jax.vmap(rollout.random_policy(reacher.ENV)))
+    dynamics = jax.tree.map(lambda *x: jnp.stack(x), *[e.dynamics for e in arms])
+    (obs, _, _), = rollout.lockstep(reacher.ENV, [keys], [policy], 50, [rollout.step_transition],
+                                     [rollout.per_episode(dynamics, 1, keys.shape)])
+    for i, env in enumerate(arms):
+        for j in (0, 7):
+            alone, _, _ = rollout.rollout(env, keys[i, j], rollout.random_policy(env), 50)
+            np.testing.assert_array_equal(obs[:, i, j], alone, err_msg=f"{env.name} episode {j}")
 
 
 @pytest.mark.parametrize("cell, gear, agents", [("gear100", 100, "representation,no-aux"),

@@ -80,12 +80,10 @@ def make_program(phases: Sequence[Phase]) -> Callable:
                                              obs[:, 0, p.evaluation.traced], action[:, 0, p.evaluation.traced], nxt[:, 0, p.evaluation.traced])
 
         episodes = [(p, ts, keys, task, eps) for p, ts, (_, (keys, task, eps)) in zip(phases, states, begun)]
-        per_key = lambda ts, keys: jax.tree.map(lambda x: jnp.broadcast_to(x[:, :, None], (*keys.shape, *x.shape[2:])),
-                                                ts.dynamics)  # each episode in its agent's dynamics
         out = rollout.lockstep(env, [keys for _, _, keys, _, _ in episodes],
                                [policy(p, ts, task, eps) for p, ts, _, task, eps in episodes], T,
                                [record(p, ts, task) for p, ts, _, task, _ in episodes],
-                               [per_key(ts, keys) for _, ts, keys, _, _ in episodes])
+                               [rollout.per_episode(ts.dynamics, 2, keys.shape) for _, ts, keys, _, _ in episodes])
         returns = [over_agents(p.evaluation.end)(jnp.moveaxis(r, 0, -1).sum(-1)) for p, (r, _, _, _) in zip(phases, out)]
         traces = [_trace(p, ts.params, obs, actions, nxt[-1], r[:, :, 0, p.evaluation.traced], task[:, 0, p.evaluation.traced])
                   for (p, ts, _, task, _), (r, obs, actions, nxt) in zip(episodes, out)]

@@ -61,6 +61,15 @@ def _split(keys: jax.Array) -> tuple[jax.Array, jax.Array]:
     return tuple(x.reshape(keys.shape) for x in two)
 
 
+def per_episode(dynamics, lead: int, shape: tuple) -> object:
+    """Dynamics whose leaves lead with ``lead`` axes, shape[:lead] (say, each variant's arm),
+    broadcast to lead with ``shape`` (say, each episode of each variant); None stays None."""
+    def grow(x):
+        x = x.reshape(*x.shape[:lead], *[1] * (len(shape) - lead), *x.shape[lead:])
+        return jnp.broadcast_to(x, (*shape, *x.shape[len(shape):]))
+    return jax.tree.map(grow, dynamics)
+
+
 def _resets(env: Env, keys: jax.Array, dynamics) -> object:
     """Episodes reset from ``keys`` (any shape), in ``dynamics`` (leaves led by that shape) if given."""
     flat = lambda x: x.reshape(keys.size, *x.shape[keys.ndim:])

@@ -5,13 +5,15 @@ episodes step in lockstep (one batched env step for all, ``rollout.lockstep``):
 - the best single library skill on each new task, chosen by its true return (an oracle selection):
   the number that frames a GPI transfer. GPI may beat it by switching skills within an episode,
   or fall short of it where phi^T w' misjudges the skills' values.
+Agents whose arm is data (a sweep's arms: ``Batch.dynamics``) are measured in their own arm, the
+held-out episodes too.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +50,7 @@ class Batch:
     kind: Kind
     params: dict
     families: tasks_lib.Task
+    dynamics: Any = None  # each variant's env dynamics (leading axis variants), or None: the env's
 
 
 def prediction_error(agent: Agent, params: dict, family: tasks_lib.Task, batch: Transition) -> jax.Array:
@@ -88,27 +91,41 @@ def _skill_episodes(b: Kind, params: dict, families: tasks_lib.Task, keys: jax.A
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1), compiler_options=RUN_ONCE)
-def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_families, s_params, s_families, keys):
-    """The measurements of every errors and skills batch of these kinds, from their params and
-    families and the keys of ``measure_keys``: ([(NMSE held out, NMSE on policy), both (variants,
-    seeds, num_tasks)] per errors batch, [returns (variants, seeds, num_skills, num_tasks)] per
-    skills batch). Every batch's agent acts in one env."""
+def program(errors: tuple[Kind, ...], skills: tuple[Kind, ...], e_params, e_families, s_params, s_families, keys,
+            e_dynamics=None, s_dynamics=None):
+    """The measurements of every errors and skills batch of these kinds, from their params,
+    families and dynamics (None: the env's) and the keys of ``measure_keys``: ([(NMSE held out,
+    NMSE on policy), both (variants, seeds, num_tasks)] per errors batch, [returns (variants, seeds,
+    num_skills, num_tasks)] per skills batch). Every batch's agent acts in one env; the held-out
+    episodes are shared, or, for a batch with dynamics, its own from the same keys in each
+    variant's dynamics."""
     env = (list(errors) + list(skills))[0].agent.env
-    batches = [_own_episodes(b, p, keys["on_policy"]) for b, p in zip(errors, e_params)]
-    batches += [_skill_episodes(b, p, f, keys["skills"]) for b, p, f in zip(skills, s_params, s_families)]
-    if errors:  # the held-out transitions: random-policy episodes, as rollout.random_transitions's
-        batches.append((jax.random.split(keys["held_out"], HELD_OUT_EPISODES), jax.vmap(rollout.random_policy(env)),
-                        rollout.step_transition))
-    out = rollout.lockstep(env, *zip(*[(k, policy) for k, policy, _ in batches]), env.episode_length,
-                           [record for *_, record in batches])
-    held_out = rollout.as_transitions(*out[-1]) if errors else None
+    e_dynamics, s_dynamics = e_dynamics or (None,) * len(errors), s_dynamics or (None,) * len(skills)
+    batches = [(*_own_episodes(b, p, keys["on_policy"]), d) for b, p, d in zip(errors, e_params, e_dynamics)]
+    batches += [(*_skill_episodes(b, p, f, keys["skills"]), d) for b, p, f, d in zip(skills, s_params, s_families, s_dynamics)]
+    held_keys = jax.random.split(keys["held_out"], HELD_OUT_EPISODES)
+    own_held = [d is not None for d in e_dynamics]  # as rollout.random_transitions's, in each variant's arm
+    for d in e_dynamics:
+        if d is not None:
+            n = jax.tree.leaves(d)[0].shape[0]
+            batches.append((jnp.broadcast_to(held_keys, (n, *held_keys.shape)),
+                            jax.vmap(jax.vmap(rollout.random_policy(env))), rollout.step_transition, d))
+    if errors and not all(own_held):  # the shared held-out transitions
+        batches.append((held_keys, jax.vmap(rollout.random_policy(env)), rollout.step_transition, None))
+    out = rollout.lockstep(env, *zip(*[(k, policy) for k, policy, *_ in batches]), env.episode_length,
+                           [record for _, _, record, _ in batches],
+                           [rollout.per_episode(d, 1, k.shape) for k, _, _, d in batches])
+    held = iter(out[len(errors) + len(skills):])
+    held_out = [rollout.as_transitions(*next(held)) if mine else None for mine in own_held]
+    shared = rollout.as_transitions(*out[-1]) if errors and not all(own_held) else None
 
-    def nmse(agent, params, family, own):
+    def nmse(agent, params, family, own, held_out):
         on_policy = jax.vmap(lambda batch: prediction_error(agent, params, family, batch))(own)
         return prediction_error(agent, params, family, held_out), jnp.diagonal(on_policy)
 
-    measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0)))(p, f, rollout.as_transitions(*own))
-                for b, p, f, own in zip(errors, e_params, e_families, out)]
+    measured = [jax.vmap(jax.vmap(functools.partial(nmse, b.agent), in_axes=(0, None, 0, None)),
+                         in_axes=(0, 0, 0, None if h is None else 0))(p, f, rollout.as_transitions(*own), shared if h is None else h)
+                for b, p, f, own, h in zip(errors, e_params, e_families, out, held_out)]
     returns = [r.sum(0).mean(3) for r in out[len(errors):len(errors) + len(skills)]]  # (T, V, S, skills, E, tasks)
     return measured, returns
 
@@ -124,31 +141,35 @@ def error_batches(groups, stacked: Sequence[dict]) -> list[Batch]:
     """The GPI and fine-tuned groups of a transfer program (``sfjax.loop.compiled.Group``; the learner from
     scratch, started fresh, has no w' on library features to measure), with each group's trained
     params as the program held them (``sfjax.loop.driver.Trained.stacked``)."""
-    return [Batch(g.agents, Kind(g.phase.agent, g.phase.mask), params, g.families)
+    return [Batch(g.agents, Kind(g.phase.agent, g.phase.mask), params, g.families, g.dynamics)
             for g, params in zip(groups, stacked) if g.params is not None]
 
 
-def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]]) -> list[Batch]:
+def skill_batches(transfers: Sequence[tuple[str, Library, tasks_lib.Task]], dynamics: Sequence | None = None) -> list[Batch]:
     """Every library skill of each (run, library, family) on that family, measured for the run's
-    GPI agents: one batch per library and config, its variants the config's agents on each family
-    of one shape."""
+    GPI agents, in that transfer's ``dynamics`` where given (None: the env's): one batch per library
+    and config, its variants the config's agents on each family of one shape."""
+    dynamics = dynamics or [None] * len(transfers)
     by_kind: dict = {}
-    for run, library, family in transfers:
+    for (run, library, family), arm in zip(transfers, dynamics):
         for agent, cfg in library.configs.items():
             key = (id(library), config.program_config(cfg), tasks_lib.shape(family))
-            by_kind.setdefault(key, []).append((config.AgentId(agent, "gpi", run), library, agent, family))
+            by_kind.setdefault(key, []).append((config.AgentId(agent, "gpi", run), library, agent, family, arm))
     batches = []
     for (_, cfg, _), entries in by_kind.items():
         library = entries[0][1]
         agent = make_agent(cfg, library.env, library.tasks, tasks_lib.num_tasks(library.tasks))
+        arms = [arm for *_, arm in entries]
         batches.append(Batch([name for name, *_ in entries], Kind(agent, "own"),
-                             stack_variants([library.params[a] for _, _, a, _ in entries]), stack_variants([f for *_, f in entries])))
+                             stack_variants([library.params[a] for _, _, a, _, _ in entries]),
+                             stack_variants([f for _, _, _, f, _ in entries]), None if arms[0] is None else stack_variants(arms)))
     return batches
 
 
 def program_inputs(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> tuple:
     return ([b.params for b in errors], [b.families for b in errors], [b.params for b in skills],
-            [b.families for b in skills], measure_keys(first_seed, seeds))
+            [b.families for b in skills], measure_keys(first_seed, seeds), tuple(b.dynamics for b in errors),
+            tuple(b.dynamics for b in skills))
 
 
 def measure(errors: Sequence[Batch], skills: Sequence[Batch], first_seed: int, seeds: int) -> dict[config.AgentId, Measured]:

@@ -6,8 +6,8 @@ program (``config.AgentId.run``): cells that differ by loss weights and arms alo
 one group, their arms data on the vmapped axis (``Env.dynamics``), the others groups of their own,
 and all of them step in lockstep (``sfjax.loop.compiled``). A cell's configs are each agent's with
 the cell's values set over it, its env the sweep's with the cell's arm edits over it. With
-``family``, every cell's library then transfers to that family's tasks on its own arm, one more
-program per arm. The run folder
+``family``, every cell's library then transfers to that family's tasks on its own arm, all cells
+in one more program. The run folder
 holds a folder per cell (as ``library`` and ``transfer`` write them), sweep.csv and a plot per
 swept field (a heat map of each agent where two are swept).
 """
@@ -76,24 +76,21 @@ def train_cells(configs: dict[AgentId, config.Config], seeds: int, run_dir: path
                       mine.params, mine.metrics, command)
 
 
-def transfer_cells(envs: dict[str, Env], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path,
+def transfer_cells(envs: dict[str, Env], family: tasks_lib.TaskSet, steps: int, run_dir: pathlib.Path, env: Env,
                    progress=True, command: list[str] | None = None, any_code: bool = False, log: str = "tensorboard") -> None:
-    """Every cell's library (``envs``: each cell's env by its run name) transferred to ``family`` on its
-    own arm, GPI and the learner from scratch, one program per arm, each written to
-    run_dir/<cell>/transfer-<family>."""
-    by_arm: dict[Env, list[str]] = {}
-    for run, env in envs.items():
-        by_arm.setdefault(env, []).append(run)
-    for env, runs in by_arm.items():
-        libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in runs}
-        specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False)) for run, library in libraries.items()]
-        folders = {run: run_dir / run / layout.cell_transfer_name(family.name) for run in runs}
-        state = layout.Run(run_dir).state_of("transfer" + (f"-{env.name}" if len(by_arm) > 1 else ""))
-        with LiveCurves(log, folders) as curves:
-            results = train_transfers(specs, progress, state, desc=f"sweep {family.name} transfer {env.name}".rstrip(),
-                                      any_code=any_code, curves=curves)
-        for spec, result in zip(specs, results):
-            write_transfer(folders[spec.run], result, spec.library, family, command)
+    """Every cell's library transferred to ``family`` in one program (in ``env``, each cell's agents
+    stepping its own arm of ``envs`` where that is another), GPI and the learner from scratch, each
+    written to run_dir/<cell>/transfer-<family> with its arm."""
+    arms = any(e is not env for e in envs.values())
+    libraries = {run: stored.load_library((layout.Run(run_dir) / run).library, env) for run in envs}
+    specs = [Spec(run, library, family.tasks, dict(steps=steps, finetune=False), envs[run].dynamics if arms else None)
+             for run, library in libraries.items()]
+    folders = {run: run_dir / run / layout.cell_transfer_name(family.name) for run in envs}
+    with LiveCurves(log, folders) as curves:
+        results = train_transfers(specs, progress, layout.Run(run_dir).state_of("transfer"),
+                                  desc=f"sweep {family.name} transfer", any_code=any_code, curves=curves)
+    for spec, result in zip(specs, results):
+        write_transfer(folders[spec.run], result, dataclasses.replace(spec.library, env=envs[spec.run]), family, command)
 
 
 def _damaged_cells(envs: dict[str, Env], run_dir: pathlib.Path) -> list[str]:
@@ -134,7 +131,7 @@ def run_sweep(base: config.Config, agents: list[str], grid: dict[str, list], see
         done.append("library")
         files.write_json(log_path, {"done": done})
     if family is not None and "transfer" not in done:
-        transfer_cells(envs, family, transfer_steps, run_dir, progress, command, any_code, log)
+        transfer_cells(envs, family, transfer_steps, run_dir, env, progress, command, any_code, log)
         done.append("transfer")
         files.write_json(log_path, {"done": done})
     grid = {**grid, **(arms or {})}

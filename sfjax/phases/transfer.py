@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Any
 
 import numpy as np
 
@@ -59,11 +60,13 @@ def transfer_config(lib_cfg: config.Config, steps: int, train: str, w_fit: str =
 class Spec:
     """One transfer of a program that may hold many: its agents are the program's run ``run``
     (``config.AgentId``), and ``options`` are transfer_groups' keywords (steps, finetune, w_fit,
-    w_lr, eval_every, scratch)."""
+    w_lr, eval_every, scratch); ``dynamics``: the arm it steps, as data of the library's env of
+    another arm of its shape (``Env.dynamics``), or None: that env's own."""
     run: str
     library: Library
     family: tasks_lib.Task
     options: dict
+    dynamics: Any = None
 
 
 def common_families(specs: list[Spec]) -> list[tasks_lib.Task]:
@@ -79,7 +82,7 @@ def program_groups(specs: list[Spec]) -> tuple[list[compiled.Group], list[dict],
     and its family as the program runs it."""
     groups, configs, families = [], [], common_families(specs)
     for spec, family in zip(specs, families):
-        mine, cfgs = transfer_groups(spec.library, family, run=spec.run, **spec.options)
+        mine, cfgs = transfer_groups(spec.library, family, run=spec.run, dynamics=spec.dynamics, **spec.options)
         groups += mine
         configs.append(cfgs)
     return compiled.merge_groups(groups), configs, families
@@ -100,7 +103,8 @@ def train_transfers(specs: list[Spec], progress=True, state_dir: pathlib.Path | 
                                   first_seed=first.first_seed, any_code=any_code, curves=curves)
     by_agent = trained.metrics
     if measured:
-        skills = measure.skill_batches([(spec.run, spec.library, family) for spec, family in zip(specs, families)])
+        skills = measure.skill_batches([(spec.run, spec.library, family) for spec, family in zip(specs, families)],
+                                       [spec.dynamics for spec in specs])
         found = measure.measure(measure.error_batches(groups, trained.stacked), skills, first.first_seed, first.seeds)
         by_agent = {a: dataclasses.replace(m, measured=found.get(a, m.measured)) for a, m in by_agent.items()}
         if curves is not None:
@@ -125,10 +129,11 @@ def scratch_config(library: Library) -> config.Config:
 def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetune: bool,
                     w_fit: str = config.TRANSFER_W_FIT,
                     w_lr: float | None = None, eval_every: int = 1_000, scratch: bool = True,
-                    overrides: dict | None = None, run: str = ""):
+                    overrides: dict | None = None, run: str = "", dynamics: Any = None):
     """The transfer's groups of agents (GPI, the learner from scratch unless not ``scratch``,
     fine-tuned), the program's run ``run``, and the transfer config of each agent. ``overrides``:
-    Config fields set on every agent's transfer config (say batch_size), checked by Config."""
+    Config fields set on every agent's transfer config (say batch_size), checked by Config;
+    ``dynamics``: every agent's arm as data (``Spec``)."""
     overrides = overrides or {}
     ids = lambda role, tree: {AgentId(agent, role, run): value for agent, value in tree.items()}
     n_tasks = tasks_lib.num_tasks(family)
@@ -139,20 +144,21 @@ def transfer_groups(library: Library, family: tasks_lib.Task, steps: int, finetu
                for a, c in library.configs.items()}
     # the library's params with w' = 0, of the size the group's agent gives w
     with_w = lambda a, phase: {**library.params[a.agent], "w": np.zeros((library.seeds, n_tasks, phase.agent.d), np.float32)}
-    groups = compiled.groups_by_config(ids("gpi", configs), phases(library.tasks, "gpi"), with_w)
+    arm = None if dynamics is None else lambda agent: dynamics
+    groups = compiled.groups_by_config(ids("gpi", configs), phases(library.tasks, "gpi"), with_w, arm)
     transferring = ids("gpi", configs)
 
     if scratch:
         scratch_cfg = dataclasses.replace(transfer_config(scratch_config(library), steps, "all", eval_every=eval_every),
                                           **overrides)
         groups += compiled.groups_by_config({AgentId("representation", "scratch", run): scratch_cfg},
-                                            phases(family, "own"))
+                                            phases(family, "own"), dynamics=arm)
         transferring[AgentId("representation", "scratch", run)] = scratch_cfg  # for the provenance; it stores nothing
 
     if finetune:
         ft_configs = {a: dataclasses.replace(c, train="finetune") for a, c in configs.items()}
         new_skills = lambda a, phase: phase.agent.new_skills(with_w(a, phase))  # the library's skill 0, copied per task
-        groups += compiled.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, "gpi"), new_skills)
+        groups += compiled.groups_by_config(ids("finetuned", ft_configs), phases(library.tasks, "gpi"), new_skills, arm)
         transferring.update(ids("finetuned", ft_configs))
     return groups, transferring
 

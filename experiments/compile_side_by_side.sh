@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Compile time of two source trees side by side (a benchmark, never a test):
 #   experiments/compile_side_by_side.sh OUT TREE_A [TREE_B ...]
-# Each tree (a git worktree of the commit measured) runs, from an empty compilation cache each:
-# the tiny protocol, and the paper library of all four agents for one 5,000-step chunk of 1 seed.
+# Each tree (a git worktree of the commit measured) runs, from an empty compilation cache each, the
+# jobs of JOBS (default "protocol library"): protocol, the tiny protocol; library, the paper library
+# of all four agents for one 5,000-step chunk of 1 seed; armsweep, a tiny sweep of three arms
+# (gear 100, 200, 400) with its speed transfer.
 # JAX_LOG_COMPILES sums XLA's own compile times (older trees record no compile time of their own).
 # Prints one line per tree and job; OUT/<tree name>/ keeps each job's log.
 set -euo pipefail
@@ -10,9 +12,12 @@ out=$1; shift
 python=${PYTHON:-python}
 for tree in "$@"; do
   name=$(basename "$tree"); dir=$out/$name; rm -rf "$dir"; mkdir -p "$dir"
-  for job in protocol library; do
+  for job in ${JOBS:-protocol library}; do
     if [ "$job" = protocol ]; then
       args=(protocol --preset tiny --progress off --out "$dir/protocol")
+    elif [ "$job" = armsweep ]; then
+      args=(sweep --preset tiny --seeds 2 --agents representation,reward --arm gear=100,200,400 --then transfer
+            --family speed --progress off --log none --out "$dir/armsweep")
     else
       args=(library --preset paper --seeds 1 --steps 5000 --agents representation,reward,attached,no-aux --no-video
             --progress off --out "$dir/library")

@@ -28,8 +28,12 @@ def sweep(grid: dict[str, list], agents: str | list[str] = "representation,rewar
     ``train_library``'s). Returns sweep.csv's rows: each cell's values, agent, final returns with
     95% CIs and per seed."""
     names = inputs.agent_names(agents)
-    arms = inputs.check_arms(arms, env)
+    arms = inputs.check_arms(arms)
     grid = inputs.check_grid(grid, arms)
+    try:
+        sweep_lib.cell_envs(env, grid, arms)  # every cell's arm, built before anything compiles
+    except ValueError as err:
+        raise inputs.InputError(str(err)) from None
     inputs.log_kind(log)
     base = inputs.library_config(preset, 32, steps, {}, env.episode_length)
     seeds = inputs.count("seeds", inputs.preset(preset).seeds if seeds is None else seeds)

@@ -270,17 +270,15 @@ def sweep_arms(pairs: list[str]) -> tuple[dict, dict]:
     return edits, arms
 
 
-def check_arms(arms: dict | None, env: Env) -> dict:
-    """A sweep's arm fields {field: [values]}, checked; ``env``'s arm must be data to vary."""
+def check_arms(arms: dict | None) -> dict:
+    """A sweep's arm fields {field: [values]}, each value checked (``sweep.cell_envs`` checks that
+    the env's arm is one a sweep can vary)."""
     if not arms:
         return {}
     try:
         arm_models.check_random(arms, "--arm")
     except ValueError as err:
         raise InputError(str(err)) from None
-    if env.dynamics is None or env.edit is None:
-        raise InputError("--arm FIELD=V1,V2,...: this env's arm is not one a sweep can vary "
-                         "(an arm drawn every episode, --random-arm, or not an arm)")
     return {name: [float(v) for v in values] for name, values in arms.items()}
 
 

@@ -4,8 +4,9 @@ A domain is its pure ``reset(key) -> state`` and ``step(state, action) -> state`
 any pytree with an ``obs`` field), the sizes the networks need, and the state quantities tasks
 reward. A domain whose dynamics are data (the Reacher's arm) also gives them (``dynamics``), envs
 of one shape with other dynamics (``edit``), and ``reset(key, dynamics)``, whose state steps in
-those dynamics: so one program vmaps over dynamics as it does over seeds. ``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape. Only
-the command line and the Python API's defaults name the Reacher: every driver takes the env.
+those dynamics: so one program vmaps over dynamics as it does over seeds.
+``sfjax.envs.reacher.ENV`` is the Reacher's; a test steps a stub of another shape. Only the
+command line and the Python API's defaults name the Reacher: every driver takes the env.
 """
 
 from __future__ import annotations

@@ -73,10 +73,7 @@ def per_episode(dynamics, lead: int, shape: tuple) -> object:
 def _resets(env: Env, keys: jax.Array, dynamics) -> object:
     """Episodes reset from ``keys`` (any shape), in ``dynamics`` (leaves led by that shape) if given."""
     flat = lambda x: x.reshape(keys.size, *x.shape[keys.ndim:])
-    if dynamics is None:
-        states = jax.vmap(env.reset)(flat(keys))
-    else:
-        states = jax.vmap(functools.partial(reset, env))(flat(keys), jax.tree.map(flat, dynamics))
+    states = jax.vmap(functools.partial(reset, env))(flat(keys), jax.tree.map(flat, dynamics))
     return jax.tree.map(lambda x: x.reshape(*keys.shape, *x.shape[1:]), states)
 
 

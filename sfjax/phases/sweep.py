@@ -55,8 +55,8 @@ def cell_envs(env: Env, grid: dict[str, list], arms: dict[str, list] | None = No
     if not arms:
         return {layout.cell_name(cell): env for cell in cells(grid)}
     if env.edit is None or env.dynamics is None:
-        raise ValueError("this env's dynamics are not data (an arm drawn every episode, or not an arm): "
-                         "its arm cannot be swept")
+        raise ValueError("--arm FIELD=V1,V2,...: this env's arm is not one a sweep can vary "
+                         "(an arm drawn every episode, --random-arm, or not an arm)")
     return {layout.cell_name(cell): env.edit(**{k: cell[k] for k in arms}) for cell in cells({**grid, **arms})}
 
 

@@ -70,7 +70,7 @@ def group_name(group: compiled.Group) -> str:
 def phase_programs(label: str, groups: list[compiled.Group], seeds: int) -> tuple[list[dict], tuple]:
     phases = tuple(g.phase for g in groups)
     args = (phases, tuple(driver.train_keys(seeds, len(g.agents)) for g in groups), tuple(g.params for g in groups),
-            tuple(g.families for g in groups))
+            tuple(g.families for g in groups), tuple(g.dynamics for g in groups))
     rows = [cost(f"{label} init: {len(groups)} groups", compiled.init, *args)]
     states = compiled.init(*args)
     weights = tuple(g.weights for g in groups)

@@ -97,10 +97,10 @@ def chunk_timing(groups: Sequence[compiled.Group], seeds: int) -> tuple[float, f
     included) and the XLA compile timed apart."""
     phases = tuple(g.phase for g in groups)
     state = compiled.init(tuple(g.phase for g in groups), tuple(driver.train_keys(seeds, len(g.agents)) for g in groups),
-                          (None,) * len(groups), tuple(g.families for g in groups))
+                          (None,) * len(groups), tuple(g.families for g in groups), tuple(g.dynamics for g in groups))
     weights = tuple(g.weights for g in groups)
     t0 = time.perf_counter()
-    lowered = compiled.chunk.lower(phases, state, weights)
+    lowered = compiled.chunk_of(phases).lower(phases, state, weights)
     t1 = time.perf_counter()
     program = lowered.compile()
     t2 = time.perf_counter()

@@ -74,7 +74,7 @@ def phase_programs(label: str, groups: list[compiled.Group], seeds: int) -> tupl
     rows = [cost(f"{label} init: {len(groups)} groups", compiled.init, *args)]
     states = compiled.init(*args)
     weights = tuple(g.weights for g in groups)
-    rows.append(cost(f"{label} chunk: {len(groups)} groups", compiled.chunk, phases, states, weights))
+    rows.append(cost(f"{label} chunk: {len(groups)} groups", compiled.chunk_of(phases), phases, states, weights))
     return rows, states
 
 
@@ -106,7 +106,7 @@ def parts(groups: list[compiled.Group], states: tuple) -> list[dict]:
         rows.append(cost(f"  gradient step: {group_name(g)}", jax.jit(compiled.over_agents(update, per_variant=1)),
                          state, weights))
         rows.append(cost(f"  training step: {group_name(g)}", jax.jit(step), state, weights))
-        rows.append(cost(f"  chunk alone: {group_name(g)}", compiled.chunk, (phase,), (state,), (weights,)))
+        rows.append(cost(f"  chunk alone: {group_name(g)}", compiled.chunk_of((phase,)), (phase,), (state,), (weights,)))
     return rows
 
 

@@ -4,7 +4,7 @@
 # Each tree (a git worktree of the commit measured) runs, from an empty compilation cache each, the
 # jobs of JOBS (default "protocol library"): protocol, the tiny protocol; library, the paper library
 # of all four agents for one 5,000-step chunk of 1 seed; armsweep, a tiny sweep of three arms
-# (gear 100, 200, 400) with its speed transfer.
+# (gear 100, 200, 400) with its speed transfer; fastlibrary, the library job with --set fast_compile=true.
 # JAX_LOG_COMPILES sums XLA's own compile times (older trees record no compile time of their own).
 # Prints one line per tree and job; OUT/<tree name>/ keeps each job's log.
 set -euo pipefail
@@ -21,6 +21,7 @@ for tree in "$@"; do
     else
       args=(library --preset paper --seeds 1 --steps 5000 --agents representation,reward,attached,no-aux --no-video
             --progress off --out "$dir/library")
+      [ "$job" = fastlibrary ] && args+=(--set fast_compile=true)
     fi
     start=$(date +%s.%N)
     (cd "$dir" && PYTHONPATH=$tree JAX_LOG_COMPILES=1 JAX_COMPILATION_CACHE_DIR=$dir/cache-$job \

@@ -114,6 +114,10 @@ class Config:
     # agent scores the actions it has not taken, so a reward-feature config is never forced
     # (__post_init__ sets False, which the stored config then records)
     forced: bool = True
+    # the chunk compiled by LLVM at optimization level 1 (``loop.compile_time.RUN_ONCE``), not the
+    # default: on the 2-core CPU about half the compile, steps about 10% slower, other float32
+    # rounding; for runs short enough that compiling is most of their wait (the tiny preset)
+    fast_compile: bool = False
 
     def __post_init__(self):
         checks = {
@@ -175,7 +179,7 @@ PRESETS = {
     "paper": Preset(10, {}, 10_000),
     # every phase end to end in a few minutes of a 2-core CPU, for tests: its numbers mean nothing
     "tiny": Preset(2, dict(steps=1_000, eval_every=500, learning_starts=500, target_period=500, buffer_size=1_000,
-                           hidden=16, aux_hidden=8, batch_size=8, eval_episodes=1), 2_000),
+                           hidden=16, aux_hidden=8, batch_size=8, eval_episodes=1, fast_compile=True), 2_000),
 }
 
 

@@ -120,6 +120,7 @@ def test_two_swept_fields_get_a_heat_map_per_agent_and_phase(tmp_path):
 @pytest.mark.parametrize("flags, message", [
     ([], "at least one field to sweep"), (["--set", "d=8,8"], "listed twice"), (["--set", "steps=100,200"], "--steps"),
     (["--set", "gamma=0.5,1.5"], "invalid config value for gamma"), (["--set", "eval_every=500,1000"], "the preset"),
+    (["--set", "fast_compile=true,false"], "the cells compile as one program"),
     (["--set", "d=" + ",".join(map(str, range(1, 41))), "--set", "hidden=" + ",".join(map(str, range(1, 41)))],
      "1600 cells, more than 1000"), (["--set", "d=8", "--then", "transfer"], "go together"),
 ])

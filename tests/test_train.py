@@ -109,6 +109,25 @@ def test_a_phase_times_its_compile_apart_from_its_chunks():
     assert again.timing.compile_s < first.timing.compile_s
 
 
+def test_a_fast_compile_config_runs_its_chunk_from_the_level_1_program():
+    """Config.fast_compile (the tiny preset's) routes a phase's chunk to the program compiled by
+    LLVM at level 1: the same run up to float32 rounding (the same tasks drawn, the random warm-up
+    episodes' returns alike); phases that disagree on it refuse to share a program."""
+    fast = dataclasses.replace(CFG, fast_compile=True)
+    groups = lambda cfg: compiled.groups_by_config({AgentId("representation"): cfg},
+                                                   lambda c: make_train(c, STUB, LIB, LIB, "own"))
+    before = compiled.fast_chunk._cache_size(), compiled.chunk._cache_size()
+    _, ((quick,),), _ = driver.run_phase(groups(fast), [driver.train_keys(1, 1)], progress=False)
+    assert (compiled.fast_chunk._cache_size(), compiled.chunk._cache_size()) == (before[0] + 1, before[1])
+    _, ((default,),), _ = driver.run_phase(groups(CFG), [driver.train_keys(1, 1)], progress=False)
+    np.testing.assert_array_equal(quick.episode_task, default.episode_task)
+    warmup = CFG.learning_starts // T  # episodes of uniformly random actions, before any update
+    np.testing.assert_allclose(quick.episode_return[:, :warmup], default.episode_return[:, :warmup], rtol=1e-5)
+    assert np.all(np.isfinite(quick.losses)) and np.all(np.isfinite(quick.eval_return))
+    with pytest.raises(ValueError, match="fast_compile"):
+        compiled.make_program((groups(fast)[0].phase, groups(CFG)[0].phase))
+
+
 def test_compile_time_counts_nested_spans_once():
     from sfjax.loop import compile_time
 
@@ -196,7 +215,14 @@ def test_the_display_says_it_is_compiling_before_the_first_chunk(monkeypatch, ca
         driver.run_phase(groups, [driver.train_keys(1, 1)], progress=bar)
     assert "compiling the program: 0 s" in out.getvalue()
     chunk = compiled.chunk
-    monkeypatch.setattr(compiled, "chunk", lambda *args: time.sleep(0.3) or chunk(*args))
+
+    class Slow:  # the chunk, each call 0.3 s longer
+        trace = staticmethod(chunk.trace)
+
+        def __call__(self, *args):
+            return time.sleep(0.3) or chunk(*args)
+
+    monkeypatch.setattr(compiled, "chunk_of", lambda phases: Slow())
     monkeypatch.setattr(progress, "LINES_EVERY_S", 0.05)
     driver.run_phase(groups, [driver.train_keys(1, 1)], desc="lib", progress="lines")
     assert "lib: compiling the program: 0 s" in capsys.readouterr().err

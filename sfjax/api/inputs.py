@@ -158,7 +158,8 @@ def config_overrides(pairs: list[str], not_settable: dict = NOT_SETTABLE) -> dic
 MAX_CELLS = 1000
 # a sweep may set d and the loss weights too: each cell is a config of its own
 SWEEP_NOT_SETTABLE = {"steps": "--steps", "train": "the phase", "features": "--agents", "w_fit": "a transfer's --w-fit",
-                      "eval_every": "the preset (the cells' evaluations step together)"}
+                      "eval_every": "the preset (the cells' evaluations step together)",
+                      "fast_compile": "the preset (the cells compile as one program)"}
 
 
 def sweep_grid(pairs: list[str]) -> dict[str, list]:

@@ -9,8 +9,9 @@ its own small programs.
 ``RUN_ONCE``: the XLA options of programs a phase runs once (a group's init, the measurements,
 the figures' and the GIF's episodes). LLVM at optimization level 1 compiles them about 3x
 faster than the default, and their numbers are the default's bit for bit on the CPU (measured
-by experiments/same_numbers.py). The chunk, run every evaluation period, keeps the default:
-level 1 would change its float32 rounding.
+by experiments/same_numbers.py). The chunk, run every evaluation period, keeps the default
+unless its config asks for a fast compile (``Config.fast_compile``, the tiny preset's): level 1
+halves its compile, but changes its float32 rounding and slows its steps.
 """
 
 from __future__ import annotations

@@ -47,8 +47,9 @@ def make_program(phases: Sequence[Phase]) -> Callable:
     batched env step moves them all, and all learn: the program pays the env's latency once per
     step however many groups of agents it holds."""
     env, cfg = phases[0].env, phases[0].agent.cfg
-    if any(p.env is not env or p.agent.cfg.eval_every != cfg.eval_every for p in phases):
-        raise ValueError("phases of one program need the same env value and eval_every")
+    if any(p.env is not env or (p.agent.cfg.eval_every, p.agent.cfg.fast_compile) != (cfg.eval_every, cfg.fast_compile)
+           for p in phases):
+        raise ValueError("phases of one program need the same env value, eval_every and fast_compile")
     T = env.episode_length
 
     def step(states, weights):
@@ -175,7 +176,16 @@ def init(phases: tuple[Phase, ...], keys: tuple, params: tuple, families: tuple,
                  for p, k, ps, f, d in zip(phases, keys, params, families, dynamics))
 
 
-@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
 def chunk(phases: tuple[Phase, ...], states: tuple, weights: tuple):
     """One chunk of every phase's group at once (``make_program``), its input states donated."""
     return make_program(phases)(states, weights)
+
+
+# both programs named "chunk" in compile times; the second for Config.fast_compile
+chunk, fast_chunk = (jax.jit(chunk, static_argnums=0, donate_argnums=1, compiler_options=options)
+                     for options in (None, RUN_ONCE))
+
+
+def chunk_of(phases: tuple[Phase, ...]) -> Callable:
+    """The jitted chunk of these phases: ``fast_chunk`` where their configs ask for a fast compile."""
+    return fast_chunk if phases[0].agent.cfg.fast_compile else chunk

@@ -96,9 +96,10 @@ def _run_phase(groups, keys, desc, progress, checkpoints, curves, compiling: com
     phases = tuple(g.phase for g in groups)
     state = compiled.init(phases, *zip(*starts), tuple(g.families for g in groups), tuple(g.dynamics for g in groups))
     weights = tuple(g.weights for g in groups)
-    chunk = functools.partial(compiled.chunk, phases)
+    program = compiled.chunk_of(phases)
+    chunk = functools.partial(program, phases)
     n_chunks = cfg.steps // cfg.eval_every
-    shapes = [m._replace(trace=None) for m in jax.eval_shape(chunk, state, weights)[1]]  # traces: the last only
+    shapes = [m._replace(trace=None) for m in program.trace(phases, state, weights).out_info[1]]  # traces: the last only
     history = jax.tree.map(lambda x: np.zeros((n_chunks, *x.shape), x.dtype), shapes)
     first, resumed, before = 0, None, {}
     if checkpoints is not None and checkpoints.latest_chunk() is not None:

@@ -224,6 +224,31 @@ def test_a_swept_arms_transfer_measures_its_skills_in_its_own_arm(arm_sweep):
         np.testing.assert_array_equal(swept.measured.skill_returns, alone.skill_returns, err_msg=cell)
 
 
+class Called(BaseException):
+    """Raised by a stubbed API call, with what the command passed it."""
+
+
+@pytest.mark.parametrize("command", ["transfer", "show", "figures"])
+def test_arm_edits_of_a_command_that_reads_a_run_apply_over_the_arm_it_recorded(command, arm_sweep, monkeypatch, tmp_path):
+    """``--arm damping=5`` on the gear 100 library edits its arm (gear 100, damping 5), not the
+    bundled one; with --model, it edits that model's."""
+    folder, _ = arm_sweep
+    library = str(folder / "gear100")
+
+    def called(*args, **kwargs):
+        raise Called(kwargs.get("env", args[1] if len(args) > 1 else None))
+
+    stubbed = {"transfer": "transfer", "show": "load_library", "figures": "figures"}[command]
+    monkeypatch.setattr(api, stubbed, called)
+    argv = {"transfer": ["--family", "speed", "--out", str(tmp_path)], "show": [], "figures": []}[command]
+    with pytest.raises(Called) as found:
+        run.main([command, "--library", library, "--arm", "damping=5", *argv])
+    assert found.value.args[0] is api.make_env(gear=100, damping=5)
+    with pytest.raises(Called) as found:
+        run.main([command, "--library", library, "--model", str(reacher.XML_PATH), "--arm", "damping=5", *argv])
+    assert found.value.args[0].arm["edits"] == {"damping": 5.0} and found.value.args[0].arm["model"] == str(reacher.XML_PATH)
+
+
 def test_lockstep_episodes_in_given_dynamics_are_the_folded_arms_bit_for_bit():
     from sfjax.loop import rollout
 

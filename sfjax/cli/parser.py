@@ -133,12 +133,19 @@ def arm_flags(parser: argparse.ArgumentParser, default: str = "the bundled reach
                              "domain randomisation, over --arm's edits; not the lengths or the elbow limit)")
 
 
-def arm_env(args):
-    """The env of --model, --arm and --random-arm; None where none is given. A sweep's --arm
-    FIELD=V1,V2,... is a field of its grid (``inputs.sweep_arms``), not of this env."""
+def arm_env(args, recorded=None):
+    """The env of --model, --arm and --random-arm; None where none is given. ``recorded()``: the
+    env of the run a command reads, whose arm --arm edits unless --model or --random-arm give
+    another. A sweep's --arm FIELD=V1,V2,... is a field of its grid (``inputs.sweep_arms``)."""
     edits = inputs.sweep_arms(args.arm)[0] if args.command == "sweep" else inputs.arm_edits(args.arm)
     if args.model is None and not edits and not args.random_arm:
         return None
+    base = recorded() if recorded is not None and args.model is None and not args.random_arm else None
+    if base is not None and base.edit is not None:
+        try:
+            return base.edit(**edits)
+        except ValueError as err:
+            raise inputs.InputError(str(err)) from None
     return inputs.arm_env(args.model, edits, inputs.random_arm(args.random_arm))
 
 
@@ -214,7 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a config field of every transferring agent, say --set batch_size=64 (repeatable; "
                          "not the networks, which the library fixes)")
-    arm_flags(tr, "the arm the library was trained on; another arm transfers its skills across dynamics")
+    arm_flags(tr, "the arm the library was trained on, which --arm edits; another arm transfers its skills across "
+                  "dynamics")
     common(tr, "transfer", f"a multiple of {inputs.TRANSFER_RANDOM_STEPS} above {inputs.TRANSFER_RANDOM_STEPS} "
                            f"(its random steps come first), at most {inputs.RANGES['steps'][1]}")
 
@@ -242,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--speed", type=_pair("speed vector"), action="append", default=[], metavar="M1,M2",
                       help="draw only this speed task of the transfer (repeatable)")
     show.add_argument("--tasks", type=pathlib.Path, metavar="FILE", help="draw only the tasks of this task file")
-    arm_flags(show, "the arm the library or transfer ran on")
+    arm_flags(show, "the arm the library or transfer ran on, which --arm edits")
     show.add_argument("--out", type=pathlib.Path, metavar="FILE",
                       help="the GIF (default: show-seedN.gif in the transfer's or library's run folder, beside "
                            "the show.gif its own command drew)")
@@ -252,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="library run folder (default: OUT/library-d8, else the newest library under OUT with both "
                           "agents, say the main job's library-d32)")
     fig.add_argument("--seed", type=int, default=0, help="the seed shown (default: 0)")
-    arm_flags(fig, "the arm the library was trained on")
+    arm_flags(fig, "the arm the library was trained on, which --arm edits")
     fig.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT,
                      help="the folder whose library is read without --library (default: runs); the figures "
                           "are written in the library's folder, under figures/")

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -256,6 +257,33 @@ def test_a_signal_ending_the_process_leaves_no_half_written_file(tmp_path):
                 callback()
             raise SystemExit(130)  # where os._exit would end it
     assert not list(tmp_path.iterdir())
+
+
+def test_what_a_failed_writes_threads_make_after_the_failure_goes_as_the_process_ends(tmp_path):
+    """A writer's threads may still make files beside the temporary once its write has failed (a
+    full disk: orbax raises while tensorstore's writes are in flight): what they make within
+    FAILED_SETTLE_S goes before the error reaches the caller, what they make later as the process
+    ends (``files._remove_failed``, at exit and before a signal ends it)."""
+    import errno
+    import threading
+
+    def late(tmp, after_s):  # as tensorstore's threads do, after the write failed
+        time.sleep(after_s)
+        (tmp.parent / f"{tmp.name}.orbax-checkpoint-tmp" / "ocdbt.process_0").mkdir(parents=True)
+
+    for after_s in (0.05, files.FAILED_SETTLE_S + 2.0):
+        with pytest.raises(OSError):
+            with files.replaced(tmp_path / "library") as tmp:
+                writer = threading.Thread(target=late, args=(tmp, after_s))
+                writer.start()
+                raise OSError(errno.ENOSPC, "No space left on device")
+        writer.join()
+        if after_s < files.FAILED_SETTLE_S:  # removed before the error went on
+            assert not list(tmp_path.iterdir())
+        else:
+            assert [p.name for p in tmp_path.iterdir()] == [".library.partial.orbax-checkpoint-tmp"]
+            files._remove_failed()
+            assert not list(tmp_path.iterdir())
 
 
 def test_ctrl_c_while_jax_loads_is_one_line(tmp_path, child_env):

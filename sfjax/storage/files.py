@@ -5,6 +5,7 @@ named in one line (``write_failure``)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import errno
 import glob
@@ -14,11 +15,13 @@ import os
 import pathlib
 import re
 import shutil
+import time
 
 from sfjax.storage import signals
 from sfjax.storage.locks import RunDirError, check_held
 
 _in_flight: list = []  # each write in flight's leftovers(): its temporary paths
+_failed: list = []  # each failed write's leftovers(), removed again as the process ends
 
 
 class WriteError(RunDirError):
@@ -52,6 +55,10 @@ def replaced(path: pathlib.Path):
             _remove(old)
         else:
             os.replace(tmp, path)
+    except BaseException:
+        _failed.append(leftovers)  # its writer's threads (tensorstore's) may still make files there
+        _remove_failed([leftovers], FAILED_SETTLE_S)
+        raise
     finally:
         _in_flight.remove(leftovers)
         for p in leftovers():
@@ -65,7 +72,26 @@ def _remove_in_flight() -> None:
             _remove(p)
 
 
+FAILED_SETTLE_S = 1.0  # how long a failed write's leftovers are watched before its error goes on
+
+
+def _remove_failed(failed: list | None = None, settle_s: float = 0.0) -> None:
+    """What failed writes' writers made beside their temporaries (``failed``: their leftovers();
+    None: every failed write's), removed, and whatever reappears over ``settle_s``: orbax raises
+    while tensorstore's threads may still be writing. Also as the process ends."""
+    deadline = time.monotonic() + settle_s
+    while True:
+        for p in [p for leftovers in (_failed if failed is None else failed) for p in leftovers()]:
+            with contextlib.suppress(OSError):
+                _remove(p)
+        if time.monotonic() >= deadline:
+            return
+        time.sleep(0.1)
+
+
 signals.at_exit(_remove_in_flight)
+signals.at_exit(_remove_failed)
+atexit.register(_remove_failed)
 
 
 def _remove(path: pathlib.Path) -> None:

@@ -115,7 +115,7 @@ class Config:
     # (__post_init__ sets False, which the stored config then records)
     forced: bool = True
     # the chunk compiled by LLVM at optimization level 1 (``loop.compile_time.RUN_ONCE``), not the
-    # default: on the 2-core CPU about half the compile, steps about 10% slower, other float32
+    # default: on the 2-core CPU a third to half less compile, steps up to 10% slower, other float32
     # rounding; for runs short enough that compiling is most of their wait (the tiny preset)
     fast_compile: bool = False
 

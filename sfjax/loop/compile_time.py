@@ -11,7 +11,7 @@ the figures' and the GIF's episodes). LLVM at optimization level 1 compiles them
 faster than the default, and their numbers are the default's bit for bit on the CPU (measured
 by experiments/same_numbers.py). The chunk, run every evaluation period, keeps the default
 unless its config asks for a fast compile (``Config.fast_compile``, the tiny preset's): level 1
-halves its compile, but changes its float32 rounding and slows its steps.
+cuts its compile by a third to half, but changes its float32 rounding and slows its steps.
 """
 
 from __future__ import annotations

@@ -176,14 +176,14 @@ def init(phases: tuple[Phase, ...], keys: tuple, params: tuple, families: tuple,
                  for p, k, ps, f, d in zip(phases, keys, params, families, dynamics))
 
 
+@functools.partial(jax.jit, static_argnums=0, donate_argnums=1)
 def chunk(phases: tuple[Phase, ...], states: tuple, weights: tuple):
     """One chunk of every phase's group at once (``make_program``), its input states donated."""
     return make_program(phases)(states, weights)
 
 
-# both programs named "chunk" in compile times; the second for Config.fast_compile
-chunk, fast_chunk = (jax.jit(chunk, static_argnums=0, donate_argnums=1, compiler_options=options)
-                     for options in (None, RUN_ONCE))
+# the same program by LLVM at level 1, for Config.fast_compile ("chunk" in compile times too)
+fast_chunk = jax.jit(chunk.__wrapped__, static_argnums=0, donate_argnums=1, compiler_options=RUN_ONCE)
 
 
 def chunk_of(phases: tuple[Phase, ...]) -> Callable:

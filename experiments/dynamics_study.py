@@ -151,9 +151,7 @@ def figure(rows: list[dict], path: pathlib.Path) -> None:
         row[0].set_ylabel("final greedy return\n(mean over tasks, 95% CI over seeds)")
     axes[0][-1].legend(fontsize=8)
     fig.supxlabel("transfer arm (*: one the random-arm library's episodes drew)")
-    with files.replaced(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    plots.save(fig, path, dpi=110)
 
 
 def main(argv=None) -> int:

@@ -7,10 +7,11 @@ Usage:
     python experiments/same_numbers.py compare OUT_A OUT_B
     python experiments/same_numbers.py record OUT        # record OUT's files again (numbers.json)
 
-Recorded: every array of every metrics.json (curves, losses, measurements; timings and
-provenance left out) and figures.json, every CSV the runs wrote, and the API example's returns. Only the standard
-library and numpy are used, so a file format that changes between the trees shows as a
-difference rather than a crash.
+Recorded: every array of every metrics.json and curves.npz (curves, losses, measurements; timings
+and provenance left out; a curves.npz's "AGENT/FIELD" recorded as its metrics.json's "AGENT.FIELD",
+where sfjax wrote them before curves.npz) and figures.json, every CSV the runs wrote, and the API
+example's returns. Only the standard library and numpy are used, so a file format that changes
+between the trees shows as a difference rather than a crash.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ json.dump({"returns": {a: r.tolist() for a, r in result.returns().items()},
            "eval_return": {str(a): m.eval_return.tolist() for a, m in result.metrics.items()}}, open(sys.argv[2], "w"))
 """
 NOT_NUMBERS = {"provenance", "digest", "wall_s", "first_chunk_s", "compile_s", "compiles", "agent_steps_per_s", "resumed", "library",
-               "library_digest", "task_vectors", "arm", "library_arm"}  # the tasks' and arms' own numbers are inputs
+               "library_digest", "task_vectors", "arm", "library_arm",  # the tasks' and arms' own numbers are inputs
+               "final_return"}  # a metrics.json's copy of its curves' last evaluation
 TIMED_COLUMNS = ("wall", "_s")  # CSV columns of times, which differ run to run
 
 
@@ -61,6 +63,16 @@ def _csv_cells(path: pathlib.Path) -> dict:
             if not any(col.endswith(t) for t in TIMED_COLUMNS)}
 
 
+def _exact(data: dict) -> dict:
+    """A metrics.json's entries with the arrays it wrote as float32's shortest decimals read as
+    the float32 values they are (where sfjax wrote them so)."""
+    import numpy as np
+
+    exact = lambda entry: {k: np.asarray(v, np.float32).astype(np.float64).tolist() if k in entry["float32"] else v
+                           for k, v in entry.items()}
+    return {k: exact(v) if isinstance(v, dict) and "float32" in v else v for k, v in data.items()}
+
+
 def record(out: pathlib.Path) -> dict:
     found = {}
     for path in sorted(out.rglob("*")):
@@ -68,7 +80,13 @@ def record(out: pathlib.Path) -> dict:
         if "/state" in f"/{rel}" or path.name.startswith("."):
             continue
         if path.name in ("metrics.json", "figures.json", "api.json"):
-            found[rel] = _numbers(json.loads(path.read_text()))
+            found.setdefault(rel, {}).update(_numbers(_exact(json.loads(path.read_text()))))
+        elif path.suffix == ".npz":
+            import numpy as np
+
+            with np.load(path) as arrays:
+                curves = {k.replace("/", "."): arrays[k].tolist() for k in arrays.files}
+            found.setdefault(str(path.with_name("metrics.json").relative_to(out)), {}).update(_numbers(curves))
         elif path.suffix == ".csv":
             found[rel] = _csv_cells(path)
     return found

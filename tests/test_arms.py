@@ -197,9 +197,9 @@ def test_a_swept_arm_is_data_on_the_variant_axis_of_one_program(arm_sweep):
     for cell, gear in (("gear100", 100.0), ("gear400", 400.0)):  # each cell records its own arm
         assert files.read_json(folder / cell / "metrics.json")["arm"] == api.make_env(gear=gear, damping=2).arm
     assert api.load_library(folder / "gear400").env is api.make_env(gear=400, damping=2)
-    returns = [files.read_json(folder / cell / "metrics.json")["representation"]["random_return"]
+    returns = [metrics.read_metrics(folder / cell / "metrics.json")[api.AgentId("representation")].random_return
                for cell in ("gear100", "gear400")]
-    assert returns[0] != returns[1]  # the arms step apart
+    assert not np.array_equal(*returns)  # the arms step apart
     for g in transfer:  # the cells' transfers, GPI and from scratch, in one program: each group has both arms
         assert sorted(a.run for a in g.agents) == ["gear100", "gear400"]
         np.testing.assert_array_equal(g.dynamics.gear[:, 0, 0], [100.0 if a.run == "gear100" else 400.0 for a in g.agents])

@@ -23,9 +23,52 @@ CFG = config.Config(d=4, hidden=8, aux_hidden=8, steps=500, eval_every=500)
 
 def some_metrics(seed: int) -> metrics.AgentMetrics:
     rng = np.random.default_rng(seed)
-    return metrics.AgentMetrics(rng.random((2, 20)), rng.integers(0, 3, (2, 20)), rng.random((2, 20, 3)),
-                                rng.random((2, 4, 3)), rng.random((2, 4, 3)), np.arange(1, 5) * 500,
-                                metrics.Timing(12.5, 3.0, 100.0))
+    floats = lambda *shape: rng.random(shape, np.float32) * 100
+    return metrics.AgentMetrics(floats(2, 20), rng.integers(0, 3, (2, 20), np.int32), floats(2, 20, 3), floats(2, 4, 3),
+                                floats(2, 4, 3), np.arange(1, 5) * 500, metrics.Timing(12.5, 3.0, 100.0),
+                                metrics.Measured(floats(2, 3), rng.random((2, 3))))  # one float32, one float64
+
+
+def write_with_its_curves(path: pathlib.Path, by_agent: dict) -> None:
+    """metrics.json as sfjax wrote it before curves.npz: every array in it, float32 values as float64."""
+    entry = lambda a, m: {**{k: getattr(m, k).tolist() for k in (*metrics.CURVES, "eval_steps")},
+                          **dataclasses.asdict(m.timing), **{k: v.tolist() for k, v in dataclasses.asdict(m.measured).items()
+                                                             if v is not None}, "agent": a.agent, "role": a.role}
+    files.write_json(path, {"provenance": {"commit": "x"}, "arm": reacher.ENV.arm, "loss_columns": list(metrics.LOSSES),
+                            **{a.name: entry(a, m) for a, m in by_agent.items()}})
+
+
+def test_a_metrics_file_holding_its_curves_is_refused_then_migrated_every_value_equal(tmp_path, capsys):
+    by_agent = {AgentId("representation", "gpi"): some_metrics(0), AgentId("representation", "scratch"): some_metrics(1)}
+    write_with_its_curves(tmp_path / "metrics.json", by_agent)
+    with pytest.raises(files.DamagedFile, match="older sfjax .it holds its curves itself.*migrate_results.py FOLDER"):
+        metrics.read_metrics(tmp_path / "metrics.json")
+    assert MIGRATE["main"]([str(tmp_path)]) == 0
+    moved = sum(np.size(getattr(m, k)) for m in by_agent.values() for k in metrics.CURVES)
+    assert f"{moved} values of curves moved from metrics.json to curves.npz" in capsys.readouterr().out
+    back = metrics.read_metrics(tmp_path / "metrics.json")
+    assert list(back) == list(by_agent)
+    for agent, m in by_agent.items():
+        for k in (*metrics.CURVES, "eval_steps"):
+            np.testing.assert_array_equal(getattr(back[agent], k), getattr(m, k))
+        for k in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy"):  # float32 or not, as it was
+            np.testing.assert_array_equal(getattr(back[agent].measured, k), getattr(m.measured, k))
+        assert back[agent].timing == m.timing
+    assert files.read_json(tmp_path / "metrics.json")["provenance"] == {"commit": "x"}
+    assert MIGRATE["main"]([str(tmp_path)]) == 0 and "0 files rewritten" in capsys.readouterr().out  # once
+
+
+def test_a_png_of_full_colour_is_saved_again_in_a_palette_that_shows_the_same_plot(tmp_path):
+    from PIL import Image
+
+    pixels = np.full((60, 80, 4), 255, np.uint8)
+    pixels[20:40, :, :3] = (31, 119, 180)  # a line of matplotlib's first colour
+    Image.fromarray(pixels, "RGBA").save(tmp_path / "plot.png")
+    assert MIGRATE["migrate_png"](tmp_path / "plot.png") is True
+    with Image.open(tmp_path / "plot.png") as image:
+        assert image.mode == "P"
+        np.testing.assert_array_equal(np.asarray(image.convert("RGB")), pixels[..., :3])
+    assert MIGRATE["migrate_png"](tmp_path / "plot.png") is False
 
 
 def test_a_metrics_file_without_roles_is_refused_then_migrated_with_each_agents_role(tmp_path):

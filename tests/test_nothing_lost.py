@@ -151,16 +151,13 @@ def test_a_json_file_read_back_is_refused_in_one_line(tmp_path, text, message):
 
 
 def test_the_migration_gives_old_files_a_digest_and_changes_no_value(tmp_path):
-    old = {"provenance": {"commit": "abc"}, "representation": {"eval_return": [[1.5]]}}
+    old = {"provenance": {"commit": "abc"}, "plain": {"x": [[1.5, 2.25]]}}
     (tmp_path / "a").mkdir()
-    (tmp_path / "a" / "metrics.json").write_text(json.dumps(old))
+    (tmp_path / "a" / "run.json").write_text(json.dumps(old))
     (tmp_path / "sweep-phases.json").write_text(json.dumps(["library"]))
     subprocess.run([sys.executable, "experiments/migrate_results.py", str(tmp_path)], check=True,
                    cwd=PAPER.parents[1], capture_output=True)
-    entry = {**old["representation"], "agent": "representation", "role": "library"}  # a library's plain name
-    from sfjax.envs import reacher  # every run before runs recorded their arm ran the bundled one
-
-    assert files.read_json(tmp_path / "a" / "metrics.json") == {**old, "representation": entry, "arm": reacher.ENV.arm}
+    assert files.read_json(tmp_path / "a" / "run.json") == old
     assert files.read_json(tmp_path / "sweep-phases.json") == {"done": ["library"]}
 
 

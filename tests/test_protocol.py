@@ -83,7 +83,7 @@ def test_report_rows_come_from_the_metrics(protocol_runs):
     # recompute some from the run folders, independently of sfjax.phases.report
     lib = json.loads((ref / "library-d32" / "metrics.json").read_text())
     for agent in ("representation", "reward", "attached", "no-aux"):
-        per_seed = np.asarray(lib[agent]["eval_return"])[:, -1, :].mean(-1)
+        per_seed = np.asarray(lib[agent]["final_return"]).mean(-1)
         assert summary[f"library_d32_{agent}"] == report.fmt(metrics.mean_ci(per_seed))
     speed = json.loads((ref / "transfer-speed-d8-finetune" / "metrics.json").read_text())
     nmse = np.asarray(speed["representation"]["reward_prediction_nmse_on_policy"]).mean(-1)

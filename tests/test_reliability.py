@@ -15,19 +15,20 @@ from sfjax import run
 from sfjax.envs import reacher
 from sfjax.loop.driver import check_finite, NumericalError
 from sfjax.loop.phase import ChunkMetrics
+from sfjax.config import AgentId
 from sfjax.storage import checkpoints, metrics, stored
 
 
 def library_result(out):
-    metrics = json.loads((out / "library-d32" / "metrics.json").read_text())["representation"]
-    return metrics, stored.load_library(out / "library-d32" / "library", reacher.ENV).params
+    recorded = metrics.read_metrics(out / "library-d32" / "metrics.json")[AgentId("representation")]
+    return recorded, stored.load_library(out / "library-d32" / "library", reacher.ENV).params
 
 
 def assert_same_run(out, ref, keys=("episode_return", "eval_return", "losses")):
     """The library runs under out and ref have equal metrics and parameters, bit for bit."""
     (m_out, p_out), (m_ref, p_ref) = library_result(out), library_result(ref)
     for key in keys:
-        np.testing.assert_array_equal(m_out[key], m_ref[key])
+        np.testing.assert_array_equal(getattr(m_out, key), getattr(m_ref, key))
     for a, b in zip(jax.tree.leaves(p_out), jax.tree.leaves(p_ref)):
         np.testing.assert_array_equal(a, b)
     return m_out
@@ -430,5 +431,5 @@ def test_a_second_ctrl_c_stops_at_once_and_resume_under_other_code_needs_its_fla
                    capture_output=True)
     m_res = assert_same_run(out, library_reference)
     saved = json.loads((out / "library-d32" / "metrics.json").read_text())
-    assert m_res["resumed"]["step"] in (1500, 3000) and m_res["resumed"]["written_by"]["source"] == first_source
+    assert m_res.timing.resumed["step"] in (1500, 3000) and m_res.timing.resumed["written_by"]["source"] == first_source
     assert saved["provenance"]["source"] not in (first_source, "unknown")

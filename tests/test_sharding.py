@@ -1,11 +1,14 @@
 """Seeds sharded over two (forced host) devices compute what one device computes."""
 
-import json
+import dataclasses
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+
+from sfjax.config import AgentId
+from sfjax.storage import metrics
 
 CHECK = ("from sfjax import run; from sfjax.loop import device; import sys; "
          "print('devices', len(device.seed_sharding(2).device_set)); sys.exit(run.main(sys.argv[1:]))")
@@ -18,7 +21,8 @@ def test_two_devices_match_one(tmp_path, library_cmd, library_reference, child_e
     out = subprocess.run([sys.executable, "-c", CHECK, *library_cmd[3:], "--out", str(two)], check=True, env=env2,
                          capture_output=True, text=True)
     assert "devices 2" in out.stdout
-    a, b = (json.loads((p / "library-d32" / "metrics.json").read_text())["representation"] for p in (one, two))
+    a, b = (dataclasses.asdict(metrics.read_metrics(p / "library-d32" / "metrics.json")[AgentId("representation")])
+            for p in (one, two))
     # the per-device program (half the batch) vectorises and fuses otherwise: equal up to float32
     # rounding, step by step. Learning amplifies rounding until a greedy action flips: with forced
     # SFs, seed 1's episode 37 of 45 was the first to differ by more (measured, 0.02 of 85). So the

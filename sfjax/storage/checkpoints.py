@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import pathlib
 import sys
-import zlib
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +17,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from sfjax.storage import files, locks, metrics, rundir
+from sfjax.storage.files import digests, mismatch
 
 
 class CheckpointError(ValueError):
@@ -32,20 +32,6 @@ def brief(err: BaseException) -> str:
     """An error from orbax or tensorstore in one short line (their texts can run to pages)."""
     first = (str(err).strip().splitlines() or [""])[0]
     return f"{type(err).__name__}: {first[:200]}{'...' if len(first) > 200 else ''}"
-
-
-def digests(flat: dict) -> dict[str, str]:
-    """CRC-32 of each array's dtype, shape and bytes, by its path."""
-    def crc(x):
-        x = np.ascontiguousarray(x)
-        return f"{zlib.crc32(memoryview(x).cast('B'), zlib.crc32(f'{x.dtype}{x.shape}'.encode())):08x}"
-    return {k: crc(v) for k, v in flat.items()}
-
-
-def mismatch(flat: dict, saved: dict[str, str]) -> str | None:
-    """The first array of flat whose digest is not the saved one (or is missing), or None."""
-    now = digests(flat)
-    return next((k for k in sorted(set(now) | set(saved)) if now.get(k) != saved.get(k)), None)
 
 
 def _is_key(x) -> bool:

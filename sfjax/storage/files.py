@@ -1,6 +1,6 @@
 """Outputs written whole: every file or folder is written under a temporary name and renamed into
 place (``replaced``), so a failed write leaves the previous one whole; JSON carries a digest of
-its contents, checked on read (``write_json``, ``read_json``); a write the file system refused is
+its contents, checked on read (``write_json``, ``read_json``), arrays a CRC-32 each (``digests``); a write the file system refused is
 named in one line (``write_failure``)."""
 
 from __future__ import annotations
@@ -16,6 +16,9 @@ import pathlib
 import re
 import shutil
 import time
+import zlib
+
+import numpy as np
 
 from sfjax.storage import signals
 from sfjax.storage.locks import RunDirError, check_held
@@ -119,10 +122,25 @@ def json_digest(data: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
 
+def _dumps(obj, depth: int = 0) -> str:
+    """JSON with a line per key and per row: a list of numbers or strings stays on one line."""
+    pad = "\n" + " " * (depth + 1)
+    if isinstance(obj, dict) and obj:
+        return "{" + ",".join(f"{pad}{json.dumps(k)}: {_dumps(v, depth + 1)}" for k, v in obj.items()) + pad[:-1] + "}"
+    if isinstance(obj, list) and any(isinstance(v, (dict, list)) for v in obj):
+        return "[" + ",".join(pad + _dumps(v, depth + 1) for v in obj) + pad[:-1] + "]"
+    return json.dumps(obj, separators=(", ", ": "))
+
+
+def json_text(data: dict) -> str:
+    """What ``write_json`` writes of ``data``."""
+    data = json.loads(json.dumps(data))  # as it will read back: the digest is of what the file holds
+    return _dumps({**data, DIGEST: json_digest(data)}) + "\n"
+
+
 def write_json(path: pathlib.Path, data: dict) -> None:
     """``data`` (a dict) as JSON, with the digest of its contents that ``read_json`` checks."""
-    data = json.loads(json.dumps(data))  # as it will read back: the digest is of what the file holds
-    write_text(path, json.dumps({**data, DIGEST: json_digest(data)}, indent=1))
+    write_text(path, json_text(data))
 
 
 def read_json(path: pathlib.Path) -> dict:
@@ -142,6 +160,20 @@ def read_json(path: pathlib.Path) -> dict:
         raise DamagedFile(f"{path} is damaged: its contents do not match the digest written with them; restore "
                           "a copy, or run again with --force")
     return {k: v for k, v in data.items() if k != DIGEST}
+
+
+def digests(flat: dict) -> dict[str, str]:
+    """CRC-32 of each array's dtype, shape and bytes, by its path."""
+    def crc(x):
+        x = np.ascontiguousarray(x)
+        return f"{zlib.crc32(memoryview(x).cast('B'), zlib.crc32(f'{x.dtype}{x.shape}'.encode())):08x}"
+    return {k: crc(v) for k, v in flat.items()}
+
+
+def mismatch(flat: dict, saved: dict[str, str]) -> str | None:
+    """The first array of flat whose digest is not the saved one (or is missing), or None."""
+    now = digests(flat)
+    return next((k for k in sorted(set(now) | set(saved)) if now.get(k) != saved.get(k)), None)
 
 
 # errors of a write that could not complete: the message a user can act on, by errno

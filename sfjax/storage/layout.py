@@ -2,7 +2,7 @@
 
 A library's run folder holds ``library/`` (its orbax checkpoint) and, once drawn, ``figures/``; a
 transfer's ``params/`` (its agents' checkpoint); both ``state/`` (the training state, saved every
-chunk), ``metrics.json``, ``eval.csv``, ``final_returns.csv``, a plot of the curves, ``show.gif``,
+chunk), ``metrics.json``, ``curves.npz``, ``eval.csv``, ``final_returns.csv``, a plot of the curves, ``show.gif``,
 ``run.json``, the lock and ``tensorboard/`` (the live curves). A protocol's folder holds its phases' run folders and ``protocol.json``
 (which records them), ``REPORT.md``, ``summary.json`` and Figure 4; a sweep's, a folder per cell
 (with its transfer's folder inside), ``sweep-phases.json``, ``sweep.csv`` and its plots.
@@ -18,6 +18,7 @@ STATE = "state"  # a run's training state, checkpointed after every chunk
 LIBRARY = "library"  # a library's orbax checkpoint
 PARAMS = "params"  # a transfer's orbax checkpoint of its GPI and fine-tuned agents
 METRICS = "metrics.json"
+CURVES = "curves.npz"  # beside metrics.json: every agent's training episodes and evaluations (``storage.metrics``)
 FIGURES = "figures"
 TENSORBOARD = "tensorboard"  # the live curves' event files, a folder per agent (``storage.live_curves``)
 PROTOCOL_LOG = "protocol.json"  # a protocol's finished phases, with their folders and timings
@@ -75,6 +76,7 @@ class Run:
     params = property(lambda self: self.path / PARAMS)
     state = property(lambda self: self.path / STATE)
     metrics = property(lambda self: self.path / METRICS)
+    curves = property(lambda self: self.path / CURVES)
     eval_csv = property(lambda self: self.path / "eval.csv")
     final_returns = property(lambda self: self.path / "final_returns.csv")
     marker = property(lambda self: self.path / MARKER)

@@ -1,6 +1,7 @@
-"""What a run measured of each agent, typed (``AgentMetrics``), and its files: metrics.json (one
-writer, ``write_metrics``; one reader, ``read_metrics``), eval.csv and final_returns.csv, with
-means and 95% confidence intervals over seeds."""
+"""What a run measured of each agent, typed (``AgentMetrics``), and its files: metrics.json (what a
+reader reads: provenance, configs, final returns, timings, measurements) and curves.npz beside it
+(the training episodes and evaluation curves; one writer, ``write_metrics``; one reader,
+``read_metrics``), eval.csv and final_returns.csv, with means and 95% confidence intervals over seeds."""
 
 from __future__ import annotations
 
@@ -14,12 +15,13 @@ import pathlib
 import platform
 import shlex
 import subprocess
+import zipfile
 
 import numpy as np
 from scipy import stats
 
 from sfjax.config import AgentId
-from sfjax.storage import files
+from sfjax.storage import files, layout
 
 
 PACKAGES = ("jax", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint")
@@ -70,52 +72,95 @@ class AgentMetrics:
         return np.asarray(self.eval_return)[:, -1]
 
 
+# the per-episode and per-evaluation arrays, stored in curves.npz beside metrics.json, as these types
+CURVES = {"episode_return": np.float32, "episode_task": np.int32, "losses": np.float32, "eval_return": np.float32,
+          "random_return": np.float32}
+
+
 def _fields(cls) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 
 
+def float32_list(x) -> list | float:
+    """A float32 array as nested lists of the shortest decimals that read back as the same float32."""
+    x = np.asarray(x)
+    return np.array([float(str(v)) for v in x.ravel()], np.float64).reshape(x.shape).tolist()
+
+
 def as_json(agent: AgentId, m: AgentMetrics) -> dict:
-    """metrics.json's entry of one agent: its metrics flat (timing and measurements beside the
-    curves, unmeasured ones left out), and which agent and role it is."""
-    data = {k: getattr(m, k) for k in _fields(AgentMetrics)[:-2]}
-    data.update(dataclasses.asdict(m.timing))
-    data.update({k: v for k, v in dataclasses.asdict(m.measured).items() if v is not None})
-    return {**data, "agent": agent.agent, "role": agent.role}
+    """metrics.json's entry of one agent: its final returns (seeds, tasks), evaluation steps, timing
+    and measurements flat (unmeasured ones left out), which agent and role it is, and which of its
+    arrays are float32 (written as the shortest decimals that read back as the same float32)."""
+    data = {"final_return": np.asarray(m.final_return, np.float32), "eval_steps": m.eval_steps,
+            **dataclasses.asdict(m.timing), **{k: v for k, v in dataclasses.asdict(m.measured).items() if v is not None}}
+    float32 = sorted(k for k, v in data.items() if getattr(v, "dtype", None) == np.float32)
+    data.update({k: float32_list(data[k]) for k in float32})
+    return {**data, "float32": float32, "agent": agent.agent, "role": agent.role}
 
 
-def from_json(data: dict) -> tuple[AgentId, AgentMetrics]:
-    """An entry of metrics.json back as (AgentId, AgentMetrics)."""
+def from_json(data: dict, curves: dict) -> tuple[AgentId, AgentMetrics]:
+    """An entry of metrics.json and its agent's arrays of curves.npz ({field: array}) back as
+    (AgentId, AgentMetrics), in float64 and int64 as JSON reads numbers."""
     agent = AgentId(data["agent"], data["role"])
     arrays = {k: np.asarray(v) if isinstance(v, list) else v for k, v in data.items()}
+    arrays.update({k: np.asarray(data[k], np.float32).astype(np.float64) for k in data.get("float32", [])})
+    arrays.update({k: v.astype(np.float64 if v.dtype.kind == "f" else np.int64) for k, v in curves.items()})
     pick = lambda cls: {k: arrays.get(k) for k in _fields(cls)}
-    return agent, AgentMetrics(**{k: arrays[k] for k in _fields(AgentMetrics)[:-2]}, timing=Timing(**pick(Timing)),
+    return agent, AgentMetrics(**{k: arrays[k] for k in [*CURVES, "eval_steps"]}, timing=Timing(**pick(Timing)),
                                measured=Measured(**pick(Measured)))
 
 
 def write_metrics(path: pathlib.Path, by_agent: dict[AgentId, AgentMetrics], header: dict) -> None:
-    """metrics.json: ``header`` (provenance and what the run was) with the losses' column names, then
-    one entry per agent by its display name."""
-    write_json(path, {**header, "loss_columns": list(LOSSES), **{a.name: as_json(a, m) for a, m in by_agent.items()}})
+    """curves.npz (every agent's training episodes and evaluation curves, as "AGENT/FIELD") and
+    then metrics.json: ``header`` (provenance and what the run was) with the losses' column names
+    and the digests of curves.npz's arrays, then one entry per agent by its display name."""
+    curves = {f"{a.name}/{k}": np.asarray(getattr(m, k), dtype) for a, m in by_agent.items() for k, dtype in CURVES.items()}
+    with files.replaced(pathlib.Path(path).with_name(layout.CURVES)) as tmp, tmp.open("wb") as f:
+        np.savez_compressed(f, **curves)
+    write_json(path, {**header, "loss_columns": list(LOSSES), "curves": {"file": layout.CURVES, "arrays": files.digests(curves)},
+                      **{a.name: as_json(a, m) for a, m in by_agent.items()}})
+
+
+def _older(path: pathlib.Path, what: str) -> files.DamagedFile:
+    return files.DamagedFile(f"{path} was written by older sfjax ({what}): `python {files.MIGRATE} FOLDER` rewrites "
+                             "it in today's format")
 
 
 def _entries(data: dict, path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
-    entries = {name: m for name, m in data.items() if isinstance(m, dict) and "eval_return" in m}
+    entries = {name: m for name, m in data.items() if isinstance(m, dict) and "eval_steps" in m}
     if any("role" not in m for m in entries.values()):
-        raise files.DamagedFile(f"{path} was written by older sfjax (its entries name no agent and role): "
-                                 f"`python {files.MIGRATE} FOLDER` rewrites it in today's format")
-    return dict(from_json(m) for m in entries.values())
+        raise _older(path, "its entries name no agent and role")
+    if "curves" not in data:
+        raise _older(path, f"it holds its curves itself, not in {layout.CURVES} beside it")
+    curves = _read_curves(path, data["curves"])
+    return dict(from_json(m, {k: curves[f"{name}/{k}"] for k in CURVES}) for name, m in entries.items())
+
+
+def _read_curves(path: pathlib.Path, record: dict) -> dict[str, np.ndarray]:
+    """The arrays of the curves.npz a metrics.json records, checked against its digests."""
+    found = pathlib.Path(path).with_name(record["file"])
+    try:
+        with np.load(found) as stored:
+            arrays = {k: stored[k] for k in stored.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise files.DamagedFile(f"cannot read {found} ({type(err).__name__}: {str(err)[:100]}); restore a copy, "
+                                "or run again with --force") from None
+    bad = files.mismatch(arrays, record["arrays"])
+    if bad:
+        raise files.DamagedFile(f"{found} is damaged: its array {bad} does not match the digest in {path}; restore a "
+                                "copy, or run again with --force")
+    return arrays
 
 
 def _arm(data: dict, path: pathlib.Path) -> dict | None:
     if "arm" not in data:
-        raise files.DamagedFile(f"{path} records no arm (written by older sfjax): `python {files.MIGRATE} FOLDER` "
-                                "rewrites it in today's format")
+        raise _older(path, "it records no arm")
     return data["arm"]
 
 
 def read_metrics(path: pathlib.Path) -> dict[AgentId, AgentMetrics]:
-    """Every agent's entry of a metrics.json, by AgentId (the header left out); DamagedFile naming the
-    migration script for a file whose entries name no agent and role (written by older sfjax)."""
+    """Every agent's entry of a metrics.json with its curves from curves.npz beside it, by AgentId
+    (the header left out); DamagedFile naming the migration script for files of older sfjax."""
     return _entries(files.read_json(path), path)
 
 

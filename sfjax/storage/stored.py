@@ -25,7 +25,8 @@ from sfjax import tasks as tasks_lib
 from sfjax.config import Config
 from sfjax.envs.base import Env
 from sfjax.storage import files, layout, locks, metrics
-from sfjax.storage.checkpoints import brief, digests, mismatch
+from sfjax.storage.checkpoints import brief
+from sfjax.storage.files import digests, mismatch
 
 FORMAT = 4  # older ones: 3, before Config.forced; 2, configs without loss weights; 1, one config
 

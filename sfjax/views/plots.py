@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import pathlib
 
 import matplotlib
@@ -9,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from sfjax import config  # noqa: E402
 from sfjax.config import AgentId  # noqa: E402
@@ -112,6 +114,13 @@ def plot_heatmaps(first: tuple[str, list], second: tuple[str, list], means: dict
 
 def save(fig, path: pathlib.Path, dpi: int) -> None:
     """Write the figure whole or not at all (a failed write keeps the previous file), then close it."""
-    with files.replaced(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
+    rendered = io.BytesIO()
+    fig.savefig(rendered, format="png", dpi=dpi)
     plt.close(fig)
+    with files.replaced(path) as tmp:
+        save_palette(Image.open(rendered), tmp)
+
+
+def save_palette(image: Image.Image, path: pathlib.Path) -> None:
+    """A PNG of 256 colours: a plot's lines, text and bands look the same at a third of the size."""
+    image.convert("RGB").quantize(256).save(path, format="PNG", optimize=True)

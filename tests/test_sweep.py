@@ -101,7 +101,7 @@ def test_a_damaged_cell_with_the_transfer_pending_is_written_again_from_the_chec
     cell = copy / layout.cell_name(sweep.cells(GRID)[0]) / "metrics.json"
     intact = cell.read_bytes()
     text = cell.read_text()
-    at = text.index('"eval_return"') + 20
+    at = text.index('"final_return"') + 20
     at = next(i for i in range(at, len(text)) if text[i] in "123456789")
     cell.write_text(text[:at] + str(int(text[at]) - 1) + text[at + 1:])
     again = sweep.run_sweep(CFG, ["representation"], GRID, 2, copy, STUB, FAMILY, 2_000, progress=False)

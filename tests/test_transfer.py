@@ -203,8 +203,10 @@ def test_transfer_restores_the_library_written_by_library_and_runs(tmp_path, mon
     assert set(result) >= {"representation", "from scratch", "representation fine-tuned"}
     assert (result["representation fine-tuned"]["agent"], result["representation fine-tuned"]["role"]) == (
         "representation", "finetuned")
-    for agent in ("representation", "representation fine-tuned"):
-        assert np.asarray(result[agent]["eval_return"]).shape == (2, 2, 8)
+    read = metrics.read_metrics(tmp_path / "transfer-speed-d32-finetune" / "metrics.json")
+    for agent in (AgentId("representation", "gpi"), AgentId("representation", "finetuned")):
+        assert read[agent].eval_return.shape == (2, 2, 8)
+        assert np.shape(result[agent.name]["final_return"]) == (2, 8)  # what a reader reads, beside the curves
     live = event_scalars(tmp_path / "transfer-speed-d32-finetune" / "tensorboard" / "representation_fine-tuned")
     for key, tag in (("reward_prediction_nmse", "held_out"), ("reward_prediction_nmse_on_policy", "on_policy")):
         nmse = np.asarray(result["representation fine-tuned"][key])

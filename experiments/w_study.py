@@ -4,11 +4,13 @@ Every agent of each library transfers to the goal and the speed tasks by GPI alo
 fitted by Adam at each rate of --w-lrs and by ridge regression (lstsq), evaluated every
 --eval-every steps (the default 1K cadence cannot show a ~2K plateau); all of one library's cells
 in one compiled program, resumable after a kill. Each cell is a transfer run folder under --out
-(``transfer-<family>-d<d>-<fit>``: per-seed metrics.json, eval.csv, final_returns.csv), listed in
+(``transfer-<family>-d<d>-<fit>``: per-seed metrics.json, curves.npz, final_returns.csv), listed in
 cells.json; W_STUDY.md and w_study.json hold the table computed from those folders alone (run the
 same command again, or ``--table-only``, to rebuild it without training): per cell and agent, the
-final return, the knee (80% of the way from the random agent's return to the final one), the 95%
-reading, and the on-policy NMSE of phi^T w', each over seeds. The speed rows get a reference: the
+final return, the knee (80% of the way from the random agent's return to the final one) and the 95%
+reading with their seed-bootstrap intervals, and the NMSE of phi^T w' on held-out random-policy
+transitions and on-policy, each over seeds; above it, the criterion that chooses the default fit
+from those NMSEs alone (``criterion``). The speed rows get a reference: the
 best constant action's return per task (``sfjax.phases.measure.constant_action_returns``).
 
 Usage: python experiments/w_study.py --library runs/protocol/library-d8 [--library DIR ...]
@@ -63,21 +65,53 @@ def table(out: pathlib.Path) -> list[dict]:
     rows = []
     for folder, labels in files.read_json(out / CELLS).items():
         for agent, m in metrics.read_metrics((layout.Run(out) / folder).metrics).items():
-            nmse = np.asarray(m.measured.reward_prediction_nmse_on_policy).mean(-1)
+            nmse = {k: np.asarray(getattr(m.measured, k)).mean(-1)
+                    for k in ("reward_prediction_nmse", "reward_prediction_nmse_on_policy")}
             rows.append({**labels, "agent": agent.name, "final_return": [float(x) for x in report.final(m)],
-                         "knee": report.plateau_step_fraction(m, 0.8), "step_to_95": report.plateau_step_95(m),
-                         "nmse_on_policy": [float(x) for x in metrics.mean_ci(nmse)], "seeds": int(m.eval_return.shape[0])})
+                         "knee": report.plateau_step_80(m), "knee_ci": report.seed_interval(m, report.plateau_step_80),
+                         "step_to_95": report.plateau_step_95(m),
+                         "step_to_95_ci": report.seed_interval(m, report.plateau_step_95),
+                         "nmse_held_out": [float(x) for x in metrics.mean_ci(nmse["reward_prediction_nmse"])],
+                         "nmse_on_policy": [float(x) for x in metrics.mean_ci(nmse["reward_prediction_nmse_on_policy"])],
+                         "seeds": int(m.eval_return.shape[0])})
     return rows
 
 
-def markdown(rows: list[dict], reference: dict | None) -> str:
-    """The table; the speed family's reference row: the best constant action's return, averaged over tasks."""
-    lines = ["| d | family | w' fit | agent | final return | knee (80%) | 95% reading | on-policy NMSE |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {r['d']} | {r['family']} | {r['fit']} | {r['agent']} | {report.fmt(r['final_return'])} | {r['knee']} | "
-              f"{r['step_to_95']} | {report.fmt(r['nmse_on_policy'], 3)} |" for r in rows]
+def criterion(rows: list[dict]) -> dict:
+    """The default fit's criterion, fixed before any return is read: how well phi^T w' predicts each
+    task's reward on data the fit never saw. Per library, family and agent, the fit of lowest mean
+    NMSE on held-out random-policy transitions and the one on the agent's own greedy episodes each
+    score a point; the fit of most points is chosen (a tie: the lower median held-out NMSE)."""
+    fits_ = sorted({r["fit"] for r in rows})
+    points = {fit: {"held_out": 0, "on_policy": 0} for fit in fits_}
+    groups = {(r["d"], r["family"], r["agent"]) for r in rows}
+    for group in groups:
+        mine = [r for r in rows if (r["d"], r["family"], r["agent"]) == group]
+        for what in ("held_out", "on_policy"):
+            points[min(mine, key=lambda r: r[f"nmse_{what}"][0])["fit"]][what] += 1
+    median = {fit: float(np.median([r["nmse_held_out"][0] for r in rows if r["fit"] == fit])) for fit in fits_}
+    chosen = max(fits_, key=lambda fit: (sum(points[fit].values()), -median[fit]))
+    return {"groups": len(groups), "points": points, "median_held_out": median, "chosen": chosen}
+
+
+def markdown(rows: list[dict], reference: dict | None, chosen: dict) -> str:
+    """The criterion's table, then the returns; the speed family's reference row: the best constant
+    action's return, averaged over tasks."""
+    lines = [f"Criterion (over {chosen['groups']} library, family and agent groups): the fit of lowest reward-prediction "
+             "NMSE of phi^T w' on data it never saw scores a point, on held-out random-policy transitions and on the "
+             f"agent's own greedy episodes. Chosen: **{chosen['chosen']}**.", "",
+             "| w' fit | lowest held-out NMSE (groups) | lowest on-policy NMSE (groups) | median held-out NMSE |",
+             "| --- | --- | --- | --- |"]
+    lines += [f"| {fit} | {p['held_out']} | {p['on_policy']} | {chosen['median_held_out'][fit]:.3f} |"
+              for fit, p in chosen["points"].items()]
+    lines += ["", "| d | family | w' fit | agent | final return | knee (80%) | 95% reading | held-out NMSE | on-policy NMSE |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    interval = lambda step, ci: f"{step} [{ci[0]}-{ci[1]}]"
+    lines += [f"| {r['d']} | {r['family']} | {r['fit']} | {r['agent']} | {report.fmt(r['final_return'])} | "
+              f"{interval(r['knee'], r['knee_ci'])} | {interval(r['step_to_95'], r['step_to_95_ci'])} | "
+              f"{report.fmt(r['nmse_held_out'], 3)} | {report.fmt(r['nmse_on_policy'], 3)} |" for r in rows]
     if reference:
-        lines.append(f"| | speed | best constant action | (reference) | {reference['mean']:.1f} | | | |")
+        lines.append(f"| | speed | best constant action | (reference) | {reference['mean']:.1f} | | | | |")
     return "\n".join(lines) + "\n"
 
 
@@ -120,9 +154,10 @@ def main(argv=None) -> int:
         return 2
     reference = constant_action_returns(reacher.ENV, tasks_lib.named_family("speed", reacher.ENV).tasks, seeds=10)
     rows = table(out)
-    metrics.write_json(out / "w_study.json", {"rows": rows, "constant_action": reference})
-    files.write_text(out / "W_STUDY.md", markdown(rows, reference))
-    print(markdown(rows, reference))
+    chosen = criterion(rows)
+    metrics.write_json(out / "w_study.json", {"criterion": chosen, "rows": rows, "constant_action": reference})
+    files.write_text(out / "W_STUDY.md", markdown(rows, reference, chosen))
+    print(markdown(rows, reference, chosen))
     return 0
 
 

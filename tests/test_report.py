@@ -24,9 +24,27 @@ def test_plateau_readings_find_the_knee_the_95_percent_step_and_the_best():
     assert report.plateau_step_fraction(m, 0.8) == 3000
     assert report.plateau_step_95(m) == 5000
     assert report.plateau_step(m) == 6000
-    assert report.plateaus(m) == "3000 (80% of the gain: the knee); 5000 (95%); 6000 (within 1 of best)"
+    assert report.plateaus(m).startswith("3000 [") and "] (80% of the gain: the knee); 5000 [" in report.plateaus(m)
     # the gain is measured from the random agent's return, not from zero
     assert report.plateau_step_fraction(curve_metrics([10, 50, 85, 90, 96, 101, 100], random=40.0), 0.8) == 4000
+
+
+def test_a_plateau_readings_interval_spans_what_resampled_seeds_read():
+    """Seeds alike read alike: the interval is the point. Seeds apart widen it to readings of
+    resamples, which are evaluation steps."""
+    alike = curve_metrics([10, 50, 85, 90, 96, 101, 100], random=0.0)
+    alike = metrics.AgentMetrics(*(getattr(alike, f) for f in ("episode_return", "episode_task", "losses")),
+                                 np.repeat(alike.eval_return[:1], 3, 0), np.repeat(alike.random_return[:1], 3, 0),
+                                 alike.eval_steps, alike.timing)
+    assert report.seed_interval(alike, report.plateau_step_80) == (3000, 3000)
+    fast, slow = [10, 90, 95, 99, 100, 100, 100], [10, 20, 30, 40, 80, 95, 100]
+    apart = curve_metrics(fast, 0.0)
+    apart = metrics.AgentMetrics(*(getattr(apart, f) for f in ("episode_return", "episode_task", "losses")),
+                                 np.asarray([fast, slow], float)[:, :, None], apart.random_return, apart.eval_steps,
+                                 apart.timing)
+    low, high = report.seed_interval(apart, report.plateau_step_80)
+    assert low == 2000 and high == 5000  # the fast seed alone, and the slow seed alone
+    assert low <= report.plateau_step_80(apart) <= high
 
 
 def test_the_most_often_distant_pair_names_every_pair_tied_for_most():

@@ -80,6 +80,34 @@ def test_lstsq_recovers_a_planted_w(features):
         {**jax.tree.map(jnp.ones_like, params)}, agent.optimizer.init(params), params)[0]["w"])[0].sum() == 0
 
 
+@pytest.mark.parametrize("w_fit", ["adam", "lstsq"])
+def test_w_stays_at_its_initial_value_until_learning_starts_under_each_fit(w_fit):
+    """The paper collects its first samples before learning starts: through the random warm-up no
+    fit moves w' (the lstsq fit's sums still take those transitions), and the first learning step does."""
+    from sfjax.loop.phase import make_train
+
+    cfg = Config(d=6, hidden=16, aux_hidden=8, train="w", w_fit=w_fit, learning_starts=120, batch_size=8,
+                 buffer_size=256, eval_every=100)
+    phase = make_train(cfg, ENV, LIB, tasks.family("speed", ENV), "gpi")
+    train = phase.training
+    ts = train.init(jax.random.key(0))
+    w0 = np.asarray(ts.params["w"])
+
+    @jax.jit
+    def step(ts, key):
+        ts = jax.lax.cond(ts.step % ENV.episode_length == 0, train.begin_episode, lambda ts: ts, ts)
+        ts, action, _ = train.act(ts)
+        return train.learn(ts, ENV.step(ts.env, action), action, key, LossWeights())[0]
+
+    for i in range(cfg.learning_starts):
+        ts = step(ts, jax.random.key(i + 1))
+    np.testing.assert_array_equal(ts.params["w"], w0)
+    if w_fit == "lstsq":
+        assert float(jnp.abs(ts.w_stats[0]).sum()) > 0  # the warm-up's transitions are in the sums
+    ts = step(ts, jax.random.key(10_000))
+    assert np.any(np.asarray(ts.params["w"]) != w0)
+
+
 def test_w_learning_rate_is_adams_step_of_w_alone():
     """Adam's first step moves each weight by about its learning rate: w' by --w-lr, the new
     skills of fine-tuning by the library's rate."""

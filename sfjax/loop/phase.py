@@ -175,8 +175,9 @@ def _training(cfg: Config, env: Env, agent: Agent, policy: Callable, family: tas
         params, opt_state, parts = agent.update(ts.params, ts.target_params, ts.opt_state, batch, weights)
         keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(warmup, o, n), new, old)
         params, stats = keep(params, ts.params), ts.w_stats
-        if agent.fits_w_by_lstsq:  # every transition counts, the random warm-up's too
-            params, stats = agent.fit_w(params, stats, transition)
+        if agent.fits_w_by_lstsq:  # the warm-up's transitions are collected; w' is fitted from learning_starts on
+            fitted, stats = agent.fit_w(params, stats, transition)
+            params = keep(fitted, params)
         ts = ts.replace(params=params, opt_state=keep(opt_state, ts.opt_state), w_stats=stats,
                         buffer=buf, env=next_env, step=ts.step + 1)
         return ts, (reward, parts)

@@ -9,6 +9,7 @@ time and compile time, the commit and the device.
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -59,10 +60,33 @@ def plateau_step_95(m: metrics.AgentMetrics) -> int:
     return plateau_step_fraction(m, 0.95)
 
 
+def plateau_step_80(m: metrics.AgentMetrics) -> int:
+    return plateau_step_fraction(m, 0.8)
+
+
+RESAMPLES = 1000  # a reading's seed bootstrap
+
+
+def seed_interval(m: metrics.AgentMetrics, reading) -> tuple[int, int]:
+    """A reading's 95% interval over a bootstrap of the seeds (the same resamples for every reading):
+    its ends are evaluation steps that resampled seeds' mean curves read, not interpolations."""
+    seeds = np.asarray(m.eval_return).shape[0]
+    picks = np.random.default_rng(0).integers(0, seeds, (RESAMPLES, seeds))
+    got = [reading(dataclasses.replace(m, eval_return=m.eval_return[p], random_return=m.random_return[p])) for p in picks]
+    low, high = np.percentile(got, [2.5, 97.5], method="inverted_cdf")
+    return int(low), int(high)
+
+
+def with_interval(m: metrics.AgentMetrics, reading) -> str:
+    low, high = seed_interval(m, reading)
+    return f"{reading(m)} [{low}-{high}]"
+
+
 def plateaus(m: metrics.AgentMetrics) -> str:
-    """Three readings of where a curve levels off: its knee, 95% of the gain, and the best return's."""
-    return (f"{plateau_step_fraction(m, 0.8)} (80% of the gain: the knee); {plateau_step_95(m)} (95%); "
-            f"{plateau_step(m)} (within 1 of best)")
+    """Three readings of where a curve levels off, each with its seed-bootstrap 95% interval: its
+    knee, 95% of the gain, and the best return's."""
+    return (f"{with_interval(m, plateau_step_80)} (80% of the gain: the knee); {with_interval(m, plateau_step_95)} "
+            f"(95%); {with_interval(m, plateau_step)} (within 1 of best)")
 
 
 def fmt(pair, digits: int = 1) -> str:
@@ -98,6 +122,9 @@ def claims(root: pathlib.Path) -> list[tuple[str, str, str, str]]:
                   f"{representation.random_return.mean():.1f}")
             claim(f"library_plateau_d{d}", f"library plateau step, representation (d = {d})", "~20K",
                   plateaus(representation))
+        if AgentId("reward") in lib:
+            claim(f"library_plateau_d{d}_reward", f"library plateau step, reward (d = {d})", "not given",
+                  plateaus(lib[AgentId("reward")]))
         for family in ("goal", "speed"):
             run = found.get((d, family))
             if not run:

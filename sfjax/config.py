@@ -100,7 +100,8 @@ class Config:
     train: str = "all"
     # how w is fitted: "adam" on L_r at w_learning_rate (None: learning_rate), or "lstsq": ridge
     # regression of r on phi(s, a) over all the agent's transitions of each task, kept as running
-    # sums phi phi^T and phi r, w = (sum phi phi^T + ridge I)^-1 sum phi r after every step
+    # sums phi phi^T and phi r, w = (sum phi phi^T + ridge I)^-1 sum phi r after every step from
+    # learning_starts on (the warm-up's transitions are in the sums, as samples collected first)
     w_fit: str = "adam"
     w_learning_rate: float | None = None
     ridge: float = 1e-3
@@ -153,13 +154,12 @@ class Config:
 
 
 # How a transfer fits w' (its GPI and fine-tuned agents' Config.w_fit; a library fits w by Adam on
-# L_r). The paper says only that transfer must "fit the linear regression phi^T w' ~ r'" and
-# gives one Adam rate (5e-4, the library's); how it fits w' is not specified. Ours: ridge least
-# squares, the fit whose transfer behaves as the paper reports (goal transfer plateaus near 2K
-# steps, d = 8 transfers to speed tasks as d = 32 does, reward features still fail), chosen by
-# the w' study of every agent on the canonical libraries (results/w-study/). Adam at 5e-4 from
-# w' = 0 moves each weight ~5e-4 a step, too slowly for the d = 8 speed weights (near 7) in 10K
-# steps. ``transfer --w-fit adam [--w-lr RATE]`` gives the other fits.
+# L_r). The paper learns w' from the transfer's 1K-th step (Section 5.3, Appendix A) and gives one
+# Adam rate for everything (5e-4); it names no other fit. Ours: ridge least squares, a departure
+# chosen by the w' study's criterion, fixed before its returns were read: of four fits, the one
+# whose phi^T w' predicts the tasks' rewards best on data it was not fitted on (held-out random
+# transitions and the agent's own greedy episodes; results/w-study/). Every fit starts learning at
+# learning_starts. ``transfer --w-fit adam [--w-lr RATE]`` gives the others.
 TRANSFER_W_FIT = "lstsq"
 
 

@@ -11,7 +11,7 @@ from sfjax import config, run, tasks
 from sfjax.cli import commands
 from sfjax.config import AgentId, Config, LossWeights
 from sfjax.envs import reacher
-from sfjax.learning import networks
+from sfjax.learning import linalg, networks
 from sfjax.learning.agent import make_agent
 from sfjax.learning.buffer import Transition
 from sfjax.phases import transfer
@@ -106,6 +106,25 @@ def test_w_stays_at_its_initial_value_until_learning_starts_under_each_fit(w_fit
         assert float(jnp.abs(ts.w_stats[0]).sum()) > 0  # the warm-up's transitions are in the sums
     ts = step(ts, jax.random.key(10_000))
     assert np.any(np.asarray(ts.params["w"]) != w0)
+
+
+def test_an_lstsq_solve_that_rounding_breaks_keeps_the_tasks_w():
+    """Sums whose float32 Cholesky meets a non-positive pivot (features that barely vary) leave the
+    task's w' as it was, where a NaN would end the run; a solvable task is still solved."""
+    cfg = Config(d=3, hidden=16, aux_hidden=8, train="w", w_fit="lstsq")
+    agent = make_agent(cfg, ENV, LIB, 2)
+    params = agent.init_params(jax.random.PRNGKey(0))
+    params["w"] = jnp.full((2, 3), 0.5)
+    rank_one = jnp.ones((3, 3)) * 1e6  # phi phi^T of one repeated phi: the ridge is lost in its rounding
+    stats = (jnp.stack([rank_one, jnp.eye(3)]), jnp.ones((2, 3)))
+    tasks_of = lambda t: Transition(jnp.zeros((1, 4)), jnp.zeros(1, jnp.int32), jnp.zeros((1, 4)),
+                                    jnp.array([t], jnp.int32), jnp.zeros(1))
+    broken, _ = agent.fit_w(params, stats, jax.tree.map(lambda x: x[0], tasks_of(0)))
+    unguarded = linalg.spd_solve(stats[0][0] + cfg.ridge * jnp.eye(3), stats[1][0])
+    assert not np.all(np.isfinite(np.asarray(unguarded)))  # what the guard catches
+    np.testing.assert_array_equal(broken["w"][0], params["w"][0])
+    solved, _ = agent.fit_w(params, stats, jax.tree.map(lambda x: x[0], tasks_of(1)))
+    assert np.all(np.isfinite(solved["w"][1])) and np.any(solved["w"][1] != params["w"][1])
 
 
 def test_w_learning_rate_is_adams_step_of_w_alone():

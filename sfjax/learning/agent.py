@@ -155,6 +155,9 @@ class Agent:
         a, b = stats
         a, b = a.at[task].add(jnp.outer(phi, phi)), b.at[task].add(phi * transition.reward)
         w_task = linalg.spd_solve(a[task] + self.cfg.ridge * jnp.eye(self.d), b[task])
+        # features that barely vary make the sums near-singular, and a float32 Cholesky of them can
+        # meet a non-positive pivot (seen at d = 32 without auxiliary tasks): the task keeps its w'
+        w_task = jnp.where(jnp.all(jnp.isfinite(w_task)), w_task, params["w"][task])
         return {**params, "w": params["w"].at[task].set(w_task)}, (a, b)
 
     def update(self, params: dict, target: dict, opt_state: optax.OptState, batch: Transition,

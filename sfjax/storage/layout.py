@@ -76,7 +76,6 @@ class Run:
     params = property(lambda self: self.path / PARAMS)
     state = property(lambda self: self.path / STATE)
     metrics = property(lambda self: self.path / METRICS)
-    curves = property(lambda self: self.path / CURVES)
     eval_csv = property(lambda self: self.path / "eval.csv")
     final_returns = property(lambda self: self.path / "final_returns.csv")
     marker = property(lambda self: self.path / MARKER)
